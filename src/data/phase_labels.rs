@@ -15,7 +15,9 @@
 //!   `wrap(S_t - S_{t-1}) / dt` in Hz with `wrap` into [-1/2, 1/2); at a sequence's first frame the forward
 //!   difference `S_1 - S_0` is used (so it is defined on every frame and never crosses a sequence boundary).
 //!
-//! Amplitudes are stored as the autoencoder outputs them (RSMT's x10 scaling is the consumer's business).
+//! Amplitudes are stored as the autoencoder outputs them. Every consumer (the BPMoE's gate, the sampler's
+//! inputs, targets and phase update, the editing API) turns them into phase vectors with [`phase_vector`] and
+//! scales amplitude targets by [`AMPLITUDE_SCALE`], so the convention lives in exactly one place.
 
 use super::cache::{f32_bytes, Dtype};
 use super::dataset::Dataset;
@@ -44,6 +46,25 @@ pub struct PhaseLabels {
     pub offset: Vec<f32>,
     /// `(N, P, m)` wrapped phase difference / dt (Hz).
     pub dshift: Vec<f32>,
+}
+
+/// RSMT's amplitude scaling before building phase vectors (METHOD §4.1, "Using the labels downstream"):
+/// raw autoencoder amplitudes are ~0.01-0.1, and x10 brings the gate's inputs to order 1.
+pub const AMPLITUDE_SCALE: f32 = 10.0;
+
+/// The phase vector of one frame from its labels `A`, `S` (`(P, m)`, label order): for each (part, channel)
+/// `k`, `out[2k] = 10 A_k sin 2π S_k`, `out[2k+1] = 10 A_k cos 2π S_k` (paper eq. 1: sin, then cos).
+///
+/// This is the one convention of the whole pipeline: the BPMoE's gate is trained on it, the sampler reads,
+/// predicts and rotates it (`models::sampler::phase_update` advances S in this (sin, cos) order), and the
+/// sampler's amplitude target is `AMPLITUDE_SCALE * A`, the length of each pair.
+pub fn phase_vector(amp: &[f32], shift: &[f32], out: &mut [f32]) {
+    assert!(amp.len() == shift.len() && out.len() == 2 * amp.len(), "phase_vector: shapes");
+    for k in 0..amp.len() {
+        let (sn, cs) = (2.0 * std::f32::consts::PI * shift[k]).sin_cos();
+        out[2 * k] = AMPLITUDE_SCALE * amp[k] * sn;
+        out[2 * k + 1] = AMPLITUDE_SCALE * amp[k] * cs;
+    }
 }
 
 /// `x` wrapped into [-1/2, 1/2).

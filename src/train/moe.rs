@@ -33,19 +33,7 @@ pub const ROLLOUT_FRAMES: usize = 25;
 /// Fraction of training steps with "regularise pose".
 pub const REGULARIZE_FRACTION: f32 = 0.1;
 
-/// RSMT's amplitude scaling before building phase vectors (METHOD §4.1, "Using the labels downstream").
-pub const AMPLITUDE_SCALE: f32 = 10.0;
-
-/// The gate's phase vector of one frame from its labels `A`, `S` `(P, m)`: for each (part, channel) `k` in
-/// label order, `out[2k] = 10 A_k cos 2π S_k`, `out[2k+1] = 10 A_k sin 2π S_k` (RSMT's cos-first order).
-pub fn phase_vector(amp: &[f32], shift: &[f32], out: &mut [f32]) {
-    assert!(amp.len() == shift.len() && out.len() == 2 * amp.len(), "phase_vector: shapes");
-    for k in 0..amp.len() {
-        let (sn, cs) = (2.0 * std::f32::consts::PI * shift[k]).sin_cos();
-        out[2 * k] = AMPLITUDE_SCALE * amp[k] * cs;
-        out[2 * k + 1] = AMPLITUDE_SCALE * amp[k] * sn;
-    }
-}
+pub use crate::data::phase_labels::{phase_vector, AMPLITUDE_SCALE};
 
 /// Where the per-frame phases come from.
 #[derive(Clone, Debug)]

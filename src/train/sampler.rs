@@ -9,8 +9,9 @@
 //!   first `curriculum_steps` steps (RSMT: 3 epochs), then `[20, 40]`. The 10 + L frames start at a random
 //!   offset of the window.
 //! * **Noise** ε ~ N(0, 0.5²) per window, drawn once per sequence from the worker's stream.
-//! * **Phases** from the dataset's labels of the BPMoE's part scheme: Θ = (A sin 2πS, A cos 2πS) per channel
-//!   ([`phase_vector`]), targets Â = A, F̂ = dS (Hz).
+//! * **Phases** from the dataset's labels of the BPMoE's part scheme: Θ = (10A sin 2πS, 10A cos 2πS) per
+//!   channel ([`phase_vector`], the same vectors the BPMoE's gate was trained on), targets Â = 10A (the
+//!   length of each pair), F̂ = dS (Hz).
 //! * Optimiser: AMSGrad (0.5, 0.9), constant lr 1e-3, coupled weight decay 1e-4 on the style encoder's ≥2-D
 //!   weights (the slots flagged by `Sampler::new`), gradient clip 1.0 ([`default_train_config`]).
 //! * Validation: the test split's chunks at L = 30, no noise, fixed style clips.
@@ -36,14 +37,7 @@ pub const MAX_LEN: usize = 40;
 /// Validation transition length.
 pub const VAL_LEN: usize = 30;
 
-/// Θ from amplitudes and shifts `(.., C)`: `out (.., 2C)` with `(A sin 2πS, A cos 2πS)` per channel.
-pub fn phase_vector(amp: &[f32], shift: &[f32], out: &mut [f32]) {
-    for (c, (&a, &s)) in amp.iter().zip(shift).enumerate() {
-        let (sn, cs) = (2.0 * std::f32::consts::PI * s).sin_cos();
-        out[2 * c] = a * sn;
-        out[2 * c + 1] = a * cs;
-    }
-}
+pub use crate::data::phase_labels::{phase_vector, AMPLITUDE_SCALE};
 
 /// One window's per-frame data: states `(T, S)`, phases `(T, 2P)`, amplitudes and frequencies `(T, P)`.
 #[derive(Clone, Debug)]
@@ -80,7 +74,8 @@ fn window_data(ds: &Dataset, pose: &PoseLayout, labels: &PhaseLabels, w: &Window
     let r = base * width..(base + t) * width;
     let mut phases = vec![0.0; t * 2 * width];
     phase_vector(&labels.amp[r.clone()], &labels.shift[r.clone()], &mut phases);
-    WindowData { states, phases, amps: labels.amp[r.clone()].to_vec(), freqs: labels.dshift[r].to_vec(), frames: t }
+    let amps = labels.amp[r.clone()].iter().map(|a| AMPLITUDE_SCALE * a).collect();
+    WindowData { states, phases, amps, freqs: labels.dshift[r].to_vec(), frames: t }
 }
 
 /// Style clip phases as `(2P, T-1)` channel-major, frames 1..T (RSMT drops the first frame).

@@ -146,4 +146,22 @@ mod tests {
         let want = 1.5 * std::f32::consts::FRAC_1_SQRT_2;
         assert!((out[0] - want).abs() < 1e-5 && (out[1] - want).abs() < 1e-5, "{out:?}");
     }
+
+    /// The update agrees with the labels' convention: rotating `phase_vector(A, S)` by a frequency F over dt
+    /// (with p̂ the label one frame on, Â its amplitude) gives `phase_vector(A, S + F dt)`, for S on both
+    /// sides of the wrap. A sign or order mismatch between the two (the sampler running its phases backwards
+    /// through the gate) fails here.
+    #[test]
+    fn rotation_advances_label_phase() {
+        use crate::data::phase_labels::phase_vector;
+        let (dt, freq) = (1.0 / 30.0, 1.7f32);
+        for &(a, s) in &[(0.05f32, 0.1f32), (0.02, 0.48), (0.08, -0.3)] {
+            let (mut now, mut next, mut out) = ([0.0f32; 2], [0.0f32; 2], [0.0f32; 2]);
+            phase_vector(&[a], &[s], &mut now);
+            phase_vector(&[a], &[s + freq * dt], &mut next);
+            let amp = (next[0] * next[0] + next[1] * next[1]).sqrt();
+            phase_update_forward(&now, &next, &[amp], &[freq], dt, &mut out);
+            assert!((out[0] - next[0]).abs() < 1e-5 && (out[1] - next[1]).abs() < 1e-5, "{out:?} vs {next:?}");
+        }
+    }
 }
