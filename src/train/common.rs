@@ -335,6 +335,35 @@ pub fn write_loss_csv(path: &Path, log: &[LogRow]) -> Result<(), TrainError> {
     checkpoint::write_atomic(path, s.as_bytes()).map_err(TrainError::from)
 }
 
+/// Plot a loss log (as read by [`read_loss_csv`]) to a PNG, atomically: the train loss per step (faint), its
+/// running mean over 25 steps, and the validation loss, on a log scale. Written next to `loss.csv` at every
+/// checkpoint so a long run can be watched; `phasewise train plot` redraws it from any CSV.
+pub fn write_loss_png(path: &Path, title: &str, rows: &[(u64, f64, Option<f64>)]) -> Result<(), TrainError> {
+    use crate::plot::Color;
+    use crate::plot::{Chart, Series};
+    const WINDOW: usize = 25;
+    let steps: Vec<f64> = rows.iter().map(|r| r.0 as f64).collect();
+    let loss: Vec<f64> = rows.iter().map(|r| r.1).collect();
+    let mut mean = Vec::with_capacity(loss.len());
+    let mut sum = 0.0;
+    for (i, l) in loss.iter().enumerate() {
+        sum += l;
+        if i >= WINDOW {
+            sum -= loss[i - WINDOW];
+        }
+        mean.push(sum / (i + 1).min(WINDOW) as f64);
+    }
+    let (vs, vl): (Vec<f64>, Vec<f64>) = rows.iter().filter_map(|r| r.2.map(|v| (r.0 as f64, v))).unzip();
+    let chart = Chart::new(title)
+        .x_label("step")
+        .y_label("loss")
+        .log_y(true)
+        .add(Series::line("train (per step)", &steps, &loss).color(Color::rgb(200, 200, 215)).width(1.0))
+        .add(Series::line(format!("train ({WINDOW}-step mean)"), &steps, &mean))
+        .add(Series::line("validation", &vs, &vl));
+    chart.write_png(path).map_err(|e| TrainError::Setup(format!("cannot write the loss plot {}: {e}", path.display())))
+}
+
 /// Read back `(step, loss, val_loss)` of a loss CSV written by [`write_loss_csv`] (for plots).
 pub fn read_loss_csv(path: &Path) -> Result<Vec<(u64, f64, Option<f64>)>, TrainError> {
     let text = std::fs::read_to_string(path).map_err(|source| TrainError::Io { path: path.to_path_buf(), source })?;
@@ -419,7 +448,9 @@ fn save_checkpoint(
     let log = serde_json::to_value(rows).map_err(|e| TrainError::Setup(format!("loss log does not serialise: {e}")))?;
     st.extra = serde_json::json!({ "epoch": pos.epoch, "cursor": pos.cursor, "log": log });
     checkpoint::save(path, params, config_json, Some(&st))?;
-    write_loss_csv(csv, pos.log)
+    write_loss_csv(csv, pos.log)?;
+    let rows: Vec<(u64, f64, Option<f64>)> = pos.log.iter().map(|r| (r.step, r.loss, r.val)).collect();
+    write_loss_png(&csv.with_extension("png"), "training loss", &rows)
 }
 
 /// Train `params` with `model` (cloned to `cfg.threads` workers). `model_config` is the model's own config

@@ -1,4 +1,9 @@
-//! `phasewise train {phase,moe,sampler}`: one subcommand per training stage, each in its own file.
+//! `phasewise train {phase,moe,sampler}`: one subcommand per training stage, each in its own file; `train plot`
+//! redraws a run's loss PNG from its loss.csv.
+
+use std::path::PathBuf;
+
+use phasewise::train::common;
 
 use super::{train_moe, train_phase, train_sampler};
 
@@ -16,6 +21,32 @@ enum Stage {
     Moe(train_moe::Args),
     /// Stage 2: the motion sampler (BPMoE frozen).
     Sampler(train_sampler::Args),
+    /// Redraw a run's loss plot (train and validation loss per step) from its loss.csv.
+    Plot(PlotArgs),
+}
+
+#[derive(clap::Args)]
+pub struct PlotArgs {
+    /// A run's loss.csv (or the run directory holding it).
+    log: PathBuf,
+    /// Output PNG (default: loss.png next to the CSV).
+    #[arg(short, long)]
+    output: Option<PathBuf>,
+    /// Chart title.
+    #[arg(long, default_value = "training loss")]
+    title: String,
+}
+
+fn plot(a: PlotArgs) -> anyhow::Result<()> {
+    let csv = if a.log.is_dir() { a.log.join("loss.csv") } else { a.log.clone() };
+    let rows = common::read_loss_csv(&csv)?;
+    if rows.is_empty() {
+        anyhow::bail!("{} has no loss rows; give the loss.csv a training run wrote", csv.display());
+    }
+    let out = a.output.unwrap_or_else(|| csv.with_extension("png"));
+    common::write_loss_png(&out, &a.title, &rows)?;
+    println!("wrote {} ({} steps)", out.display(), rows.len());
+    Ok(())
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -23,5 +54,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Stage::Phase(a) => train_phase::run(a),
         Stage::Moe(a) => train_moe::run(a),
         Stage::Sampler(a) => train_sampler::run(a),
+        Stage::Plot(a) => plot(a),
     }
 }
