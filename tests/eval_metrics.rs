@@ -2,6 +2,7 @@
 
 use approx::assert_relative_eq;
 use phasewise::eval::metrics::{self, MetricSums};
+use phasewise::eval::run;
 use std::f64::consts::PI;
 
 /// (T, D) signal: feature f at frame t = gen(f, t).
@@ -133,6 +134,24 @@ fn skating_of_a_sliding_foot() {
     assert_relative_eq!(s, v * (5.0 + 5.0 * (2.0 - 2f64.sqrt())), epsilon = 1e-12);
     // A still foot does not skate.
     assert_eq!(metrics::skating(&sliding(6, 0.0, |_| 0.0), 1, &[0], &[0.0], 2.5), (0.0, 5));
+}
+
+#[test]
+fn skating_measures_every_foot_joint_from_one_ground_plane() {
+    // A toe planted at 4.5 cm sliding 1 cm/frame and an ankle 12 cm up sliding 3 cm/frame (joints 0 and 1 of
+    // a (T, 2, 3) sequence), floors estimated at 4.5 and 12. The ground is the lowest floor, 4.5: the toe is
+    // at h = 0 (w = 1), the ankle at h = 7.5 (w = 0), so the score is the toe's 10 x 1 cm over 10 entries = 1.
+    // Per-joint floors would put the ankle at h = 0 too: (10 x 1 + 10 x 3) / 20 = 2.
+    let t_n = 11;
+    let pos: Vec<f64> = (0..t_n).flat_map(|t| [t as f64, 4.5, 0.0, 3.0 * t as f64, 12.0, 20.0]).collect();
+    let floors = [4.5, 12.0];
+    let ground = run::skating_ground(&floors);
+    assert_eq!(ground, 4.5);
+    let (s, n) = metrics::skating(&pos, 2, &[0, 1], &[ground, ground], 2.5);
+    assert_eq!(n, 10);
+    assert_relative_eq!(s / n as f64, 1.0, epsilon = 1e-12);
+    let (s, n) = metrics::skating(&pos, 2, &[0, 1], &floors, 2.5);
+    assert_relative_eq!(s / n as f64, 2.0, epsilon = 1e-12);
 }
 
 #[test]

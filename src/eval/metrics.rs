@@ -19,10 +19,10 @@
 //! * **Foot skating** (MANN / RSMT `skating_loss`): for t = 1..T-1 and each foot joint,
 //!   v = |p_t - p_{t-1}| (cm per frame at 30 fps), h = |y_t - floor| at the later frame,
 //!   w = clamp(2 - 2^(h/H), 0, 1) with H = 2.5 cm; score = Σ v w / #(w > 0), the count of entries with
-//!   positive weight (not the sum of the weights). `floor` is each foot joint's own floor height (the data
-//!   module's 5th-percentile estimate over the GT sequence): Bandai's toe joints stand ~4.5 cm up, so with
-//!   RSMT's raw |y| (floor 0, also reported as `skating_raw`) a planted toe gets weight 0 and the score
-//!   measures almost nothing.
+//!   positive weight (not the sum of the weights). `floor` is a height per foot joint; the evaluation passes
+//!   one ground plane for all of them, where the sample's lowest foot joint stands when planted
+//!   (`run::skating_ground`): Bandai's toe joints stand ~4.5 cm up, so with RSMT's raw |y| (floor 0, also
+//!   reported as `skating_raw`) a planted toe gets weight 0 and the score measures nothing.
 
 use std::f64::consts::PI;
 

@@ -4,7 +4,8 @@
 //! in the GT window's facing frame (frame 9) so L2P's per-axis sigma applies as in training; L2P, MPJPE,
 //! NPSS (quaternions sign-continuous from the faced last context frame) and skating (the last context frame
 //! then the L frames: L velocities, each at a generated frame). The ground truth itself is scored as the
-//! `ground_truth` row: 0 on every error metric, and the data's own skating level.
+//! `ground_truth` row: 0 on every error metric, and the data's own skating level. Skating heights are
+//! taken from one ground plane per sample ([`skating_ground`]).
 
 use super::method::{Inbetweener, Query};
 use super::metrics::{self, MetricSums, Metrics, SKATING_H_CM};
@@ -31,6 +32,15 @@ fn faced(sample: &Sample, poses: &[Pose]) -> (Vec<f64>, Vec<f64>) {
     (pos, rot)
 }
 
+/// The ground height (cm) the skating metric measures every foot joint against: the lowest of the foot
+/// joints' floor estimates (the data module's 5th percentile of each joint's GT height), i.e. where the
+/// lowest joint (the toes) stands when planted. One plane for all foot joints, as RSMT's raw |y| is: on
+/// 100STYLE the planted toes stand 0.6-0.9 cm up and the ankles 11-12 cm, so only toes ever get w > 0
+/// there; per-joint floors would also count Bandai's ankles (w > 0 on ~75% of their GT frames).
+pub fn skating_ground(foot_floors: &[f64]) -> f64 {
+    foot_floors.iter().copied().fold(f64::INFINITY, f64::min)
+}
+
 /// Every metric of one sample. `pred` must hold exactly L poses; `cos` is `metrics::cos_table(L)`.
 pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> MetricSums {
     let l = sample.length;
@@ -46,12 +56,13 @@ pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> Met
     skate_pos.extend_from_slice(&pr_pos);
     let feet = &sample.body.rig.feet;
     let zeros = vec![0.0; feet.len()];
+    let ground = vec![skating_ground(&sample.body.foot_floors); feet.len()];
     MetricSums {
         samples: 1,
         l2p: metrics::l2p(&pr_pos, &gt_pos, &norm.inv_std),
         mpjpe: metrics::mpjpe(&pr_pos, &gt_pos),
         npss: metrics::npss(&pr_rot, &gt_rot, l, j_n * 4, cos),
-        skating: metrics::skating(&skate_pos, j_n, feet, &sample.body.foot_floors, SKATING_H_CM),
+        skating: metrics::skating(&skate_pos, j_n, feet, &ground, SKATING_H_CM),
         skating_raw: metrics::skating(&skate_pos, j_n, feet, &zeros, SKATING_H_CM),
     }
 }
