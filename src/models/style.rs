@@ -3,8 +3,21 @@
 //! Input `x (B, C_in, T)` with T = 119 (the clip's frames 1..119; RSMT drops the first frame). Two inputs behind
 //! [`StyleInput`]:
 //! * `Phase` (the ICCV paper): the body-part phase vectors, C_in = 2Σm channels;
-//! * `Motion` (RSMT, the paper's Table 3 ablation, METHOD §3.7): motion features, C_in = 264 for RSMT's skeleton
-//!   (22 joints x (3 + 3 + 6)); the caller normalises them.
+//! * `Motion` (RSMT, the paper's Table 3 ablation, METHOD §3.7): motion features, C_in = 12 (J - 1), 264 for
+//!   RSMT's skeleton (22 joints x (3 + 3 + 6)); [`motion_features`] computes them and [`MotionStyleNorm`]
+//!   z-scores them.
+//!
+//! # The motion input (RSMT's `BatchProcessDatav2` + `transform_batch_to_filmEncoder`)
+//! For each frame f = 1..T-1 of the clip (frame 0 only feeds the first velocity) and each feature joint but
+//! the root, in frame f's OWN facing R_f (the data module's per-frame facing, `data::features::frame_facings`):
+//!   pos  (3)  R_f (p_j(f) - (h_x(f), 0, h_z(f)))   (hip XZ removed, heights kept)
+//!   vel  (3)  R_{f-1} (p_j(f) - p_j(f-1))          (the world displacement in the previous frame's facing)
+//!   rot  (6)  6D of R_f q_j(f)                       (global rotation, faced)
+//! laid out channel-major `(C, T-1)`, channel `c (J-1) + k` for component c of the 12 (pos xyz, vel xyz, 6D) and
+//! the k-th non-root joint, as RSMT flattens `(N, 12, J-1, T-1)`. RSMT's facing is `(p_R - p_L) x up`, ours
+//! `up x (p_R - p_L)` (docs/DATA.md): a constant 180 degree yaw the first (k1) convolution absorbs.
+//! Normalisation as RSMT's: a mean per channel and ONE standard deviation per group (pos, vel, rot), fitted on
+//! the training style clips; the fitted values travel in the checkpoint's config JSON (`style_norm`).
 //!
 //! Layers (all 'valid', stride 1): conv k1 C_in -> W, ReLU; conv k3 W -> W, ReLU; conv k3 W -> W, ReLU;
 //! conv k5 W -> W, ReLU. T shrinks by 0 + 2 + 2 + 4 = 8, so 119 frames give N = 111 tokens.
@@ -16,6 +29,7 @@
 //! Slots are named `"{name}.conv{1..4}.{w,b}"`; the sampler names the encoder `"style_encoder"`, which is the
 //! prefix flagged for weight decay (the paper: 1e-4 on the style encoder only).
 
+use crate::data::features::{frame_facings, rot6d, Rig, SeqFrames};
 use crate::nn::activation::{Act, ActCache};
 use crate::nn::conv1d::{Conv1d, Conv1dCache, Padding};
 use crate::nn::{reuse, Mode};
@@ -143,6 +157,113 @@ fn transpose_bct_btc(x: &[f32], batch: usize, r: usize, c: usize, y: &mut [f32])
             for j in 0..c {
                 ys[j * r + i] = xs[i * c + j];
             }
+        }
+    }
+}
+
+/// Values per non-root joint and frame of the motion input: pos (3), vel (3), 6D rotation (6).
+pub const MOTION_PER_JOINT: usize = 12;
+
+/// Channels of the motion input for a skeleton of `joints` feature joints (the root is left out).
+pub fn motion_channels(joints: usize) -> usize {
+    MOTION_PER_JOINT * joints.saturating_sub(1)
+}
+
+/// The raw (unnormalised) motion input of frames `start+1 .. start+len` of `seq`: `(C, len-1)` channel-major
+/// with C = [`motion_channels`] (layout in the module docs). `facings`: [`frame_facings`] of `seq`.
+pub fn motion_features_with(
+    seq: &SeqFrames, rig: &Rig, facings: &[nalgebra::UnitQuaternion<f64>], start: usize, len: usize,
+) -> Vec<f32> {
+    assert!(len >= 2 && start + len <= seq.frames, "motion_features: clip {start}+{len} outside {} frames", seq.frames);
+    assert_eq!(facings.len(), seq.frames, "motion_features: one facing per frame");
+    let joints: Vec<usize> = (0..seq.joints).filter(|&j| j != rig.root).collect();
+    let (k_n, t_n) = (joints.len(), len - 1);
+    let mut out = vec![0.0f32; MOTION_PER_JOINT * k_n * t_n];
+    for i in 0..t_n {
+        let f = start + 1 + i;
+        let (r, r_prev) = (facings[f], facings[f - 1]);
+        let h = seq.pos(f, rig.root);
+        let hip_xz = nalgebra::Vector3::new(h.x, 0.0, h.z);
+        for (k, &j) in joints.iter().enumerate() {
+            let p = r * (seq.pos(f, j) - hip_xz);
+            let v = r_prev * (seq.pos(f, j) - seq.pos(f - 1, j));
+            let q = rot6d(&(r * seq.rot(f, j)));
+            let vals = [p.x, p.y, p.z, v.x, v.y, v.z, q[0], q[1], q[2], q[3], q[4], q[5]];
+            for (c, x) in vals.iter().enumerate() {
+                out[(c * k_n + k) * t_n + i] = *x as f32;
+            }
+        }
+    }
+    out
+}
+
+/// [`motion_features_with`] of a whole clip: frames 1..T of `seq` (T - 1 output frames). This is what the
+/// evaluation feeds for a 120-frame style clip (`eval::pose::Body::to_frames` of its poses).
+pub fn motion_features(seq: &SeqFrames, rig: &Rig) -> Vec<f32> {
+    motion_features_with(seq, rig, &frame_facings(seq, rig), 0, seq.frames)
+}
+
+/// RSMT's style-input z-score: `(x - mean[c]) / std[group of c]`, groups pos / vel / rot.
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct MotionStyleNorm {
+    /// Per channel (C).
+    pub mean: Vec<f32>,
+    /// Per group: positions, velocities, rotations.
+    pub std: [f32; 3],
+}
+
+impl MotionStyleNorm {
+    /// The group (0 pos, 1 vel, 2 rot) of channel `c` of a C-channel input.
+    fn group(c: usize, channels: usize) -> usize {
+        let per = channels / MOTION_PER_JOINT;
+        match c / per {
+            0..=2 => 0,
+            3..=5 => 1,
+            _ => 2,
+        }
+    }
+
+    /// Fitted on clips of `(C, T_i)` inputs. A group with no spread gets std 1 (nothing to divide by).
+    pub fn fit(clips: &[Vec<f32>], channels: usize) -> MotionStyleNorm {
+        assert!(channels > 0 && channels % MOTION_PER_JOINT == 0, "MotionStyleNorm: {channels} channels");
+        let (mut sum, mut n) = (vec![0.0f64; channels], vec![0usize; channels]);
+        for x in clips {
+            assert_eq!(x.len() % channels, 0, "MotionStyleNorm: a clip is not (C={channels}, T)");
+            let t = x.len() / channels;
+            for c in 0..channels {
+                sum[c] += x[c * t..(c + 1) * t].iter().map(|&v| f64::from(v)).sum::<f64>();
+                n[c] += t;
+            }
+        }
+        let mean: Vec<f64> = sum.iter().zip(&n).map(|(s, &k)| if k > 0 { s / k as f64 } else { 0.0 }).collect();
+        let (mut sq, mut m) = ([0.0f64; 3], [0usize; 3]);
+        for x in clips {
+            let t = x.len() / channels;
+            for c in 0..channels {
+                let g = Self::group(c, channels);
+                sq[g] += x[c * t..(c + 1) * t].iter().map(|&v| (f64::from(v) - mean[c]).powi(2)).sum::<f64>();
+                m[g] += t;
+            }
+        }
+        let std = std::array::from_fn(|g| {
+            let s = if m[g] > 0 { (sq[g] / m[g] as f64).sqrt() } else { 0.0 };
+            if s > 1e-12 {
+                s as f32
+            } else {
+                1.0
+            }
+        });
+        MotionStyleNorm { mean: mean.iter().map(|&v| v as f32).collect(), std }
+    }
+
+    /// Normalises a `(C, T)` input in place.
+    pub fn apply(&self, x: &mut [f32]) {
+        let channels = self.mean.len();
+        assert!(channels > 0 && x.len() % channels == 0, "MotionStyleNorm: input is not (C={channels}, T)");
+        let t = x.len() / channels;
+        for c in 0..channels {
+            let (m, s) = (self.mean[c], self.std[Self::group(c, channels)]);
+            x[c * t..(c + 1) * t].iter_mut().for_each(|v| *v = (*v - m) / s);
         }
     }
 }

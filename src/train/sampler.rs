@@ -12,6 +12,10 @@
 //! * **Phases** from the dataset's labels of the BPMoE's part scheme: Θ = (10A sin 2πS, 10A cos 2πS) per
 //!   channel ([`phase_vector`], the same vectors the BPMoE's gate was trained on), targets Â = 10A (the
 //!   length of each pair), F̂ = dS (Hz).
+//! * **Style input** (`--style-input`): the phase sequence above (the ICCV method), or, for the paper's
+//!   Table 3 ablation, RSMT's motion features of the same 120-frame clips (`models::style::motion_features`:
+//!   per-frame-faced positions, velocities and 6D rotations of every non-root joint, z-scored with a mean per
+//!   channel and one std per group fitted on the train split's style clips, [`SamplerData::style_norm`]).
 //! * Optimiser: AMSGrad (0.5, 0.9), constant lr 1e-3, coupled weight decay 1e-4 on the style encoder's ≥2-D
 //!   weights (the slots flagged by `Sampler::new`), gradient clip 1.0 ([`default_train_config`]).
 //! * Validation: the test split's chunks at L = 30, no noise, fixed style clips.
@@ -26,6 +30,7 @@ use crate::models::sampler::moe_step::MoeStep;
 use crate::models::sampler::{
     rollout_loss, LossWeights, PhaseTargets, Sampler, SamplerConfig, SeqCache, StepGrads, Transition,
 };
+use crate::models::style::{motion_channels, motion_features_with, MotionStyleNorm, StyleInput};
 use crate::optim::{AdamConfig, Schedule};
 use crate::params::{Grads, Params};
 use crate::rng::Rng;
@@ -57,9 +62,14 @@ pub struct SamplerData {
     pub windows: Vec<WindowData>,
     /// Per window, the style (index into `style_clips`).
     pub window_style: Vec<usize>,
-    /// Per style, its clips' phase inputs `(2P, T_style - 1)` (frames 1..T of a 120-frame style window).
+    /// Per style, its clips' style-encoder inputs `(C, T_style - 1)` (frames 1..T of a 120-frame style
+    /// window): phases (C = 2P) or normalised motion features (C = 12 (J - 1)).
     pub style_clips: Vec<Vec<Vec<f32>>>,
     pub style_frames: usize,
+    /// What the style clips hold.
+    pub style_input: StyleInput,
+    /// The motion input's normalisation (fitted on these train clips); None for phases.
+    pub style_norm: Option<MotionStyleNorm>,
 }
 
 fn window_data(ds: &Dataset, pose: &PoseLayout, labels: &PhaseLabels, w: &Window) -> WindowData {
@@ -95,20 +105,47 @@ fn style_clip(ds: &Dataset, labels: &PhaseLabels, w: &Window) -> Vec<f32> {
     out
 }
 
+/// Raw motion features of a style window (`models::style::motion_features_with`), `(12 (J-1), T-1)`.
+fn style_motion_clip(ds: &Dataset, w: &Window) -> Vec<f32> {
+    let seq = ds.frames(w.seq as usize);
+    let facings = crate::data::features::frame_facings(&seq, &ds.rig);
+    motion_features_with(&seq, &ds.rig, &facings, w.start as usize, w.len as usize)
+}
+
 impl SamplerData {
-    /// Windows, chunks and style clips of a dataset with labels of the BPMoE's part scheme.
+    /// Windows, chunks and style clips (phase inputs) of a dataset with labels of the BPMoE's part scheme.
     pub fn build(
         ds: &Dataset, pose: &PoseLayout, labels: &PhaseLabels, chunk: usize, seed: u64,
+    ) -> Result<Self, String> {
+        Self::build_with_style(ds, pose, labels, chunk, seed, StyleInput::Phase)
+    }
+
+    /// [`SamplerData::build`] with the style encoder reading `style_input`.
+    pub fn build_with_style(
+        ds: &Dataset, pose: &PoseLayout, labels: &PhaseLabels, chunk: usize, seed: u64, style_input: StyleInput,
     ) -> Result<Self, String> {
         let n_styles = ds.clips.iter().map(|c| c.style + 1).max().unwrap_or(0);
         let mut style_clips = vec![Vec::new(); n_styles];
         let mut style_frames = 0;
         for w in ds.windows(WindowKind::Style) {
             if ds.split_of(w.seq as usize) == Split::Train {
-                style_clips[ds.style_of(w.seq as usize)].push(style_clip(ds, labels, w));
+                let clip = match style_input {
+                    StyleInput::Phase => style_clip(ds, labels, w),
+                    StyleInput::Motion => style_motion_clip(ds, w),
+                };
+                style_clips[ds.style_of(w.seq as usize)].push(clip);
                 style_frames = w.len as usize - 1;
             }
         }
+        let style_norm = match style_input {
+            StyleInput::Phase => None,
+            StyleInput::Motion => {
+                let all: Vec<Vec<f32>> = style_clips.iter().flatten().cloned().collect();
+                let norm = MotionStyleNorm::fit(&all, motion_channels(ds.joints()));
+                style_clips.iter_mut().flatten().for_each(|c| norm.apply(c));
+                Some(norm)
+            }
+        };
         if style_frames == 0 {
             return Err(
                 "the dataset has no training style clips (120-frame windows); rebuild it with longer clips".into()
@@ -137,7 +174,16 @@ impl SamplerData {
         };
         let train_chunks = chunks_of(Split::Train, &mut windows, &mut window_style);
         let val_chunks = chunks_of(Split::Test, &mut windows, &mut window_style);
-        Ok(SamplerData { train_chunks, val_chunks, windows, window_style, style_clips, style_frames })
+        Ok(SamplerData {
+            train_chunks,
+            val_chunks,
+            windows,
+            window_style,
+            style_clips,
+            style_frames,
+            style_input,
+            style_norm,
+        })
     }
 }
 
@@ -325,6 +371,17 @@ pub fn config_for(
         "paper" => Some(SamplerConfig::paper(pose.state_dim(), part_channels, z_dim, 1.0 / fps)),
         _ => None,
     }
+}
+
+/// `config` with its style encoder reading `input`: phases (2P channels, as built) or the motion features of
+/// a skeleton of `joints` feature joints (12 (J - 1) channels).
+pub fn with_style_input(mut config: SamplerConfig, input: StyleInput, joints: usize) -> SamplerConfig {
+    config.style_input = input;
+    config.style_channels = match input {
+        StyleInput::Phase => 2 * config.phase_channels(),
+        StyleInput::Motion => motion_channels(joints),
+    };
+    config
 }
 
 /// Build the sampler and its weights.

@@ -9,8 +9,11 @@ use phasewise::data::phase_labels::PhaseLabels;
 use phasewise::data::Dataset;
 use phasewise::models::moe::{self, load_moe};
 use phasewise::models::sampler::{macs, param_count};
+use phasewise::models::style::StyleInput;
 use phasewise::train::common::{self, RunOptions};
-use phasewise::train::sampler::{build_model, config_for, default_train_config, SamplerData, SamplerWorker};
+use phasewise::train::sampler::{
+    build_model, config_for, default_train_config, with_style_input, SamplerData, SamplerWorker,
+};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -23,6 +26,10 @@ pub struct Args {
     /// Model size: small or paper.
     #[arg(long, default_value = "small")]
     config: String,
+    /// What the style encoder reads: phase (the body-part phase sequence, the paper's method) or motion
+    /// (RSMT's per-frame motion features of the style clip: the paper's Table 3 ablation).
+    #[arg(long, default_value = "phase")]
+    style_input: String,
     /// Output directory: checkpoint.safetensors, model.safetensors, loss.csv.
     #[arg(short, long)]
     output: PathBuf,
@@ -50,6 +57,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if args.chunk == 0 || args.threads == 0 || args.steps == 0 {
         bail!("--chunk, --threads and --steps must be at least 1");
     }
+    let style_input = match args.style_input.as_str() {
+        "phase" => StyleInput::Phase,
+        "motion" => StyleInput::Motion,
+        other => bail!("unknown --style-input {other:?}; use phase or motion"),
+    };
     let ds =
         Dataset::load(&args.data).with_context(|| format!("cannot load the dataset cache {}", args.data.display()))?;
     let moe_file = moe::checkpoint_file(&args.moe).map_err(anyhow::Error::msg)?;
@@ -70,8 +82,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let Some(config) = config_for(&args.config, &pose, &part_channels, moe_cfg.z_dim, ds.settings.fps as f32) else {
         bail!("unknown --config {:?}; use small or paper", args.config);
     };
+    let config = with_style_input(config, style_input, ds.joints());
     eprintln!("collecting windows and style clips of {} ...", args.data.display());
-    let data = SamplerData::build(&ds, &pose, &labels, args.chunk, args.seed).map_err(anyhow::Error::msg)?;
+    let data = SamplerData::build_with_style(&ds, &pose, &labels, args.chunk, args.seed, style_input)
+        .map_err(anyhow::Error::msg)?;
     if data.train_chunks.len() < args.threads {
         bail!(
             "{} training chunks of {} windows, fewer than --threads {}; lower --chunk",
@@ -80,11 +94,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.threads
         );
     }
+    let style_norm = data.style_norm.clone();
     let (sampler, mut params) = build_model(config.clone(), args.seed);
     let (per_frame, once) = macs(&config, data.style_frames);
     eprintln!(
-        "sampler {}: {} parameters, {:.2} M MACs per frame (+ {:.1} M once per transition); {} train / {} validation chunks of {}; {} steps",
+        "sampler {} ({style_input:?} style input, {} channels): {} parameters, {:.2} M MACs per frame (+ {:.1} M once per transition); {} train / {} validation chunks of {}; {} steps",
         args.config,
+        config.style_channels,
         param_count(&params, "sampler."),
         per_frame as f64 / 1e6,
         once as f64 / 1e6,
@@ -114,7 +130,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             .expect("static template"),
     );
     let opts = RunOptions { out_dir: args.output.clone(), resume: args.resume, stop_at: None };
-    let model_json = serde_json::json!({ "kind": "sampler", "config": config, "size": args.config, "parts": parts, "moe": args.moe.display().to_string() });
+    let mut model_json = serde_json::json!({ "kind": "sampler", "config": config, "size": args.config, "parts": parts, "moe": args.moe.display().to_string() });
+    if let Some(norm) = &style_norm {
+        // The motion input's z-score, needed to feed the style encoder at inference.
+        model_json["style_norm"] = serde_json::to_value(norm).expect("the norm serialises");
+    }
     let outcome = common::train(&worker, &mut params, &model_json, &cfg, &opts, &mut |pr| {
         bar.set_position(pr.step);
         let val = pr.last_val.map(|v| format!(" val {v:.4}")).unwrap_or_default();
