@@ -1,6 +1,8 @@
-//! The markdown report, in the layout of the paper's tables: rows = methods; Table 1 (and Table 3, the
-//! motion-style ablation) has one column group per metric with the transition lengths inside; Table 2 has
-//! one block per metric with a column group per part-modified style set. Short (<= 40) and long lengths are
+//! The markdown report, in the layout of the paper's tables: rows = methods; Table 1 has one column group
+//! per metric with the transition lengths inside, per plain set (`seen`, `unseen`); Table 2 has one block per
+//! metric with a column group per part-modified style set; Table 3 (when `phasewise_motion_style` and a
+//! phase-based model were scored) repeats the Table 1 layout with only the [`ABLATION`] rows, for every set
+//! (the paper builds its test data as for Table 2). Short (<= 40) and long lengths are
 //! tabled separately to keep the tables readable. The best method value of each column is bold, as in the
 //! paper; the GT row shows only skating (its errors are 0 by construction).
 
@@ -53,6 +55,9 @@ impl Metric {
 }
 
 const TABLE1: [Metric; 4] = [Metric::Npss, Metric::L2p, Metric::Mpjpe, Metric::Skating];
+
+/// The rows of the Table 3 layout, in order: the motion-based style encoder, then the phase-based models.
+pub const ABLATION: [&str; 3] = ["phasewise_motion_style", "phasewise_2part", "phasewise_5part"];
 
 fn find<'a>(rows: &'a [Row], method: &str, set: &str, length: usize) -> Option<&'a Row> {
     rows.iter().find(|r| r.method == method && r.set == set && r.length == length)
@@ -169,15 +174,13 @@ pub fn markdown(meta: &ReportMeta, rows: &[Row], methods: &[String], lengths: &[
             }
         }
     }
-    let ablation: Vec<String> = ["phasewise_motion_style", "phasewise_2part", "phasewise_5part"]
-        .iter()
-        .filter(|n| methods.iter().any(|m| m == *n))
-        .map(|s| s.to_string())
-        .collect();
-    if ablation.len() > 1 && ablation[0] == "phasewise_motion_style" {
-        if let Some(set) = plain.first() {
-            let _ = writeln!(out, "## Table 3 layout: motion-based vs phase-based style encoder, set `{set}`\n");
-            table1(&mut out, rows, &ablation, set, lengths, &[Metric::Npss, Metric::L2p, Metric::Skating]);
+    let ablation: Vec<String> =
+        ABLATION.iter().filter(|n| methods.iter().any(|m| m == *n)).map(|s| s.to_string()).collect();
+    if ablation.len() > 1 && ablation[0] == ABLATION[0] {
+        let _ = writeln!(out, "## Table 3 layout: motion-based vs phase-based style encoder\n");
+        for set in plain.iter().chain(&modified) {
+            let _ = writeln!(out, "Set `{set}`:\n");
+            table1(&mut out, rows, &ablation, set, lengths, &TABLE1);
         }
     }
     if !meta.plots.is_empty() {

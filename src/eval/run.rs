@@ -80,49 +80,97 @@ pub struct Row {
 pub const GROUND_TRUTH: &str = "ground_truth";
 
 /// Scores `method` (None: the ground truth) on every sample of every set, one row per (set, length).
-/// `tick` is called once per sample scored.
+/// `tick` is called once per sample scored. One instance: its windows run in order on this thread (the
+/// scoring of the ground truth is spread over rayon's pool); for a learned model use [`evaluate_workers`].
 pub fn evaluate(
     method: Option<&mut (dyn Inbetweener + Send)>, sets: &[TestSet], parts: &BTreeMap<String, Vec<PartInfo>>,
     norm: &L2pNorm, seed: u64, tick: &(dyn Fn() + Sync),
 ) -> Vec<Row> {
-    let mut method = method;
-    let name = method.as_ref().map_or(GROUND_TRUTH.to_string(), |m| m.name().to_string());
+    match method {
+        Some(m) => evaluate_workers(&mut [m], sets, parts, norm, seed, tick),
+        None => {
+            let mut rows = Vec::new();
+            for set in sets {
+                for (&l, samples) in &set.samples {
+                    let cos = metrics::cos_table(l);
+                    // Scored in parallel, summed in sample order: the same numbers for any thread count.
+                    let per: Vec<MetricSums> = samples
+                        .par_iter()
+                        .map(|s| {
+                            let m = score(s, s.truth(), norm, &cos);
+                            tick();
+                            m
+                        })
+                        .collect();
+                    rows.push(row(GROUND_TRUTH, set, l, &per));
+                }
+            }
+            rows
+        }
+    }
+}
+
+fn row(name: &str, set: &TestSet, length: usize, per: &[MetricSums]) -> Row {
+    let mut sum = MetricSums::default();
+    per.iter().for_each(|m| sum.add(m));
+    Row { method: name.to_string(), set: set.name.clone(), length, metrics: sum.finish() }
+}
+
+/// Scores one method with several instances of it (one per worker thread, e.g. one per `--threads`): worker
+/// w infills and scores samples w, w + n, w + 2n, ... of each (set, length), so a learned model runs over
+/// the windows in parallel with ONE level of parallelism (each instance should run its own maths on one
+/// thread). Sample i gets the seed `seed ^ i` whichever worker runs it, and the sums are added in sample
+/// order, so the rows are identical for any number of workers. Every instance must be the same method
+/// (the first one's name labels the rows).
+pub fn evaluate_workers(
+    workers: &mut [&mut (dyn Inbetweener + Send)], sets: &[TestSet], parts: &BTreeMap<String, Vec<PartInfo>>,
+    norm: &L2pNorm, seed: u64, tick: &(dyn Fn() + Sync),
+) -> Vec<Row> {
+    assert!(!workers.is_empty(), "evaluate_workers: no method instance");
+    let name = workers[0].name().to_string();
+    assert!(workers.iter().all(|w| w.name() == name), "evaluate_workers: the instances are different methods");
+    let n = workers.len();
     let mut rows = Vec::new();
     for set in sets {
         for (&l, samples) in &set.samples {
             let cos = metrics::cos_table(l);
-            let preds: Vec<Vec<Pose>> = match method.as_deref_mut() {
-                Some(m) => samples
-                    .iter()
+            let mut per: Vec<Option<MetricSums>> = vec![None; samples.len()];
+            let parts_of: Vec<Vec<(usize, MetricSums)>> = std::thread::scope(|scope| {
+                let handles: Vec<_> = workers
+                    .iter_mut()
                     .enumerate()
-                    .map(|(i, s)| {
-                        let q = Query {
-                            body: &s.body,
-                            parts,
-                            context: s.context(),
-                            target: s.target(),
-                            length: l,
-                            style: &s.style_clip,
-                            seed: seed ^ (i as u64),
-                        };
-                        m.infill(&q)
+                    .map(|(w, m)| {
+                        let cos = &cos;
+                        scope.spawn(move || {
+                            (w..samples.len())
+                                .step_by(n)
+                                .map(|i| {
+                                    let s = &samples[i];
+                                    let q = Query {
+                                        body: &s.body,
+                                        parts,
+                                        context: s.context(),
+                                        target: s.target(),
+                                        length: l,
+                                        style: &s.style_clip,
+                                        seed: seed ^ (i as u64),
+                                    };
+                                    let pred = m.infill(&q);
+                                    let sums = score(s, &pred, norm, cos);
+                                    tick();
+                                    (i, sums)
+                                })
+                                .collect()
+                        })
                     })
-                    .collect(),
-                None => samples.iter().map(|s| s.truth().to_vec()).collect(),
-            };
-            // Scored in parallel, summed in sample order: the same numbers for any thread count.
-            let per: Vec<MetricSums> = samples
-                .par_iter()
-                .zip(&preds)
-                .map(|(s, p)| {
-                    let m = score(s, p, norm, &cos);
-                    tick();
-                    m
-                })
-                .collect();
-            let mut sum = MetricSums::default();
-            per.iter().for_each(|m| sum.add(m));
-            rows.push(Row { method: name.clone(), set: set.name.clone(), length: l, metrics: sum.finish() });
+                    .collect();
+                handles.into_iter().map(|h| h.join().expect("an evaluation worker panicked")).collect()
+            });
+            for (i, m) in parts_of.into_iter().flatten() {
+                per[i] = Some(m);
+            }
+            let per: Vec<MetricSums> = per.into_iter().map(|m| m.expect("every sample scored")).collect();
+            rows.push(row(&name, set, l, &per));
         }
     }
     rows

@@ -113,12 +113,21 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             anyhow::bail!("unknown test set `{s}`; sets: {}", SETS.join(", "));
         }
     }
-    let mut methods: Vec<Box<dyn Inbetweener + Send>> = Vec::new();
-    for name in &a.methods {
-        if methods.iter().any(|m| m.name() == name) {
+    // One instance of each method per scoring thread: a learned model runs over the windows in parallel
+    // (run::evaluate_workers), one level of parallelism.
+    let mut methods: Vec<Vec<Box<dyn Inbetweener + Send>>> = Vec::new();
+    for (i, name) in a.methods.iter().enumerate() {
+        if a.methods[..i].contains(name) {
             anyhow::bail!("--methods lists `{name}` twice");
         }
-        methods.push(method::create(name, a.model.as_deref())?);
+        let instances = (0..a.threads)
+            .map(|_| method::create(name, a.model.as_deref()))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(|e| match &a.model {
+                Some(m) => anyhow::anyhow!("{e} (--model {})", m.display()),
+                None => e.into(),
+            })?;
+        methods.push(instances);
     }
     rayon::ThreadPoolBuilder::new().num_threads(a.threads).build_global().ok();
 
@@ -222,16 +231,38 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let b = bar((total * (methods.len() + 1)) as u64, "scoring");
     let tick = || b.inc(1);
     let mut rows: Vec<Row> = run::evaluate(None, &sets, &ds.parts, &norm, a.seed, &tick);
-    for m in methods.iter_mut() {
-        rows.extend(run::evaluate(Some(m.as_mut()), &sets, &ds.parts, &norm, a.seed, &tick));
+    let mut timings = Vec::new();
+    for instances in methods.iter_mut() {
+        let mut workers: Vec<&mut (dyn Inbetweener + Send)> =
+            instances.iter_mut().map(|m| m.as_mut() as &mut (dyn Inbetweener + Send)).collect();
+        let name = workers[0].name().to_string();
+        let t0 = std::time::Instant::now();
+        rows.extend(run::evaluate_workers(&mut workers, &sets, &ds.parts, &norm, a.seed, &tick));
+        timings.push((name, t0.elapsed().as_secs_f64()));
     }
     b.finish_and_clear();
+    let frames: usize = sets.iter().flat_map(|s| s.samples.iter()).map(|(l, v)| l * v.len()).sum();
+    let timing_lines: Vec<String> = timings
+        .iter()
+        .map(|(name, secs)| {
+            format!(
+                "`{name}`: {total} windows ({frames} generated frames) infilled and scored in {secs:.1} s wall with {} \
+                 workers: {:.2} ms per window, {:.3} ms per frame",
+                a.threads,
+                1e3 * secs / total as f64,
+                1e3 * secs / frames.max(1) as f64
+            )
+        })
+        .collect();
+    for l in &timing_lines {
+        eprintln!("{l}");
+    }
 
     if a.json {
         print!("{}", report::json_lines(&rows));
     }
     let mut names = vec![GROUND_TRUTH.to_string()];
-    names.extend(methods.iter().map(|m| m.name().to_string()));
+    names.extend(methods.iter().map(|m| m[0].name().to_string()));
     let mut meta = ReportMeta {
         title: "phasewise evaluation".into(),
         lines: vec![
@@ -264,6 +295,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         notes,
     };
     meta.notes.push("Scored frames: the L frames strictly between the last context frame (9) and the target (10 + L), as Harvey et al.; positions and rotations faced at frame 9. Skating uses each foot joint's own floor height (docs/EVAL.md); the raw-|y| variant is RSMT's.".into());
+    meta.notes.extend(timing_lines.iter().map(|l| format!("Timing (the machine's load is in the header): {l}")));
     meta.notes.push("Style-blind methods (zero_velocity, interpolation) score the same on the part-modified sets as on `seen`: only the style clip changes there.".into());
     match &a.report {
         Some(path) => {
