@@ -35,7 +35,7 @@ fn faced(sample: &Sample, poses: &[Pose]) -> (Vec<f64>, Vec<f64>) {
 /// The ground height (cm) the skating metric measures every foot joint against: the lowest of the foot
 /// joints' floor estimates (the data module's 5th percentile of each joint's GT height), i.e. where the
 /// lowest joint (the toes) stands when planted. One plane for all foot joints, as RSMT's raw |y| is: on
-/// 100STYLE the planted toes stand 0.6-0.9 cm up and the ankles 11-12 cm, so only toes ever get w > 0
+/// 100STYLE the planted toes stand 0.6-1.0 cm up and the ankles 11-12 cm, so only toes ever get w > 0
 /// there; per-joint floors would also count Bandai's ankles (w > 0 on ~75% of their GT frames).
 pub fn skating_ground(foot_floors: &[f64]) -> f64 {
     foot_floors.iter().copied().fold(f64::INFINITY, f64::min)
