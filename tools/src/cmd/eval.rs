@@ -38,7 +38,8 @@ pub struct Args {
     /// the data has.
     #[arg(long, value_delimiter = ',')]
     sets: Vec<String>,
-    /// Trained models of the phasewise methods (a checkpoint folder).
+    /// Trained models of the phasewise methods: a folder of model bundles, one per method (default: the
+    /// shipped models).
     #[arg(long)]
     model: Option<PathBuf>,
     /// Write the markdown report here (PNG plots beside it); without it the report goes to stdout unless --json.
@@ -50,7 +51,7 @@ pub struct Args {
     /// Seed of the style-clip pairing and of the methods.
     #[arg(long, default_value_t = 3407)]
     seed: u64,
-    /// Worker threads for scoring.
+    /// Worker threads: each method runs on this many instances in parallel over the windows.
     #[arg(long, default_value_t = 2)]
     threads: usize,
     /// Keep at most this many windows per length (evenly spaced), for quick runs.
