@@ -14,6 +14,7 @@
 
 pub use phasewise_kernels as kernels;
 
+pub mod api;
 pub mod check;
 pub mod data;
 pub mod eval;

@@ -1,0 +1,415 @@
+//! World poses <-> the model's state space, in exactly the trainers' conventions.
+//!
+//! # From a user's clips to the sampler's inputs
+//! * **Binding.** A clip must fit the model's profile (`Profile::check`), run at the model's fps, and its
+//!   feature joints (the profile's static joints removed, file order) must have the BPMoE's parent table, root,
+//!   feet and the PAE's part joints. It is featurised exactly as the dataset featurises its clips
+//!   (`data::build::clip_frames`: FK of the whole file, cm, Y up, global rotations).
+//! * **The window frame** ([`window_frame`]): the facing (`data::features`) of the LAST CONTEXT FRAME (the
+//!   trainers' `FACING_FRAME` = 9 of a window whose frames 0..=9 are the context), and as centre the mean hip XZ
+//!   of the window the transition spans: the ctx context frames plus the N transition frames, those taken on the
+//!   straight line from the last context hip to the target hip (the trainers centre on the mean hip XZ of the
+//!   whole training window; the transition's frames are not known before they are generated). Y is not centred.
+//! * **States**: `data::features::window_features` in that frame, then `PoseLayout::state_from_frame`, for the
+//!   ctx context frames (velocities against the clip's own previous frame, as the dataset's windows inside a
+//!   sequence) and for the target (the target clip's frame as it stands in its own world coordinates,
+//!   expressed in the context's window frame; its velocity from the target clip's previous frame).
+//! * **Context phases** ([`PhaseWindow`]): the PAE's labels (A, S) of the ctx context frames as phase vectors
+//!   (`data::phase_labels::phase_vector`). Each frame is labelled from the 61-frame window centred on it, as
+//!   the dataset's labels are; [`PhaseWindow::Online`] reads only the clip's frames up to the last context
+//!   frame (windows reflected there), [`PhaseWindow::Centered`] also the up to 30 frames after it (exactly the
+//!   training labels when the clip has them).
+//! * **Style input** ([`style_input`]): PAE labels of a 120-frame stretch of the style clip (frames
+//!   `start..start+120`, labelled with up to 30 more frames on each side, as the dataset's labels of its style
+//!   windows), phase vectors of its frames 1..120, channel-major `(2P, 119)`, as `train::sampler::style_clip`.
+//!   Shorter clips are refused. A style swap replaces one part's channels by another clip's (paper §4.3).
+//!
+//! # From generated states back to the world
+//! [`state_to_world`]: the hip position and every joint's 6D global rotation (Gram-Schmidt decoded) leave the
+//! window frame; the J_p positions the BPMoE also predicts are not used (positions follow from rotations and
+//! bones by FK, as the evaluation scores them). [`BoundClip::frame_from_world`] turns that into a row of the
+//! source skeleton: local rotations by IK against each joint's parent, the root's translation from its world
+//! position, every other translation and every static joint as in the source clip's last context frame.
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::bundle::Model;
+use super::ApiError;
+use crate::data::build::{clip_frames, ClipFrames};
+use crate::data::features::{self, FacingFrame, Rig, SeqFrames};
+use crate::data::phase_labels::phase_vector;
+use crate::data::Settings;
+use crate::models::moe::PoseLayout;
+use crate::models::pae::SequenceLabels;
+use crate::motion::rotation::sixd_to_quat;
+use crate::motion::{Clip, Skeleton};
+
+/// Which frames of the context clip the context phases are computed from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PhaseWindow {
+    /// Only frames up to the last context frame (online-safe: nothing after the context is read). The
+    /// PAE window of a frame within 30 frames of the last context frame is reflected at it.
+    #[default]
+    Online,
+    /// Up to 30 frames after the last context frame too, when the clip has them: the same labels the
+    /// trainers read (windows centred on each frame, reflected only at the clip's ends).
+    Centered,
+}
+
+/// One frame of the source skeleton, as a row of `motion::Clip`: every joint of the file (static and end
+/// joints included).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// Local rotation of each joint relative to its parent (the file's root: global).
+    pub rotations: Vec<UnitQuaternion<f64>>,
+    /// Local translation of each joint in the file's units: the profile root's carries the motion, every other
+    /// joint's is the source clip's.
+    pub translations: Vec<Vector3<f64>>,
+}
+
+impl Frame {
+    /// Frame `f` of a clip.
+    pub fn of_clip(clip: &Clip, f: usize) -> Frame {
+        let j = clip.joints();
+        Frame {
+            rotations: clip.rotations[f * j..(f + 1) * j].to_vec(),
+            translations: clip.translations[f * j..(f + 1) * j].to_vec(),
+        }
+    }
+}
+
+/// Frames as a clip of `skeleton` (`frame_time` seconds apart).
+pub fn frames_to_clip(skeleton: &Skeleton, frame_time: f64, name: &str, frames: &[Frame]) -> Clip {
+    let mut rotations = Vec::with_capacity(frames.len() * skeleton.len());
+    let mut translations = Vec::with_capacity(frames.len() * skeleton.len());
+    for f in frames {
+        assert_eq!(f.rotations.len(), skeleton.len(), "frames_to_clip: a frame of another skeleton");
+        rotations.extend_from_slice(&f.rotations);
+        translations.extend_from_slice(&f.translations);
+    }
+    Clip { skeleton: skeleton.clone(), frame_time, rotations, translations, name: name.to_string() }
+}
+
+/// Feature-joint motion in world space (cm, Y up) with its rig: what every model input is computed from.
+#[derive(Clone, Copy, Debug)]
+pub struct Motion<'a> {
+    pub seq: SeqFrames<'a>,
+    pub rig: &'a Rig,
+    /// `(T, F)` contact weights (they are in the frame features but not in the pose state).
+    pub contacts: &'a [f32],
+}
+
+impl<'a> Motion<'a> {
+    /// The first `end` frames only (so nothing later can be read).
+    pub fn until(&self, end: usize) -> Motion<'a> {
+        let (j, f) = (self.seq.joints, self.rig.feet.len());
+        Motion {
+            seq: SeqFrames::new(end, j, &self.seq.pos[..end * j * 3], &self.seq.rot[..end * j * 4]),
+            rig: self.rig,
+            contacts: &self.contacts[..end * f],
+        }
+    }
+
+    pub fn hip(&self, t: usize) -> Vector3<f64> {
+        self.seq.pos(t, self.rig.root)
+    }
+}
+
+/// A user clip bound to a model.
+#[derive(Clone, Debug)]
+pub struct BoundClip {
+    /// "context", "target", "style", "swap donor of part arms", ... (for error messages).
+    pub which: String,
+    pub clip: Clip,
+    /// The dataset-style featurisation: feature joints' world positions (cm) and global rotations.
+    pub frames: ClipFrames,
+    /// The feature joint of each source joint (None: a static joint).
+    pub feature_of: Vec<Option<usize>>,
+    pub units_per_cm: f64,
+}
+
+impl BoundClip {
+    pub fn motion(&self) -> Motion<'_> {
+        Motion { seq: self.frames.view(), rig: &self.frames.rig, contacts: &self.frames.contacts }
+    }
+
+    /// Frames after featurisation (the clip's own count when its fps is the model's).
+    pub fn len(&self) -> usize {
+        self.frames.frames
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.frames.frames == 0
+    }
+
+    /// A row of the source skeleton whose feature joints have these world globals: `root_cm` the profile
+    /// root's world position (cm) and `globals` every feature joint's world rotation. Static joints and
+    /// translations other than the root's are taken from source frame `reference`.
+    pub fn frame_from_world(&self, reference: usize, root_cm: &Vector3<f64>, globals: &[UnitQuaternion<f64>]) -> Frame {
+        let sk = &self.clip.skeleton;
+        let n = sk.len();
+        let reference = reference.min(self.clip.frames().saturating_sub(1));
+        let root = self.frames.rig.root;
+        let mut grot = vec![UnitQuaternion::identity(); n];
+        let mut gpos = vec![Vector3::zeros(); n];
+        let mut rotations = Vec::with_capacity(n);
+        let mut translations = Vec::with_capacity(n);
+        for j in 0..n {
+            let (src_r, src_t) = (self.clip.rotation(reference, j), self.clip.translation(reference, j));
+            let (pr, pp) =
+                sk.joints[j].parent.map_or((UnitQuaternion::identity(), Vector3::zeros()), |p| (grot[p], gpos[p]));
+            let (local, t, g) = match self.feature_of[j] {
+                Some(f) => {
+                    let g = globals[f];
+                    let t = if f == root { pr.inverse() * (root_cm * self.units_per_cm - pp) } else { src_t };
+                    (pr.inverse() * g, t, g)
+                }
+                None => (src_r, src_t, pr * src_r),
+            };
+            grot[j] = g;
+            gpos[j] = pp + pr * t;
+            rotations.push(local);
+            translations.push(t);
+        }
+        Frame { rotations, translations }
+    }
+
+    /// World positions (cm) of the feature joints of a row of the source skeleton (FK of the whole file).
+    pub fn feature_positions(&self, frame: &Frame) -> Vec<Vector3<f64>> {
+        let sk = &self.clip.skeleton;
+        let mut grot = vec![UnitQuaternion::identity(); sk.len()];
+        let mut gpos = vec![Vector3::zeros(); sk.len()];
+        for (j, joint) in sk.joints.iter().enumerate() {
+            let (r, t) = (frame.rotations[j], frame.translations[j]);
+            match joint.parent {
+                None => {
+                    grot[j] = r;
+                    gpos[j] = t;
+                }
+                Some(p) => {
+                    gpos[j] = gpos[p] + grot[p] * t;
+                    grot[j] = grot[p] * r;
+                }
+            }
+        }
+        (0..sk.len()).filter(|&j| self.feature_of[j].is_some()).map(|j| gpos[j] / self.units_per_cm).collect()
+    }
+}
+
+/// Shape, finiteness and unit-quaternion checks of a clip built by anyone (the BVH reader's clips pass).
+fn check_clip(clip: &Clip, which: &str) -> Result<(), ApiError> {
+    let bad = |what: String| Err(ApiError::MalformedClip { which: which.into(), what });
+    let j = clip.skeleton.len();
+    if j == 0 {
+        return bad("its skeleton has no joints".into());
+    }
+    if clip.rotations.len() != clip.translations.len() || clip.rotations.len() % j != 0 {
+        return bad(format!(
+            "{} rotations and {} translations for {j} joints; a clip holds (frames, joints) of each",
+            clip.rotations.len(),
+            clip.translations.len()
+        ));
+    }
+    if clip.frames() == 0 {
+        return bad("it has no frames".into());
+    }
+    if !(clip.frame_time.is_finite() && clip.frame_time > 0.0) {
+        return bad(format!("its frame time {} is not a positive number of seconds", clip.frame_time));
+    }
+    for (i, (q, t)) in clip.rotations.iter().zip(&clip.translations).enumerate() {
+        let norm = q.coords.norm();
+        let what = if !t.iter().all(|v| v.is_finite()) {
+            Some(format!("translation {t:?}"))
+        } else if !q.coords.iter().all(|v| v.is_finite()) || !(0.5..2.0).contains(&norm) {
+            Some(format!("rotation quaternion of norm {norm}"))
+        } else {
+            None
+        };
+        if let Some(what) = what {
+            return Err(ApiError::NonFinite {
+                which: which.into(),
+                frame: i / j,
+                joint: clip.skeleton.joints[i % j].name.clone(),
+                what,
+            });
+        }
+    }
+    Ok(())
+}
+
+/// Binds a clip to a model (module docs, "Binding").
+pub fn bind(model: &Model, clip: Clip, which: &str) -> Result<BoundClip, ApiError> {
+    check_clip(&clip, which)?;
+    let fps = model.fps();
+    if (clip.fps() - fps).abs() > 1e-3 * fps {
+        return Err(ApiError::Fps { which: which.into(), fps: clip.fps(), model_fps: fps });
+    }
+    let profile = &model.profile;
+    let skel_err = |detail: String| ApiError::Skeleton { which: which.into(), profile: profile.name.clone(), detail };
+    let bound = profile.check(&clip.skeleton).map_err(|e| skel_err(e.to_string()))?;
+    let settings = Settings { fps, pae_input: model.pae.config.input, ..Settings::default() };
+    let frames = clip_frames(&clip, profile, &settings).map_err(skel_err)?;
+    let pose = &model.decoder.pose;
+    if frames.skeleton.parents != pose.parents || frames.rig.root != pose.root || frames.rig.feet != pose.feet {
+        return Err(skel_err(format!(
+            "its {} feature joints ({}) are not in the order or hierarchy of the model's skeleton; export the clip with the joint order of the model's training data",
+            frames.skeleton.joints.len(),
+            frames.skeleton.joints.join(" ")
+        )));
+    }
+    let parts = model.pae.config.parts;
+    match frames.parts.get(&parts.to_string()) {
+        Some(scheme) if scheme.iter().map(|p| &p.joints).eq(model.pae.config.part_joints.iter()) => {}
+        _ => {
+            return Err(skel_err(format!(
+                "its {parts}-part body parts are not the model's (the profile changed since training)"
+            )))
+        }
+    }
+    let n = clip.joints();
+    let mut feature_of = vec![None; n];
+    let mut k = 0;
+    for (j, slot) in feature_of.iter_mut().enumerate() {
+        if !bound.static_joints.contains(&j) {
+            *slot = Some(k);
+            k += 1;
+        }
+    }
+    Ok(BoundClip { which: which.into(), clip, frames, feature_of, units_per_cm: profile.units_per_cm })
+}
+
+/// The window frame of a transition whose context ends at frame `last` of `ctx` (module docs): facing of
+/// frame `last`, centre the mean hip XZ of the `context` context frames and of `len` frames on the straight
+/// line from the last context hip to `target_hip` (world, cm).
+pub fn window_frame(ctx: &Motion, last: usize, context: usize, target_hip: &Vector3<f64>, len: usize) -> FacingFrame {
+    let yaw = features::window_facing(&ctx.seq, ctx.rig, last, 1, 0).yaw;
+    let first = last + 1 - context;
+    let h_last = ctx.hip(last);
+    let mut sum = Vector3::zeros();
+    for t in first..=last {
+        sum += ctx.hip(t);
+    }
+    // Σ_{j=1..L} (h_last + (h_target - h_last) j / L) = L h_last + (L + 1) / 2 (h_target - h_last)
+    let l = len as f64;
+    sum += h_last * l + (target_hip - h_last) * ((l + 1.0) / 2.0);
+    let c = sum / (context as f64 + l);
+    FacingFrame { yaw, center_xz: [c.x, c.z] }
+}
+
+/// `(len, S)` states of frames `start..start+len` of a motion in `facing`.
+pub fn states(m: &Motion, start: usize, len: usize, facing: &FacingFrame, pose: &PoseLayout) -> Vec<f32> {
+    let fl = features::FrameLayout { joints: m.seq.joints, feet: m.rig.feet.len() };
+    let mut feats = vec![0.0f32; len * fl.width()];
+    features::window_features(&m.seq, m.rig, m.contacts, start, len, facing, &mut feats);
+    let s = pose.state_dim();
+    let mut out = vec![0.0f32; len * s];
+    for t in 0..len {
+        pose.state_from_frame(&feats[t * fl.width()..(t + 1) * fl.width()], &fl, &mut out[t * s..(t + 1) * s]);
+    }
+    out
+}
+
+/// PAE labels of frames `lo..m.seq.frames` of `m`, each from the window centred on it, reflected at both ends
+/// of that range (`Pae::label_sequence`). Velocities at `lo` use frame `lo - 1` when there is one.
+fn label_range(model: &Model, m: &Motion, lo: usize) -> SequenceLabels {
+    let cfg = &model.pae.config;
+    let n = m.seq.frames - lo;
+    let facings = features::frame_facings(&m.seq, m.rig);
+    let inputs: Vec<Vec<f32>> = cfg
+        .part_joints
+        .iter()
+        .map(|j| {
+            let mut out = vec![0.0; j.len() * cfg.input.per_joint() * n];
+            features::part_inputs(&m.seq, m.rig, &facings, j, cfg.input, lo, n, &mut out);
+            out
+        })
+        .collect();
+    model.pae.label_sequence(&model.pae_params, &inputs, n, &mut Vec::new())
+}
+
+/// `(n, 2P)` phase vectors of label frames `range` (relative to the labelled range).
+fn phase_rows(labels: &SequenceLabels, m: usize, range: std::ops::Range<usize>) -> Vec<f32> {
+    let parts = labels.amp.len();
+    let w = parts * m;
+    let (mut a, mut s) = (vec![0.0f32; w], vec![0.0f32; w]);
+    let mut out = vec![0.0f32; range.len() * 2 * w];
+    for (i, t) in range.enumerate() {
+        for k in 0..parts {
+            a[k * m..(k + 1) * m].copy_from_slice(&labels.amp[k][t * m..(t + 1) * m]);
+            s[k * m..(k + 1) * m].copy_from_slice(&labels.shift[k][t * m..(t + 1) * m]);
+        }
+        phase_vector(&a, &s, &mut out[i * 2 * w..(i + 1) * 2 * w]);
+    }
+    out
+}
+
+/// `(context, 2P)` phase vectors of frames `last+1-context ..= last` (module docs, [`PhaseWindow`]).
+pub fn context_phases(model: &Model, m: &Motion, last: usize, context: usize, window: PhaseWindow) -> Vec<f32> {
+    let half = model.pae.config.window / 2;
+    let first = last + 1 - context;
+    let end = match window {
+        PhaseWindow::Online => last + 1,
+        PhaseWindow::Centered => (last + 1 + half).min(m.seq.frames),
+    };
+    let lo = first.saturating_sub(half);
+    let labels = label_range(model, &m.until(end), lo);
+    phase_rows(&labels, model.pae.config.channels, first - lo..last + 1 - lo)
+}
+
+/// The style encoder's input `(2P, frames - 1)`, channel-major, of frames `start+1 .. start+frames` of `m`
+/// (module docs). The caller checks that the motion has them.
+pub fn style_input(model: &Model, m: &Motion, start: usize, frames: usize) -> Vec<f32> {
+    let half = model.pae.config.window / 2;
+    let end = (start + frames + half).min(m.seq.frames);
+    let lo = start.saturating_sub(half);
+    let labels = label_range(model, &m.until(end), lo);
+    let rows = phase_rows(&labels, model.pae.config.channels, start + 1 - lo..start + frames - lo);
+    let (t, c) = (frames - 1, rows.len() / (frames - 1));
+    let mut out = vec![0.0f32; rows.len()];
+    for f in 0..t {
+        for ch in 0..c {
+            out[ch * t + f] = rows[f * c + ch];
+        }
+    }
+    out
+}
+
+/// Replaces part `part`'s channels of a style input `(2P, T)` by those of `donor` (the same layout).
+pub fn swap_part(model: &Model, style: &mut [f32], donor: &[f32], part: usize) {
+    let m = model.pae.config.channels;
+    let t = style.len() / (2 * m * model.pae.config.parts);
+    let rows = 2 * m * part..2 * m * (part + 1);
+    style[rows.start * t..rows.end * t].copy_from_slice(&donor[rows.start * t..rows.end * t]);
+}
+
+/// The profile root's world position (cm) and every feature joint's world rotation of a state.
+pub fn state_to_world(
+    state: &[f32], pose: &PoseLayout, facing: &FacingFrame,
+) -> (Vector3<f64>, Vec<UnitQuaternion<f64>>) {
+    let hp = &state[pose.hip_pos()];
+    let root = facing.unpos(&Vector3::new(hp[0] as f64, hp[1] as f64, hp[2] as f64));
+    let r0 = pose.rot().start;
+    let rots = (0..pose.joints)
+        .map(|j| {
+            let r = &state[r0 + 6 * j..r0 + 6 * j + 6];
+            facing.unrot(&sixd_to_quat(&[r[0] as f64, r[1] as f64, r[2] as f64, r[3] as f64, r[4] as f64, r[5] as f64]))
+        })
+        .collect();
+    (root, rots)
+}
+
+/// A target known by one pose only (the evaluation's queries): its velocity entries (the J_p joints' and the
+/// hip's) set to the mean displacement per frame from `from` (the last context state) over `frames` frames.
+pub fn set_mean_velocity(target: &mut [f32], from: &[f32], frames: usize, pose: &PoseLayout) {
+    let n = frames.max(1) as f32;
+    let (hp, hv, rp, vl) = (pose.hip_pos().start, pose.hip_vel().start, pose.rel_pos().start, pose.vel().start);
+    for i in 0..3 {
+        let dh = target[hp + i] - from[hp + i];
+        target[hv + i] = dh / n;
+        for k in 0..pose.jp() {
+            // World displacement of J_p joint k: its hip-relative position moved plus the hip's move.
+            let d = target[rp + 3 * k + i] - from[rp + 3 * k + i] + dh;
+            target[vl + 3 * k + i] = d / n;
+        }
+    }
+}

@@ -1,0 +1,521 @@
+//! Transitions: a request (context, target, length, style, seed, edits) in, world frames out, one per step.
+//!
+//! * **Context**: the `model.context_frames()` (10) frames of `Request::context` ending at `context_frame`;
+//!   the first generated frame continues from `context_frame`.
+//! * **Target**: frame `target_frame` of `Request::target`, as it stands in that clip's world coordinates
+//!   (not moved next to the context). The N-th (last) generated frame should land on it.
+//! * **Style**: `model.style_frames()` (120) frames of `Request::style` from `style_start`; a [`StyleSwap`]
+//!   replaces one part's phases in it by another clip's (paper §4.3: "replaces the selected body part's phase
+//!   with that of the target style").
+//! * **Seed**: 0 is the mean behaviour (the latent noise ε is zero, as at test time in RSMT); any other seed
+//!   draws ε ~ N(0, σ²) from `Rng::new(seed)`, so one seed always gives the same frames, bit for bit.
+//! * **Edits** ([`Edits`]): per part, by the profile's part names, a scale of the phase amplitude and of the
+//!   phase frequency (paper §4.4: Â, p̂ and F̂ of the part's channels are scaled before each phase update);
+//!   [`Transition::set_edits`] changes them between steps.
+//!
+//! [`BatchTransition`] advances B requests of one length together (one sampler step for all B); frame k of
+//! character b is the same as a [`Transition`] of that request alone gives, to float rounding (the batched
+//! matrix products sum in another order).
+
+use nalgebra::{UnitQuaternion, Vector3};
+
+use super::bridge::{self, BoundClip, Frame, PhaseWindow};
+use super::bundle::Model;
+use super::engine::{Engine, EngineInputs};
+use super::{ApiError, MAX_LENGTH};
+use crate::data::features::FacingFrame;
+use crate::models::sampler::PartEdits;
+use crate::motion::Clip;
+use crate::rng::Rng;
+
+/// One part's edit. Scales are finite and >= 0; 1 leaves the part as the model generates it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PartEdit {
+    pub part: String,
+    /// Multiplies the part's phase amplitude (the size of its motion): 0.5 halves it, 2.5 as the paper's arms.
+    pub amplitude: f32,
+    /// Multiplies the part's phase frequency (the speed of its cycles).
+    pub frequency: f32,
+}
+
+/// Per-part edits; parts not listed are unedited.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct Edits {
+    pub parts: Vec<PartEdit>,
+}
+
+impl Edits {
+    pub fn none() -> Self {
+        Edits::default()
+    }
+
+    fn entry(&mut self, part: &str) -> &mut PartEdit {
+        if let Some(i) = self.parts.iter().position(|e| e.part == part) {
+            return &mut self.parts[i];
+        }
+        self.parts.push(PartEdit { part: part.to_string(), amplitude: 1.0, frequency: 1.0 });
+        self.parts.last_mut().expect("just pushed")
+    }
+
+    /// Sets the amplitude scale of `part` (names are checked when the edits are applied).
+    pub fn amplitude(mut self, part: &str, scale: f32) -> Self {
+        self.entry(part).amplitude = scale;
+        self
+    }
+
+    /// Sets the frequency scale of `part`.
+    pub fn frequency(mut self, part: &str, scale: f32) -> Self {
+        self.entry(part).frequency = scale;
+        self
+    }
+
+    /// `(parts)` amplitude and frequency scales in the model's part order.
+    fn resolve(&self, model: &Model) -> Result<(Vec<f32>, Vec<f32>), ApiError> {
+        let names = model.part_names();
+        let (mut amp, mut freq) = (vec![1.0f32; names.len()], vec![1.0f32; names.len()]);
+        let mut seen = vec![false; names.len()];
+        for e in &self.parts {
+            let k = part_index(model, &e.part)?;
+            if seen[k] {
+                return Err(ApiError::BadEdit {
+                    part: e.part.clone(),
+                    what: "it is edited twice; list each part once".into(),
+                });
+            }
+            seen[k] = true;
+            for (what, v) in [("amplitude", e.amplitude), ("frequency", e.frequency)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(ApiError::BadEdit {
+                        part: e.part.clone(),
+                        what: format!("the {what} scale {v} must be a finite number >= 0 (1 = unchanged)"),
+                    });
+                }
+            }
+            (amp[k], freq[k]) = (e.amplitude, e.frequency);
+        }
+        Ok((amp, freq))
+    }
+}
+
+fn part_index(model: &Model, name: &str) -> Result<usize, ApiError> {
+    let names = model.part_names();
+    names
+        .iter()
+        .position(|n| n == name)
+        .ok_or_else(|| ApiError::UnknownPart { name: name.to_string(), known: names.join(", ") })
+}
+
+/// Style swap (paper §4.3): part `part`'s channels of the style input come from `clip`'s frames
+/// `start..start + model.style_frames()` instead of the style clip's.
+#[derive(Clone, Debug)]
+pub struct StyleSwap {
+    pub part: String,
+    pub clip: Clip,
+    pub start: usize,
+}
+
+/// Everything one transition needs. Build with [`Request::new`] and set the optional fields.
+#[derive(Clone, Debug)]
+pub struct Request {
+    /// The clip the context comes from, and its last context frame.
+    pub context: Clip,
+    pub context_frame: usize,
+    /// The clip of the target keyframe and its frame (in that clip's own world coordinates).
+    pub target: Clip,
+    pub target_frame: usize,
+    /// N >= 1 frames to generate; the last lands on the target.
+    pub length: usize,
+    pub style: Clip,
+    /// First frame of the 120 style frames (default 0).
+    pub style_start: usize,
+    /// 0: the mean behaviour (no latent noise); otherwise the seed of the noise.
+    pub seed: u64,
+    pub swaps: Vec<StyleSwap>,
+    /// Edits of the first step (change them later with `set_edits`).
+    pub edits: Edits,
+    /// Which frames the context phases read (default [`PhaseWindow::Online`]).
+    pub phase_window: PhaseWindow,
+}
+
+impl Request {
+    pub fn new(
+        context: Clip, context_frame: usize, target: Clip, target_frame: usize, length: usize, style: Clip,
+    ) -> Self {
+        Request {
+            context,
+            context_frame,
+            target,
+            target_frame,
+            length,
+            style,
+            style_start: 0,
+            seed: 0,
+            swaps: Vec::new(),
+            edits: Edits::none(),
+            phase_window: PhaseWindow::default(),
+        }
+    }
+}
+
+/// One character's state-space inputs, ready for the engine.
+pub(crate) struct Prepared {
+    pub facing: FacingFrame,
+    /// `(ctx, S)`, `(ctx, 2P)`, `(S)`, `(2P, T_style - 1)`, `(2E)`.
+    pub states: Vec<f32>,
+    pub phases: Vec<f32>,
+    pub target: Vec<f32>,
+    pub style: Vec<f32>,
+    pub noise: Vec<f32>,
+    /// `(parts)` edit scales.
+    pub amp: Vec<f32>,
+    pub freq: Vec<f32>,
+}
+
+/// The latent noise of a seed (module docs).
+pub(crate) fn noise_of(model: &Model, seed: u64) -> Vec<f32> {
+    if seed == 0 {
+        vec![0.0; model.sampler.noise_dim()]
+    } else {
+        model.sampler.draw_noise(1, &mut Rng::new(seed))
+    }
+}
+
+fn frame_in(which: &str, what: &str, frame: usize, frames: usize, lo: usize) -> Result<(), ApiError> {
+    if frame >= lo && frame < frames {
+        return Ok(());
+    }
+    let range = if frames <= lo {
+        format!("at least {lo} (the clip is too short: it needs {} frames)", lo + 1)
+    } else {
+        format!("between {lo} and {}", frames - 1)
+    };
+    Err(ApiError::FrameOutOfRange { which: which.into(), what: what.into(), frame, frames, range })
+}
+
+fn same_joints(a: &BoundClip, b: &BoundClip) -> Result<(), ApiError> {
+    if a.frames.skeleton.joints == b.frames.skeleton.joints {
+        return Ok(());
+    }
+    let first = a.frames.skeleton.joints.iter().zip(&b.frames.skeleton.joints).find(|(x, y)| x != y);
+    let detail = match first {
+        Some((x, y)) => format!("{x} in the context, {y} in the {}", b.which),
+        None => format!("{} vs {} joints", a.frames.skeleton.joints.len(), b.frames.skeleton.joints.len()),
+    };
+    Err(ApiError::SkeletonsDiffer { which: b.which.clone(), detail })
+}
+
+fn style_of(model: &Model, c: &BoundClip, start: usize) -> Result<Vec<f32>, ApiError> {
+    let need = model.style_frames();
+    if start + need > c.len() {
+        return Err(ApiError::TooShort {
+            which: c.which.clone(),
+            start,
+            available: c.len().saturating_sub(start),
+            need,
+            seconds: need as f64 / model.fps(),
+            fps: model.fps(),
+        });
+    }
+    Ok(bridge::style_input(model, &c.motion(), start, need))
+}
+
+/// What a character keeps to turn states into frames of its source skeleton.
+struct Character {
+    context: BoundClip,
+    last: usize,
+    target_positions: Vec<Vector3<f64>>,
+}
+
+fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiError> {
+    if req.length == 0 || req.length > MAX_LENGTH {
+        return Err(ApiError::Length { length: req.length, max: MAX_LENGTH });
+    }
+    let (amp, freq) = req.edits.resolve(model)?;
+    let ctx_n = model.context_frames();
+    let context = bridge::bind(model, req.context, "context")?;
+    frame_in("context", "the last context", req.context_frame, context.len(), ctx_n - 1)?;
+    let target = bridge::bind(model, req.target, "target")?;
+    same_joints(&context, &target)?;
+    frame_in("target", "the target", req.target_frame, target.len(), 0)?;
+    let style_clip = bridge::bind(model, req.style, "style")?;
+    same_joints(&context, &style_clip)?;
+    let mut style = style_of(model, &style_clip, req.style_start)?;
+    let mut swapped = vec![false; model.part_names().len()];
+    for sw in req.swaps {
+        let k = part_index(model, &sw.part)?;
+        if swapped[k] {
+            return Err(ApiError::BadEdit { part: sw.part, what: "it is swapped twice; swap each part once".into() });
+        }
+        swapped[k] = true;
+        let donor = bridge::bind(model, sw.clip, &format!("style swap of part {}", sw.part))?;
+        same_joints(&context, &donor)?;
+        let d = style_of(model, &donor, sw.start)?;
+        bridge::swap_part(model, &mut style, &d, k);
+    }
+    let pose = &model.decoder.pose;
+    let (cm, tm) = (context.motion(), target.motion());
+    let last = req.context_frame;
+    let facing = bridge::window_frame(&cm, last, ctx_n, &tm.hip(req.target_frame), req.length);
+    let states = bridge::states(&cm, last + 1 - ctx_n, ctx_n, &facing, pose);
+    let phases = bridge::context_phases(model, &cm, last, ctx_n, req.phase_window);
+    let target_state = bridge::states(&tm, req.target_frame, 1, &facing, pose);
+    let target_positions = (0..tm.seq.joints).map(|j| tm.seq.pos(req.target_frame, j)).collect();
+    let prep =
+        Prepared { facing, states, phases, target: target_state, style, noise: noise_of(model, req.seed), amp, freq };
+    Ok((prep, Character { context, last, target_positions }))
+}
+
+/// The state-space batch shared by the clip API and the evaluation: B prepared characters of one length,
+/// stepped together, each step's states turned into world globals.
+pub(crate) struct WorldBatch<'m> {
+    model: &'m Model,
+    engine: Engine<'m>,
+    facings: Vec<FacingFrame>,
+    edits: PartEdits,
+    len: usize,
+    produced: usize,
+    /// `(B, S)` the last step's states.
+    out: Vec<f32>,
+}
+
+impl<'m> WorldBatch<'m> {
+    pub fn start(model: &'m Model, chars: &[Prepared], len: usize) -> Self {
+        let (b, cfg) = (chars.len(), &model.sampler.config);
+        let (s, ctx, p2) = (cfg.state_dim, cfg.context, 2 * cfg.phase_channels());
+        let mut context = vec![0.0f32; ctx * b * s];
+        let mut phases = vec![0.0f32; ctx * b * p2];
+        for (bi, c) in chars.iter().enumerate() {
+            for t in 0..ctx {
+                context[(t * b + bi) * s..(t * b + bi + 1) * s].copy_from_slice(&c.states[t * s..(t + 1) * s]);
+                phases[(t * b + bi) * p2..(t * b + bi + 1) * p2].copy_from_slice(&c.phases[t * p2..(t + 1) * p2]);
+            }
+        }
+        let cat =
+            |f: &dyn Fn(&Prepared) -> &[f32]| chars.iter().flat_map(|c| f(c).iter().copied()).collect::<Vec<f32>>();
+        let (target, style, noise) = (cat(&|c| &c.target), cat(&|c| &c.style), cat(&|c| &c.noise));
+        let inputs = EngineInputs {
+            batch: b,
+            len,
+            context: &context,
+            context_phases: &phases,
+            target: &target,
+            style: &style,
+            style_frames: model.style_frames() - 1,
+            noise: &noise,
+        };
+        let engine = Engine::start(model, &inputs);
+        let edits =
+            PartEdits { amp_scale: cat(&|c| &c.amp), freq_scale: cat(&|c| &c.freq), phase_override: Vec::new() };
+        WorldBatch {
+            model,
+            engine,
+            facings: chars.iter().map(|c| c.facing).collect(),
+            edits,
+            len,
+            produced: 0,
+            out: vec![0.0; b * s],
+        }
+    }
+
+    pub fn batch(&self) -> usize {
+        self.facings.len()
+    }
+
+    fn set_scales(&mut self, character: usize, amp: &[f32], freq: &[f32]) {
+        let parts = amp.len();
+        self.edits.amp_scale[character * parts..(character + 1) * parts].copy_from_slice(amp);
+        self.edits.freq_scale[character * parts..(character + 1) * parts].copy_from_slice(freq);
+    }
+
+    /// The next frame of every character as (root world position cm, feature joints' world rotations).
+    pub fn step(&mut self) -> Option<Vec<(Vector3<f64>, Vec<UnitQuaternion<f64>>)>> {
+        if self.produced >= self.len {
+            return None;
+        }
+        self.engine.step(&self.edits, &mut self.out);
+        self.produced += 1;
+        let pose = &self.model.decoder.pose;
+        let s = pose.state_dim();
+        Some(
+            self.facings
+                .iter()
+                .enumerate()
+                .map(|(b, f)| bridge::state_to_world(&self.out[b * s..(b + 1) * s], pose, f))
+                .collect(),
+        )
+    }
+}
+
+/// B transitions of one length advanced together.
+pub struct BatchTransition<'m> {
+    model: &'m Model,
+    world: WorldBatch<'m>,
+    chars: Vec<Character>,
+}
+
+impl<'m> BatchTransition<'m> {
+    /// Validates and prepares every request (an error names the character), then runs the sampler's
+    /// per-transition work (style and target encoders, LSTM warm-up over the context) for all of them.
+    pub fn start(model: &'m Model, requests: Vec<Request>) -> Result<Self, ApiError> {
+        let Some(len) = requests.first().map(|r| r.length) else {
+            return Err(ApiError::Batch { what: "a batch needs at least one request".into() });
+        };
+        if let Some((i, r)) = requests.iter().enumerate().find(|(_, r)| r.length != len) {
+            return Err(ApiError::Batch {
+                what: format!(
+                    "every transition of a batch has one length: character 0 asks for {len} frames, character {i} for {}; run them in separate batches",
+                    r.length
+                ),
+            });
+        }
+        let mut preps = Vec::with_capacity(requests.len());
+        let mut chars = Vec::with_capacity(requests.len());
+        for (i, r) in requests.into_iter().enumerate() {
+            let (p, c) = prepare(model, r).map_err(|e| e.of_character(i))?;
+            preps.push(p);
+            chars.push(c);
+        }
+        let world = WorldBatch::start(model, &preps, len);
+        Ok(BatchTransition { model, world, chars })
+    }
+
+    /// Characters B.
+    pub fn batch(&self) -> usize {
+        self.chars.len()
+    }
+
+    /// N, the frames each transition generates.
+    pub fn length(&self) -> usize {
+        self.world.len
+    }
+
+    /// Frames generated so far.
+    pub fn generated(&self) -> usize {
+        self.world.produced
+    }
+
+    pub fn done(&self) -> bool {
+        self.world.produced >= self.world.len
+    }
+
+    /// Replaces character `character`'s edits from the next step on.
+    pub fn set_edits(&mut self, character: usize, edits: &Edits) -> Result<(), ApiError> {
+        if character >= self.chars.len() {
+            return Err(ApiError::Batch {
+                what: format!("character {character} does not exist; the batch has {}", self.chars.len()),
+            });
+        }
+        let (amp, freq) = edits.resolve(self.model).map_err(|e| e.of_character(character))?;
+        self.world.set_scales(character, &amp, &freq);
+        Ok(())
+    }
+
+    /// The next frame of every character (`None` once all N frames are out).
+    pub fn step(&mut self) -> Option<Vec<Frame>> {
+        let world = self.world.step()?;
+        Some(
+            world
+                .iter()
+                .zip(&self.chars)
+                .map(|((root, rots), c)| c.context.frame_from_world(c.last, root, rots))
+                .collect(),
+        )
+    }
+
+    /// The remaining frames: `[character][frame]`.
+    pub fn run(&mut self) -> Vec<Vec<Frame>> {
+        let mut out: Vec<Vec<Frame>> = vec![Vec::new(); self.chars.len()];
+        while let Some(frames) = self.step() {
+            for (o, f) in out.iter_mut().zip(frames) {
+                o.push(f);
+            }
+        }
+        out
+    }
+
+    /// Mean distance (cm) over the feature joints between `frame` of character `character` (FK with the
+    /// context clip's bones) and the target keyframe (FK with the target clip's bones).
+    pub fn target_error_cm(&self, character: usize, frame: &Frame) -> f64 {
+        let c = &self.chars[character];
+        let pos = c.context.feature_positions(frame);
+        pos.iter().zip(&c.target_positions).map(|(a, b)| (a - b).norm()).sum::<f64>() / pos.len() as f64
+    }
+
+    /// Character `character`'s context frames (as in the source clip) followed by `generated`, as a clip of the
+    /// context clip's skeleton at the model's frame rate (for `motion::bvh::write`).
+    pub fn to_clip(&self, character: usize, generated: &[Frame], with_context: bool) -> Clip {
+        let c = &self.chars[character];
+        let ctx = self.model.context_frames();
+        let mut frames: Vec<Frame> = Vec::new();
+        if with_context {
+            frames.extend((c.last + 1 - ctx..=c.last).map(|f| Frame::of_clip(&c.context.clip, f)));
+        }
+        frames.extend_from_slice(generated);
+        bridge::frames_to_clip(&c.context.clip.skeleton, 1.0 / self.model.fps(), &c.context.clip.name, &frames)
+    }
+
+    /// `(B, 2P)` the phase vectors the last step produced (for plots of what an edit does).
+    pub fn phases(&self) -> &[f32] {
+        self.world.engine.phase()
+    }
+}
+
+/// One transition: a [`BatchTransition`] of one character.
+pub struct Transition<'m> {
+    inner: BatchTransition<'m>,
+}
+
+impl<'m> Transition<'m> {
+    pub fn start(model: &'m Model, request: Request) -> Result<Self, ApiError> {
+        let inner = BatchTransition::start(model, vec![request]).map_err(|e| match e {
+            ApiError::Character { source, .. } => *source,
+            e => e,
+        })?;
+        Ok(Transition { inner })
+    }
+
+    pub fn length(&self) -> usize {
+        self.inner.length()
+    }
+
+    pub fn generated(&self) -> usize {
+        self.inner.generated()
+    }
+
+    pub fn done(&self) -> bool {
+        self.inner.done()
+    }
+
+    /// Replaces the edits from the next step on.
+    pub fn set_edits(&mut self, edits: &Edits) -> Result<(), ApiError> {
+        self.inner.set_edits(0, edits).map_err(|e| match e {
+            ApiError::Character { source, .. } => *source,
+            e => e,
+        })
+    }
+
+    /// The next generated frame (`None` once all N are out).
+    pub fn step(&mut self) -> Option<Frame> {
+        self.inner.step().map(|mut v| v.remove(0))
+    }
+
+    /// The remaining generated frames.
+    pub fn run(&mut self) -> Vec<Frame> {
+        self.inner.run().remove(0)
+    }
+
+    /// Mean distance (cm) over the feature joints between `frame` and the target keyframe.
+    pub fn target_error_cm(&self, frame: &Frame) -> f64 {
+        self.inner.target_error_cm(0, frame)
+    }
+
+    /// The context frames (optionally) followed by `generated`, as a clip of the context clip's skeleton.
+    pub fn to_clip(&self, generated: &[Frame], with_context: bool) -> Clip {
+        self.inner.to_clip(0, generated, with_context)
+    }
+
+    /// `(2P)` the phase vector the last step produced.
+    pub fn phase(&self) -> &[f32] {
+        self.inner.phases()
+    }
+}
