@@ -1,7 +1,8 @@
 //! World poses <-> the model's state space, in exactly the trainers' conventions.
 //!
 //! # From a user's clips to the sampler's inputs
-//! * **Binding.** A clip must fit the model's profile (`Profile::check`), run at the model's fps, and its
+//! * **Binding.** A clip must fit the model's profile (`Profile::check`), run at the model's fps (to 0.1%:
+//!   a BVH file's rounded frame time is taken as the model's, the clip is never resampled), and its
 //!   feature joints (the profile's static joints removed, file order) must have the BPMoE's parent table, root,
 //!   feet and the PAE's part joints. It is featurised exactly as the dataset featurises its clips
 //!   (`data::build::clip_frames`: FK of the whole file, cm, Y up, global rotations).
@@ -244,6 +245,11 @@ pub fn bind(model: &Model, clip: Clip, which: &str) -> Result<BoundClip, ApiErro
     if (clip.fps() - fps).abs() > 1e-3 * fps {
         return Err(ApiError::Fps { which: which.into(), fps: clip.fps(), model_fps: fps });
     }
+    // BVH files store the frame time rounded (bandai: 0.0333333 s). Within 0.1% the clip is taken at the
+    // model's rate as it is: resampling it would shift frame i by ~1e-6 i frames and make frame indices
+    // interpolate between the file's rows.
+    let mut clip = clip;
+    clip.frame_time = 1.0 / fps;
     let profile = &model.profile;
     let skel_err = |detail: String| ApiError::Skeleton { which: which.into(), profile: profile.name.clone(), detail };
     let bound = profile.check(&clip.skeleton).map_err(|e| skel_err(e.to_string()))?;

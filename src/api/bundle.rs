@@ -608,6 +608,12 @@ impl Model {
         self.manifest.context
     }
 
+    /// The BPMoE's pose layout: the model's skeleton (feature joints' parents, root, feet) and where each
+    /// value sits in a pose state.
+    pub fn pose_layout(&self) -> &crate::models::moe::PoseLayout {
+        &self.decoder.pose
+    }
+
     /// Frames of a style clip the style encoder reads.
     pub fn style_frames(&self) -> usize {
         self.manifest.style_frames

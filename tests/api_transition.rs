@@ -1,0 +1,337 @@
+//! The transition API's mechanics on a tiny random-weight bundle (no trained model needed): N frames of the
+//! source skeleton, determinism per seed, batches equal single runs, edits act, and every bad input gets its
+//! error.
+
+use phasewise::api::{
+    testing, ApiError, BatchTransition, Bundle, Edits, Frame, Model, PhaseWindow, Request, StyleSwap, Transition,
+};
+use phasewise::motion::{bvh, Clip};
+use std::sync::OnceLock;
+
+fn clip(name: &str) -> Clip {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/clips").join(name);
+    bvh::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+struct Fixture {
+    model: Model,
+    walk: Clip,
+    run: Clip,
+    wave: Clip,
+}
+
+fn fx() -> &'static Fixture {
+    static F: OnceLock<Fixture> = OnceLock::new();
+    F.get_or_init(|| {
+        let walk = clip("dataset-2_walk_normal_013.bvh");
+        let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
+        Fixture {
+            model,
+            walk,
+            run: clip("dataset-2_run_normal_001.bvh"),
+            wave: clip("dataset-2_wave-left-hand_normal_001.bvh"),
+        }
+    })
+}
+
+/// Walk frames 91..=100 as context, run frame 40 as target, the wave clip as style.
+fn request(len: usize) -> Request {
+    let f = fx();
+    Request::new(f.walk.clone(), 100, f.run.clone(), 40, len, f.wave.clone())
+}
+
+fn run(req: Request) -> Vec<Frame> {
+    Transition::start(&fx().model, req).expect("start").run()
+}
+
+fn max_diff(a: &[Frame], b: &[Frame]) -> f64 {
+    assert_eq!(a.len(), b.len());
+    let mut d = 0.0f64;
+    for (x, y) in a.iter().zip(b) {
+        for (p, q) in x.rotations.iter().zip(&y.rotations) {
+            d = d.max((p.coords - q.coords).abs().max());
+        }
+        for (p, q) in x.translations.iter().zip(&y.translations) {
+            d = d.max((p - q).abs().max());
+        }
+    }
+    d
+}
+
+#[test]
+fn n_frames_of_the_source_skeleton_then_none() {
+    let f = fx();
+    let mut t = Transition::start(&f.model, request(7)).unwrap();
+    assert_eq!((t.length(), t.generated(), t.done()), (7, 0, false));
+    let mut frames = Vec::new();
+    while let Some(fr) = t.step() {
+        assert_eq!(fr.rotations.len(), f.walk.joints());
+        assert_eq!(fr.translations.len(), f.walk.joints());
+        assert!(fr.translations.iter().all(|v| v.iter().all(|x| x.is_finite())));
+        frames.push(fr);
+    }
+    assert_eq!(frames.len(), 7);
+    assert!(t.done() && t.step().is_none() && t.run().is_empty());
+    // Static joints (bandai's joint_Root) and every non-root translation are the source's last context frame.
+    let src = Frame::of_clip(&f.walk, 100);
+    let root_joint = f.walk.skeleton.index("joint_Root").unwrap();
+    let hips = f.walk.skeleton.index("Hips").unwrap();
+    for fr in &frames {
+        assert_eq!(fr.rotations[root_joint], src.rotations[root_joint]);
+        for j in (0..f.walk.joints()).filter(|&j| j != hips) {
+            assert_eq!(fr.translations[j], src.translations[j]);
+        }
+    }
+    // The clip: 10 context frames (the source's own) then the 7 generated, at the model's rate.
+    let c = t.to_clip(&frames, true);
+    assert_eq!(c.frames(), 17);
+    assert_eq!(Frame::of_clip(&c, 9), src);
+    assert_eq!(Frame::of_clip(&c, 16), frames[6]);
+    assert!((c.fps() - 30.0).abs() < 1e-9);
+    assert!(t.target_error_cm(&frames[6]).is_finite());
+}
+
+#[test]
+fn one_frame_transitions_work() {
+    assert_eq!(run(request(1)).len(), 1);
+}
+
+#[test]
+fn same_seed_same_frames_and_the_seed_matters() {
+    for seed in [0u64, 5] {
+        let mut a = request(6);
+        a.seed = seed;
+        let b = a.clone();
+        assert_eq!(run(a), run(b), "seed {seed}: two runs differ");
+    }
+    let mut a = request(6);
+    a.seed = 5;
+    let mut b = request(6);
+    b.seed = 6;
+    let mut z = request(6);
+    z.seed = 0;
+    let (fa, fb, fz) = (run(a), run(b), run(z));
+    assert!(max_diff(&fa, &fb) > 1e-6, "seeds 5 and 6 give the same frames");
+    assert!(max_diff(&fa, &fz) > 1e-6, "seed 5 gives the mean (seed 0) frames");
+}
+
+#[test]
+fn a_batch_equals_its_single_runs() {
+    let f = fx();
+    let mut reqs = vec![request(5), request(5), request(5)];
+    reqs[1].seed = 9;
+    reqs[2] = Request::new(f.run.clone(), 30, f.walk.clone(), 150, 5, f.walk.clone());
+    reqs[2].edits = Edits::none().amplitude("arms", 2.0).frequency("rest", 0.5);
+    let singles: Vec<Vec<Frame>> = reqs.iter().cloned().map(run).collect();
+    let mut batch = BatchTransition::start(&f.model, reqs).unwrap();
+    assert_eq!(batch.batch(), 3);
+    let out = batch.run();
+    for (b, (x, y)) in out.iter().zip(&singles).enumerate() {
+        // One GEMM over 3 rows instead of three over 1 row sums in another order: float rounding only.
+        let d = max_diff(x, y);
+        assert!(d < 1e-4, "character {b}: batch and single runs differ by {d}");
+    }
+    assert!(max_diff(&out[0], &out[1]) > 1e-6, "different seeds in one batch gave the same frames");
+}
+
+#[test]
+fn edits_change_the_frames_and_can_change_between_steps() {
+    let f = fx();
+    let plain = run(request(6));
+    let mut r = request(6);
+    r.edits = Edits::none().amplitude("arms", 0.0);
+    assert!(max_diff(&run(r), &plain) > 1e-6, "zeroing the arms' amplitude changed nothing");
+    // Unit scales are no edit at all.
+    let mut r = request(6);
+    r.edits = Edits::none().amplitude("arms", 1.0).frequency("rest", 1.0);
+    assert_eq!(run(r), plain);
+    // Edits set after step 3 leave steps 1-3 as they were.
+    let mut t = Transition::start(&f.model, request(6)).unwrap();
+    let mut frames: Vec<Frame> = (0..3).map(|_| t.step().unwrap()).collect();
+    t.set_edits(&Edits::none().frequency("arms", 2.5)).unwrap();
+    frames.extend(t.run());
+    assert_eq!(&frames[..3], &plain[..3]);
+    assert!(max_diff(&frames[3..], &plain[3..]) > 1e-6);
+}
+
+#[test]
+fn style_swap_and_phase_window_are_inputs() {
+    let f = fx();
+    let plain = run(request(4));
+    let mut r = request(4);
+    r.swaps = vec![StyleSwap { part: "arms".into(), clip: f.walk.clone(), start: 20 }];
+    assert!(max_diff(&run(r), &plain) > 1e-6, "a style swap changed nothing");
+    let mut r = request(4);
+    r.phase_window = PhaseWindow::Centered;
+    assert!(max_diff(&run(r), &plain) > 1e-6, "the centred phase window changed nothing");
+}
+
+fn err(req: Request) -> ApiError {
+    match Transition::start(&fx().model, req) {
+        Ok(_) => panic!("the request was accepted"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn every_bad_input_gets_its_error() {
+    let f = fx();
+    assert!(matches!(err(request(0)), ApiError::Length { length: 0, .. }));
+    assert!(matches!(err(request(usize::MAX)), ApiError::Length { .. }));
+    let mut r = request(5);
+    r.context_frame = 8; // needs 10 context frames: 9 is the first valid last frame
+    assert!(matches!(err(r), ApiError::FrameOutOfRange { frame: 8, .. }));
+    let mut r = request(5);
+    r.context_frame = f.walk.frames();
+    assert!(matches!(err(r), ApiError::FrameOutOfRange { .. }));
+    let mut r = request(5);
+    r.target_frame = f.run.frames();
+    let e = err(r);
+    assert!(matches!(e, ApiError::FrameOutOfRange { ref which, .. } if which == "target"), "{e}");
+    // A style clip shorter than 120 frames (the run has 68), and a start too late in a long one.
+    let mut r = request(5);
+    r.style = f.run.clone();
+    assert!(matches!(err(r), ApiError::TooShort { need: 120, .. }));
+    let mut r = request(5);
+    r.style_start = f.wave.frames() - 119;
+    assert!(matches!(err(r), ApiError::TooShort { .. }));
+    // Unknown part names, in edits and swaps; bad scales.
+    let mut r = request(5);
+    r.edits = Edits::none().amplitude("tail", 2.0);
+    let e = err(r);
+    assert!(matches!(e, ApiError::UnknownPart { ref name, .. } if name == "tail"), "{e}");
+    assert!(e.to_string().contains("arms, rest"), "{e}");
+    let mut r = request(5);
+    r.swaps = vec![StyleSwap { part: "wings".into(), clip: f.walk.clone(), start: 0 }];
+    assert!(matches!(err(r), ApiError::UnknownPart { .. }));
+    for bad in [f32::NAN, f32::INFINITY, -1.0] {
+        let mut r = request(5);
+        r.edits = Edits::none().frequency("arms", bad);
+        assert!(matches!(err(r), ApiError::BadEdit { .. }), "scale {bad} accepted");
+    }
+    // A clip of another skeleton: one joint renamed, or removed.
+    let mut other = f.walk.clone();
+    other.skeleton.joints[5].name = "Tail".into();
+    let mut r = request(5);
+    r.target = other;
+    assert!(matches!(err(r), ApiError::Skeleton { ref which, .. } if which == "target"));
+    // Another frame rate.
+    let mut r = request(5);
+    r.context.frame_time = 1.0 / 60.0;
+    assert!(matches!(err(r), ApiError::Fps { .. }));
+    // Non-finite values and malformed clips built in code.
+    let mut r = request(5);
+    r.style.translations[3] = nalgebra::Vector3::new(f64::NAN, 0.0, 0.0);
+    assert!(matches!(err(r), ApiError::NonFinite { frame: 0, .. }));
+    let mut r = request(5);
+    r.context.rotations.pop();
+    assert!(matches!(err(r), ApiError::MalformedClip { .. }));
+    let mut r = request(5);
+    r.target.rotations.clear();
+    r.target.translations.clear();
+    assert!(matches!(err(r), ApiError::MalformedClip { .. }));
+    // Edits changed between steps are checked too, and leave the transition as it was.
+    let mut t = Transition::start(&f.model, request(3)).unwrap();
+    assert!(matches!(t.set_edits(&Edits::none().amplitude("nose", 1.0)), Err(ApiError::UnknownPart { .. })));
+    assert_eq!(t.run(), run(request(3)));
+}
+
+#[test]
+fn batch_errors_name_the_character() {
+    let f = fx();
+    match BatchTransition::start(&f.model, vec![request(4), request(5)]) {
+        Err(ApiError::Batch { what }) => assert!(what.contains("one length"), "{what}"),
+        other => panic!("{:?}", other.err()),
+    }
+    assert!(matches!(BatchTransition::start(&f.model, vec![]), Err(ApiError::Batch { .. })));
+    let mut bad = request(4);
+    bad.target_frame = 10_000;
+    match BatchTransition::start(&f.model, vec![request(4), bad]) {
+        Err(e @ ApiError::Character { index: 1, .. }) => {
+            assert!(matches!(e.root(), ApiError::FrameOutOfRange { .. }));
+            assert!(e.to_string().starts_with("character 1: "), "{e}");
+        }
+        other => panic!("{:?}", other.err()),
+    }
+    let mut b = BatchTransition::start(&f.model, vec![request(4)]).unwrap();
+    assert!(matches!(b.set_edits(3, &Edits::none()), Err(ApiError::Batch { .. })));
+}
+
+#[test]
+fn bundles_save_load_and_refuse_damage() {
+    let f = fx();
+    let dir = std::env::temp_dir().join(format!("phasewise_api_bundle_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let b = testing::tiny_bundle("bandai", &f.walk, 2, 11).unwrap();
+    b.save(&dir).unwrap();
+    // Loading from the directory and from the bytes of the files gives the same model: the same frames.
+    let from_dir = Model::load(&dir).unwrap();
+    assert_eq!(from_dir.part_names(), ["arms", "rest"]);
+    let rd = |n: &str| std::fs::read(dir.join(n)).unwrap();
+    let from_bytes = Model::from_bundle(
+        Bundle::from_bytes(
+            &rd("model.toml"),
+            &rd("profile.toml"),
+            rd("pae.safetensors"),
+            rd("moe.safetensors"),
+            rd("sampler.safetensors"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    let frames = |m: &Model| Transition::start(m, request(3)).unwrap().run();
+    assert_eq!(frames(&from_dir), run(request(3)));
+    assert_eq!(frames(&from_bytes), run(request(3)));
+    // The manifest is plain text with no path of this machine.
+    let toml = String::from_utf8(rd("model.toml")).unwrap();
+    assert!(toml.contains("format_version = 1") && toml.contains("profile = \"bandai\""), "{toml}");
+    assert!(!toml.contains(&*std::env::temp_dir().to_string_lossy()), "{toml}");
+
+    // Damage: a flipped byte in a weight file, a swapped file, another format version, a missing file.
+    let mut pae = rd("pae.safetensors");
+    let n = pae.len();
+    pae[n - 3] ^= 1;
+    let e = Bundle::from_bytes(
+        &rd("model.toml"),
+        &rd("profile.toml"),
+        pae,
+        rd("moe.safetensors"),
+        rd("sampler.safetensors"),
+    )
+    .unwrap_err();
+    assert!(matches!(e, ApiError::Digest { .. }), "{e}");
+    let e = Bundle::from_bytes(
+        &rd("model.toml"),
+        &rd("profile.toml"),
+        rd("moe.safetensors"),
+        rd("pae.safetensors"),
+        rd("sampler.safetensors"),
+    )
+    .unwrap_err();
+    assert!(matches!(e, ApiError::Digest { .. }), "{e}");
+    let v2 = toml.replace("format_version = 1", "format_version = 2");
+    let e = Bundle::from_bytes(
+        v2.as_bytes(),
+        &rd("profile.toml"),
+        rd("pae.safetensors"),
+        rd("moe.safetensors"),
+        rd("sampler.safetensors"),
+    )
+    .unwrap_err();
+    assert!(matches!(e, ApiError::Version { .. }), "{e}");
+    let e = Bundle::from_bytes(b"not toml [", &rd("profile.toml"), vec![], vec![], vec![]).unwrap_err();
+    assert!(matches!(e, ApiError::Manifest { .. }), "{e}");
+    std::fs::remove_file(dir.join("moe.safetensors")).unwrap();
+    assert!(matches!(Model::load(&dir), Err(ApiError::Read { .. })));
+    assert!(matches!(Model::load(&dir.join("nowhere")), Err(ApiError::NotABundle { .. })));
+
+    // Pieces of two bundles (a 1-part PAE with a 2-part BPMoE and sampler), digests made consistent: the
+    // validation names the disagreement.
+    let one = testing::tiny_bundle("bandai", &f.walk, 1, 11).unwrap();
+    let mut mixed = b.clone();
+    mixed.pae = one.pae.clone();
+    mixed.manifest.files.pae = one.manifest.files.pae.clone();
+    let e = Model::from_bundle(mixed).unwrap_err();
+    assert!(matches!(e, ApiError::Mismatch { .. }), "{e}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
