@@ -232,12 +232,20 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
 
 #[test]
 fn unknown_and_unbuilt_methods_are_refused_with_the_list() {
-    match method::create("nope", None) {
+    // A --model folder without bundles: only the baselines are available (without --model the shipped
+    // bundles would count).
+    let no_models = Some(Path::new("/nonexistent/models"));
+    match method::create("nope", no_models) {
         Err(e @ MethodError::Unknown { .. }) => {
             assert!(e.to_string().contains("available: zero_velocity, interpolation"), "{e}")
         }
         _ => panic!("`nope` must be unknown"),
     }
-    assert!(matches!(method::create("phasewise_2part", None), Err(MethodError::NotAvailable { .. })));
+    match method::create("phasewise_2part", no_models) {
+        Err(e @ MethodError::NotAvailable { .. }) => {
+            assert!(e.to_string().contains("phasewise-2part"), "{e}")
+        }
+        _ => panic!("phasewise_2part has no bundle there"),
+    }
     assert!(protocol::load_data(Path::new("/nonexistent/eval-data"), "bandai", &|_, _| {}).is_err());
 }

@@ -17,9 +17,9 @@
 //!   expressed in the context's window frame; its velocity from the target clip's previous frame).
 //! * **Context phases** ([`PhaseWindow`]): the PAE's labels (A, S) of the ctx context frames as phase vectors
 //!   (`data::phase_labels::phase_vector`). Each frame is labelled from the 61-frame window centred on it, as
-//!   the dataset's labels are; [`PhaseWindow::Online`] reads only the clip's frames up to the last context
-//!   frame (windows reflected there), [`PhaseWindow::Centered`] also the up to 30 frames after it (exactly the
-//!   training labels when the clip has them).
+//!   the dataset's labels are: [`PhaseWindow::Centered`] (the default) reads the up to 30 frames after the
+//!   last context frame too, and gives exactly the training labels; [`PhaseWindow::Online`] reads only the
+//!   clip's frames up to the last context frame (windows reflected there; far less accurate, see its docs).
 //! * **Style input** ([`style_input`]): PAE labels of a 120-frame stretch of the style clip (frames
 //!   `start..start+120`, labelled with up to 30 more frames on each side, as the dataset's labels of its style
 //!   windows), phase vectors of its frames 1..120, channel-major `(2P, 119)`, as `train::sampler::style_clip`.
@@ -46,14 +46,22 @@ use crate::motion::rotation::sixd_to_quat;
 use crate::motion::{Clip, Skeleton};
 
 /// Which frames of the context clip the context phases are computed from.
+///
+/// Measured on the Bandai cache with the shipped 2-part PAE, against the training labels, at the last context
+/// frame (original sequences, every 7th; mean norm of the phase-vector error / mean norm of the phase vector):
+/// [`Online`](PhaseWindow::Online) 13.9 / 15.1 (92%, 284 frames), and still 10.2 / 15.1 (67%, 1314 frames) if
+/// a causal window's centre phase were extrapolated 30 frames with the PAE's frequency;
+/// [`Centered`](PhaseWindow::Centered) gives the labels exactly (0 on the 284 frames). The PAE's phase of a
+/// frame needs the motion around it, so the default reads it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum PhaseWindow {
     /// Only frames up to the last context frame (online-safe: nothing after the context is read). The
     /// PAE window of a frame within 30 frames of the last context frame is reflected at it.
-    #[default]
     Online,
-    /// Up to 30 frames after the last context frame too, when the clip has them: the same labels the
-    /// trainers read (windows centred on each frame, reflected only at the clip's ends).
+    /// The default: frames `first - 30 ..= last + 30` of the clip where it has them (first and last context
+    /// frame; 30 = half the PAE window), the same labels the trainers read (windows centred on each frame,
+    /// reflected only at the clip's ends).
+    #[default]
     Centered,
 }
 

@@ -1,7 +1,8 @@
 //! Transitions: a request (context, target, length, style, seed, edits) in, world frames out, one per step.
 //!
 //! * **Context**: the `model.context_frames()` (10) frames of `Request::context` ending at `context_frame`;
-//!   the first generated frame continues from `context_frame`.
+//!   the first generated frame continues from `context_frame`. Their phases are labelled with the PAE from the
+//!   clip's frames `context_frame - 39 ..= context_frame + 30` where it has them ([`PhaseWindow`]).
 //! * **Target**: frame `target_frame` of `Request::target`, as it stands in that clip's world coordinates
 //!   (not moved next to the context). The N-th (last) generated frame should land on it.
 //! * **Style**: `model.style_frames()` (120) frames of `Request::style` from `style_start`; a [`StyleSwap`]
@@ -133,7 +134,7 @@ pub struct Request {
     pub swaps: Vec<StyleSwap>,
     /// Edits of the first step (change them later with `set_edits`).
     pub edits: Edits,
-    /// Which frames the context phases read (default [`PhaseWindow::Online`]).
+    /// Which frames the context phases read (default [`PhaseWindow::Centered`]: up to 30 after the context).
     pub phase_window: PhaseWindow,
 }
 
@@ -315,10 +316,6 @@ impl<'m> WorldBatch<'m> {
             produced: 0,
             out: vec![0.0; b * s],
         }
-    }
-
-    pub fn batch(&self) -> usize {
-        self.facings.len()
     }
 
     fn set_scales(&mut self, character: usize, amp: &[f32], freq: &[f32]) {

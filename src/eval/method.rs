@@ -4,13 +4,21 @@
 //! A method gets the 10 context frames, the target frame, the transition length L, a style clip and a seed,
 //! and returns exactly L poses: the frames strictly between the last context frame and the target
 //! (window frames 10 .. 10 + L - 1; the target is frame 10 + L). Poses are in world space and FK'd with
-//! [`Query::body`] for scoring. The phasewise models plug in by implementing [`Inbetweener`] and adding a
-//! constructor to [`create`].
+//! [`Query::body`] for scoring.
+//!
+//! The phasewise methods ([`Phasewise`]) run a model bundle (`api::Model`) through the same state-space
+//! batch the library API uses. `phasewise_1part`, `phasewise_2part`, `phasewise_5part` and
+//! `phasewise_motion_style` read the bundle `<model>/phasewise-1part/` (`-2part`, `-5part`,
+//! `-motion-style`) under `--model`, or `--model` itself when it is that directory; without `--model`, the
+//! shipped bundles under `assets/models/` ([`bundle_dir`]). A method is available when its bundle exists.
 
 use super::pose::{slerp, Body, Pose};
+use crate::api::bridge::{self, Motion, PhaseWindow};
+use crate::api::transition::{noise_of, Prepared, WorldBatch};
+use crate::api::Model;
 use crate::data::PartInfo;
 use std::collections::BTreeMap;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 /// A 120-frame clip of the requested style (possibly with some parts' motion taken from another style).
 #[derive(Clone, Debug)]
@@ -53,8 +61,18 @@ pub struct Query<'a> {
 pub trait Inbetweener {
     /// The method's name in reports (`zero_velocity`, `phasewise_2part`, ...).
     fn name(&self) -> &str;
+    /// Whether the method can run on samples of this skeleton (call once before scoring): a trained model
+    /// refuses another rig with a message saying what differs.
+    fn check(&self, body: &Body, parts: &BTreeMap<String, Vec<PartInfo>>) -> Result<(), String> {
+        let _ = (body, parts);
+        Ok(())
+    }
     /// Exactly `q.length` poses of `q.body`.
     fn infill(&mut self, q: &Query) -> Vec<Pose>;
+    /// [`infill`](Self::infill) of many queries of one length at once (a model advances them as one batch).
+    fn infill_batch(&mut self, qs: &[Query]) -> Vec<Vec<Pose>> {
+        qs.iter().map(|q| self.infill(q)).collect()
+    }
 }
 
 /// Holds the last context frame (Harvey et al.'s zero-velocity baseline).
@@ -94,39 +112,231 @@ impl Inbetweener for Interpolation {
     }
 }
 
-/// Every method name the evaluation knows, in report order, and whether it can run in this build.
-pub const METHODS: [(&str, bool); 6] = [
-    ("zero_velocity", true),
-    ("interpolation", true),
-    ("phasewise_1part", false),
-    ("phasewise_2part", false),
-    ("phasewise_5part", false),
-    ("phasewise_motion_style", false),
+/// Every method name the evaluation knows, in report order.
+pub const METHODS: [&str; 6] = [
+    "zero_velocity",
+    "interpolation",
+    "phasewise_1part",
+    "phasewise_2part",
+    "phasewise_5part",
+    "phasewise_motion_style",
 ];
+
+/// The shipped bundles, resolved against this source tree at compile time.
+const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models");
+
+/// The bundle directory name of a phasewise method (`phasewise_2part` -> `phasewise-2part`).
+fn bundle_name(method: &str) -> Option<String> {
+    method.starts_with("phasewise_").then(|| method.replace('_', "-"))
+}
+
+/// Where method `name` reads its bundle: `<model>/<bundle name>/`, or `model` itself when it is a bundle
+/// directory of that name, or the shipped `assets/models/<bundle name>/` without `model`. None for the
+/// baselines.
+pub fn bundle_dir(name: &str, model: Option<&Path>) -> Option<PathBuf> {
+    let b = bundle_name(name)?;
+    Some(match model {
+        Some(m) if m.file_name().is_some_and(|f| f.to_string_lossy() == b) && m.join("model.toml").is_file() => {
+            m.to_path_buf()
+        }
+        Some(m) => m.join(&b),
+        None => Path::new(SHIPPED_MODELS).join(&b),
+    })
+}
+
+/// Whether method `name` can run: the baselines always, a phasewise method when its bundle exists.
+pub fn is_available(name: &str, model: Option<&Path>) -> bool {
+    match bundle_dir(name, model) {
+        None => METHODS.contains(&name),
+        Some(d) => d.join(crate::api::bundle::MANIFEST_FILE).is_file(),
+    }
+}
 
 #[derive(Debug, thiserror::Error)]
 pub enum MethodError {
     #[error("unknown method `{name}`; available: {available}")]
     Unknown { name: String, available: String },
-    #[error(
-        "method `{name}` is not available yet (the phasewise models are still being built); available: {available}"
-    )]
-    NotAvailable { name: String, available: String },
+    #[error("method `{name}` needs the model bundle {dir}, which does not exist; pass --model DIR (a folder holding the bundle directory, or the bundle itself) or build it with `phasewise bundle`; available: {available}")]
+    NotAvailable { name: String, dir: String, available: String },
+    #[error("method `{name}`: {error}")]
+    Load { name: String, error: crate::api::ApiError },
 }
 
-pub fn available() -> Vec<&'static str> {
-    METHODS.iter().filter(|m| m.1).map(|m| m.0).collect()
+/// The methods that can run with this `--model`, in report order.
+pub fn available(model: Option<&Path>) -> Vec<&'static str> {
+    METHODS.iter().copied().filter(|m| is_available(m, model)).collect()
 }
 
-/// The method called `name`. `model`: where trained models are read from (`--model`), for the phasewise
-/// methods once they exist.
+/// The method called `name`. `model`: where the phasewise bundles are read from (`--model`, see [`bundle_dir`]).
 pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + Send>, MethodError> {
-    let _ = model; // read by the phasewise constructors once they exist
-    let available = available().join(", ");
+    let list = || available(model).join(", ");
     match name {
         "zero_velocity" => Ok(Box::new(ZeroVelocity)),
         "interpolation" => Ok(Box::new(Interpolation)),
-        n if METHODS.iter().any(|m| m.0 == n) => Err(MethodError::NotAvailable { name: n.into(), available }),
-        n => Err(MethodError::Unknown { name: n.into(), available }),
+        n if METHODS.contains(&n) => {
+            let dir = bundle_dir(n, model).expect("every other method is a phasewise one");
+            if !is_available(n, model) {
+                return Err(MethodError::NotAvailable {
+                    name: n.into(),
+                    dir: dir.display().to_string(),
+                    available: list(),
+                });
+            }
+            let m = Model::load(&dir).map_err(|error| MethodError::Load { name: n.into(), error })?;
+            let name = METHODS.iter().copied().find(|m| *m == n).expect("listed");
+            Ok(Box::new(Phasewise::new(name, m)))
+        }
+        n => Err(MethodError::Unknown { name: n.into(), available: list() }),
+    }
+}
+
+/// Queries per sampler batch (bounds the batch's memory; the results do not depend on it beyond rounding).
+const EVAL_BATCH: usize = 64;
+
+/// A phasewise model bundle as an evaluation method.
+///
+/// Per query, in the library API's conventions (`api::bridge`): the window frame faces the last context
+/// frame; the context states are featurised from the 10 context poses; the context phases come from those
+/// 10 poses only ([`PhaseWindow::Online`]: the query holds nothing else, and the frames after the context
+/// are the ground truth being scored), so each PAE window is reflected inside them; the target state is the
+/// target pose with its velocity set to the mean displacement per frame from the last context frame (the
+/// query has no frame before the target); the style input is the PAE's phases of the query's 120-frame style
+/// clip. The latent noise is zero (RSMT's test condition), so the query's seed is not used. The sampler runs
+/// L + 1 frames (its last lands on the target) and the first L are returned, as world poses from the
+/// generated hip position and global rotations.
+pub struct Phasewise {
+    name: &'static str,
+    model: Model,
+}
+
+impl Phasewise {
+    pub fn new(name: &'static str, model: Model) -> Self {
+        Phasewise { name, model }
+    }
+
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// Feature-joint frames of poses (FK with `body`), with zero contacts.
+    fn frames(body: &Body, poses: &[Pose]) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+        let (pos, rot) = body.to_frames(poses);
+        (pos, rot, vec![0.0; poses.len() * body.rig.feet.len()])
+    }
+
+    fn prepare(&self, q: &Query) -> Prepared {
+        let model = &self.model;
+        let pose = model.pose_layout();
+        let ctx_n = model.context_frames();
+        if let Err(e) = self.check(q.body, q.parts).and_then(|_| self.check(&q.style.body, q.parts)) {
+            panic!("{}: {e}", self.name);
+        }
+        assert!(
+            q.context.len() == ctx_n,
+            "{}: the query has {} context frames, the model reads {ctx_n}",
+            self.name,
+            q.context.len()
+        );
+        let (pos, rot, contacts) = Self::frames(q.body, q.context);
+        let m = Motion {
+            seq: crate::data::features::SeqFrames::new(ctx_n, q.body.joints(), &pos, &rot),
+            rig: &q.body.rig,
+            contacts: &contacts,
+        };
+        let last = ctx_n - 1;
+        let len = q.length + 1;
+        let facing = bridge::window_frame(&m, last, ctx_n, &q.target.root, len);
+        let states = bridge::states(&m, 0, ctx_n, &facing, pose);
+        let phases = bridge::context_phases(model, &m, last, ctx_n, PhaseWindow::Online);
+        let (tp, tr, tc) = Self::frames(q.body, std::slice::from_ref(q.target));
+        let tm = Motion {
+            seq: crate::data::features::SeqFrames::new(1, q.body.joints(), &tp, &tr),
+            rig: &q.body.rig,
+            contacts: &tc,
+        };
+        let mut target = bridge::states(&tm, 0, 1, &facing, pose);
+        let s = pose.state_dim();
+        bridge::set_mean_velocity(&mut target, &states[last * s..(last + 1) * s], len, pose);
+        let sf = model.style_frames();
+        assert!(
+            q.style.poses.len() >= sf,
+            "{}: the style clip has {} frames, the model reads {sf}",
+            self.name,
+            q.style.poses.len()
+        );
+        let (sp, sr, sc) = Self::frames(&q.style.body, &q.style.poses[..sf]);
+        let sm = Motion {
+            seq: crate::data::features::SeqFrames::new(sf, q.style.body.joints(), &sp, &sr),
+            rig: &q.style.body.rig,
+            contacts: &sc,
+        };
+        let style = bridge::style_input(model, &sm, 0, sf);
+        let parts = model.part_names().len();
+        Prepared {
+            facing,
+            states,
+            phases,
+            target,
+            style,
+            noise: noise_of(model, 0),
+            amp: vec![1.0; parts],
+            freq: vec![1.0; parts],
+        }
+    }
+}
+
+impl Inbetweener for Phasewise {
+    fn name(&self) -> &str {
+        self.name
+    }
+
+    fn check(&self, body: &Body, parts: &BTreeMap<String, Vec<PartInfo>>) -> Result<(), String> {
+        let pose = self.model.pose_layout();
+        if body.parents != pose.parents || body.rig.root != pose.root || body.rig.feet != pose.feet {
+            return Err(format!(
+                "the samples' skeleton ({} joints) is not the model's ({} joints, profile {}); evaluate it on data of the model's profile",
+                body.joints(),
+                pose.joints,
+                self.model.profile().name
+            ));
+        }
+        let n = self.model.manifest().parts.to_string();
+        let want = &self.model.pae.config.part_joints;
+        match parts.get(&n) {
+            Some(ps) if ps.iter().map(|p| &p.joints).eq(want.iter()) => Ok(()),
+            _ => Err(format!(
+                "the data's {n}-part body parts are not the model's; evaluate it on data of the model's profile"
+            )),
+        }
+    }
+
+    fn infill(&mut self, q: &Query) -> Vec<Pose> {
+        self.infill_batch(std::slice::from_ref(q)).remove(0)
+    }
+
+    fn infill_batch(&mut self, qs: &[Query]) -> Vec<Vec<Pose>> {
+        let mut out = Vec::with_capacity(qs.len());
+        let mut i = 0;
+        while i < qs.len() {
+            // One length per sampler batch.
+            let l = qs[i].length;
+            let mut j = i;
+            while j < qs.len() && j - i < EVAL_BATCH && qs[j].length == l {
+                j += 1;
+            }
+            let group = &qs[i..j];
+            let preps: Vec<Prepared> = group.iter().map(|q| self.prepare(q)).collect();
+            let mut batch = WorldBatch::start(&self.model, &preps, l + 1);
+            let mut poses: Vec<Vec<Pose>> = vec![Vec::with_capacity(l); group.len()];
+            for _ in 0..l {
+                let world = batch.step().expect("the batch runs L + 1 frames");
+                for ((p, q), (root, rots)) in poses.iter_mut().zip(group).zip(world) {
+                    p.push(q.body.pose_from_globals(root, &rots));
+                }
+            }
+            out.extend(poses);
+            i = j;
+        }
+        out
     }
 }

@@ -32,6 +32,8 @@ enum Command {
     Phase(cmd::phase::Args),
     /// Evaluate in-betweeners with the paper's metrics and write a report.
     Eval(cmd::eval::Args),
+    /// Pack a trained phase autoencoder, BPMoE and sampler into one model bundle.
+    Bundle(cmd::bundle::Args),
 }
 
 fn main() {
@@ -66,6 +68,7 @@ fn main() {
         Command::Train(a) => cmd::train::run(a),
         Command::Phase(a) => cmd::phase::run(a),
         Command::Eval(a) => cmd::eval::run(a),
+        Command::Bundle(a) => cmd::bundle::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {}", one_line(&format!("{e:#}")));

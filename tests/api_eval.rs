@@ -1,0 +1,107 @@
+//! The phasewise methods in the evaluation's registry: bundle lookup under --model, availability, and the
+//! Inbetweener contract (exactly L poses of the query's body; a batch equals its single queries; another
+//! skeleton is refused), on a tiny random-weight bundle.
+
+use nalgebra::Vector3;
+use phasewise::api::testing;
+use phasewise::data::build::clip_frames;
+use phasewise::data::features::{foot_floors, SeqFrames};
+use phasewise::data::{PartInfo, Settings};
+use phasewise::eval::method::{self, MethodError, Query, StyleClip};
+use phasewise::eval::pose::{Body, Pose};
+use phasewise::motion::{bvh, profile, Clip};
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+fn clip(name: &str) -> Clip {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/clips").join(name);
+    bvh::load(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+/// The evaluation's view of a clip: its body, every frame as a pose, and the part schemes.
+fn eval_view(c: &Clip) -> (Body, Vec<Pose>, BTreeMap<String, Vec<PartInfo>>) {
+    let settings = Settings::default();
+    let cf = clip_frames(c, &profile::builtin("bandai").unwrap(), &settings).unwrap();
+    let seq = SeqFrames::new(cf.frames, cf.skeleton.joints.len(), &cf.pos, &cf.rot);
+    let offsets = cf.skeleton.offsets_cm.iter().map(|o| Vector3::new(o[0] as f64, o[1] as f64, o[2] as f64)).collect();
+    let floors = foot_floors(&seq, &cf.rig.feet, &settings.contacts);
+    let body = Body::new(cf.skeleton.parents.clone(), offsets, cf.rig.clone(), floors);
+    let poses = (0..cf.frames).map(|t| body.pose_at(&seq, t)).collect();
+    (body, poses, cf.parts)
+}
+
+fn models_dir(tag: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("phasewise_api_eval_{tag}_{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+#[test]
+fn phasewise_methods_resolve_their_bundles_and_fill_in() {
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let dir = models_dir("registry");
+    // Nothing there yet: the phasewise methods are not available, and say which directory they need.
+    assert_eq!(method::available(Some(&dir)), vec!["zero_velocity", "interpolation"]);
+    match method::create("phasewise_2part", Some(&dir)) {
+        Err(e @ MethodError::NotAvailable { .. }) => {
+            assert!(e.to_string().contains(&*dir.join("phasewise-2part").to_string_lossy()), "{e}")
+        }
+        _ => panic!("phasewise_2part must not be available without its bundle"),
+    }
+    testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
+    assert_eq!(method::available(Some(&dir)), vec!["zero_velocity", "interpolation", "phasewise_2part"]);
+    // --model may also be the bundle directory itself.
+    assert!(method::is_available("phasewise_2part", Some(&dir.join("phasewise-2part"))));
+    assert!(!method::is_available("phasewise_5part", Some(&dir.join("phasewise-2part"))));
+    // A directory that is not a bundle is refused with the bundle's own error.
+    std::fs::create_dir_all(dir.join("phasewise-1part")).unwrap();
+    std::fs::write(dir.join("phasewise-1part/model.toml"), "format = \"other\"").unwrap();
+    assert!(matches!(method::create("phasewise_1part", Some(&dir)), Err(MethodError::Load { .. })));
+
+    let mut m = method::create("phasewise_2part", Some(&dir)).unwrap();
+    assert_eq!(m.name(), "phasewise_2part");
+    let (body, poses, parts) = eval_view(&walk);
+    assert!(m.check(&body, &parts).is_ok());
+    let style = StyleClip {
+        style: "walk".into(),
+        clip: walk.name.clone(),
+        start: 30,
+        body: body.clone(),
+        poses: poses[30..150].to_vec(),
+        modified: None,
+    };
+    let query = |start: usize, l: usize| Query {
+        body: &body,
+        parts: &parts,
+        context: &poses[start..start + 10],
+        target: &poses[start + 10 + l],
+        length: l,
+        style: &style,
+        seed: 77,
+    };
+    let one = m.infill(&query(40, 12));
+    assert_eq!(one.len(), 12);
+    assert!(one.iter().all(|p| p.local.len() == body.joints() && p.root.iter().all(|v| v.is_finite())));
+    // Deterministic, seed unused (zero noise), and a batch equals its single queries up to float rounding.
+    assert_eq!(m.infill(&Query { seed: 1, ..query(40, 12) }), one);
+    let qs = [query(40, 12), query(60, 12), query(90, 12)];
+    let batch = m.infill_batch(&qs);
+    for (q, b) in qs.iter().zip(&batch) {
+        let single = m.infill(q);
+        assert_eq!(b.len(), 12);
+        let d = single
+            .iter()
+            .zip(b)
+            .map(|(x, y)| {
+                let r = x.local.iter().zip(&y.local).map(|(a, c)| a.angle_to(c)).fold(0.0, f64::max);
+                r.max((x.root - y.root).norm())
+            })
+            .fold(0.0, f64::max);
+        assert!(d < 1e-3, "batched and single infill differ by {d}");
+    }
+    // Another rig is refused before scoring.
+    let mut other = body.clone();
+    other.parents[3] = Some(0);
+    assert!(m.check(&other, &parts).unwrap_err().contains("skeleton"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
