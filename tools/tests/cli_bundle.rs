@@ -1,0 +1,82 @@
+//! `phasewise bundle` end to end: three training output directories in, a bundle that loads out; mistakes get
+//! one `error: ` line and a non-zero exit code, and write no bundle.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+use phasewise::api::{testing, Model};
+use phasewise::motion::bvh;
+
+const BIN: &str = env!("CARGO_BIN_EXE_phasewise");
+
+fn run(args: &[&str]) -> Output {
+    Command::new(BIN).args(args).env("NO_COLOR", "1").output().expect("the phasewise binary runs")
+}
+
+fn temp_dir(tag: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-bundle-{tag}"));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Training-style directories (`<dir>/{pae,moe,sampler}/model.safetensors`) holding a tiny bundle's networks.
+fn training_dirs(dir: &Path, parts: usize) -> [PathBuf; 3] {
+    let walk = bvh::load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/clips/dataset-2_walk_normal_013.bvh"))
+        .unwrap();
+    let b = testing::tiny_bundle("bandai", &walk, parts, 4).unwrap();
+    let out = [dir.join(format!("pae{parts}")), dir.join(format!("moe{parts}")), dir.join(format!("sampler{parts}"))];
+    for (d, bytes) in out.iter().zip([&b.pae, &b.moe, &b.sampler]) {
+        std::fs::create_dir_all(d).unwrap();
+        std::fs::write(d.join("model.safetensors"), bytes).unwrap();
+    }
+    out
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+fn one_error_line(o: &Output, expect: &str) {
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "succeeded: {err}");
+    assert_eq!(err.lines().count(), 1, "{err}");
+    assert!(err.starts_with("error: ") && err.contains(expect), "{err}");
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn bundle_packs_three_training_dirs_and_refuses_mismatches() {
+    let dir = temp_dir("pack");
+    let [pae, moe, sampler] = training_dirs(&dir, 2);
+    let out = dir.join("phasewise-2part");
+    let o = run(&["bundle", "--pae", s(&pae), "--moe", s(&moe), "--sampler", s(&sampler), "-o", s(&out)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    assert!(stdout.contains("wrote bundle phasewise-2part") && stdout.contains("arms, rest"), "{stdout}");
+    let m = Model::load(&out).unwrap();
+    assert_eq!(m.manifest().name, "phasewise-2part");
+    // No path of this machine in the manifest: only the training directories' own names.
+    let toml = std::fs::read_to_string(out.join("model.toml")).unwrap();
+    assert!(!toml.contains(s(&dir)), "{toml}");
+    assert!(toml.contains("from pae2/model.safetensors"), "{toml}");
+
+    // A 1-part PAE with the 2-part BPMoE and sampler.
+    let [pae1, _, _] = training_dirs(&dir, 1);
+    let bad = dir.join("mixed");
+    let o = run(&["bundle", "--pae", s(&pae1), "--moe", s(&moe), "--sampler", s(&sampler), "-o", s(&bad)]);
+    one_error_line(&o, "do not fit together");
+    assert!(!bad.exists(), "a failed bundle left {}", bad.display());
+    // A missing directory, and a directory without a checkpoint.
+    let o = run(&["bundle", "--pae", s(&dir.join("nope")), "--moe", s(&moe), "--sampler", s(&sampler), "-o", s(&bad)]);
+    one_error_line(&o, "nope");
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let o = run(&["bundle", "--pae", s(&pae), "--moe", s(&empty), "--sampler", s(&sampler), "-o", s(&bad)]);
+    one_error_line(&o, "no model.safetensors or checkpoint.safetensors");
+    // The PAE given as the sampler.
+    let o = run(&["bundle", "--pae", s(&pae), "--moe", s(&moe), "--sampler", s(&pae), "-o", s(&bad)]);
+    one_error_line(&o, "not a motion-sampler model");
+    assert!(!bad.exists());
+    let _ = std::fs::remove_dir_all(&dir);
+}
