@@ -55,7 +55,7 @@ fn within(model: &Model, c: &Clip, last: usize, n: usize, style: &Clip, window: 
     Stats {
         first_step: dist(&b, &frames[0], &row(last)),
         gt_step: dist(&b, &row(last + 1), &row(last)),
-        target_err: t.target_error_cm(frames.last().unwrap()),
+        target_err: t.target_error_cm(frames.last().unwrap()).unwrap(),
         span: dist(&b, &row(last + n), &row(last)),
     }
 }

@@ -83,12 +83,12 @@ fn n_frames_of_the_source_skeleton_then_none() {
         }
     }
     // The clip: 10 context frames (the source's own) then the 7 generated, at the model's rate.
-    let c = t.to_clip(&frames, true);
+    let c = t.to_clip(&frames, true).unwrap();
     assert_eq!(c.frames(), 17);
     assert_eq!(Frame::of_clip(&c, 9), src);
     assert_eq!(Frame::of_clip(&c, 16), frames[6]);
     assert!((c.fps() - 30.0).abs() < 1e-9);
-    assert!(t.target_error_cm(&frames[6]).is_finite());
+    assert!(t.target_error_cm(&frames[6]).unwrap().is_finite());
 }
 
 #[test]
@@ -162,8 +162,9 @@ fn style_swap_and_phase_window_are_inputs() {
     r.swaps = vec![StyleSwap { part: "arms".into(), clip: f.walk.clone(), start: 20 }];
     assert!(max_diff(&run(r), &plain) > 1e-6, "a style swap changed nothing");
     let mut r = request(4);
-    r.phase_window = PhaseWindow::Centered;
-    assert!(max_diff(&run(r), &plain) > 1e-6, "the centred phase window changed nothing");
+    assert_eq!(r.phase_window, PhaseWindow::Centered, "the default phase window");
+    r.phase_window = PhaseWindow::Online;
+    assert!(max_diff(&run(r), &plain) > 1e-6, "the online phase window changed nothing");
 }
 
 fn err(req: Request) -> ApiError {
@@ -255,6 +256,13 @@ fn batch_errors_name_the_character() {
     }
     let mut b = BatchTransition::start(&f.model, vec![request(4)]).unwrap();
     assert!(matches!(b.set_edits(3, &Edits::none()), Err(ApiError::Batch { .. })));
+    let frames = b.run().remove(0);
+    assert!(matches!(b.target_error_cm(1, &frames[0]), Err(ApiError::Batch { .. })));
+    assert!(matches!(b.to_clip(2, &frames, true), Err(ApiError::Batch { .. })));
+    let alien = Frame { rotations: vec![], translations: vec![] };
+    assert!(matches!(b.target_error_cm(0, &alien), Err(ApiError::Batch { .. })));
+    assert!(matches!(b.to_clip(0, &[alien], false), Err(ApiError::Batch { .. })));
+    assert_eq!(b.to_clip(0, &frames, false).unwrap().frames(), 4);
 }
 
 #[test]

@@ -77,7 +77,7 @@ pub struct Frame {
 }
 
 impl Frame {
-    /// Frame `f` of a clip.
+    /// Frame `f` of a clip (panics if the clip has no frame `f`, as slice indexing does).
     pub fn of_clip(clip: &Clip, f: usize) -> Frame {
         let j = clip.joints();
         Frame {
@@ -227,7 +227,8 @@ fn check_clip(clip: &Clip, which: &str) -> Result<(), ApiError> {
     }
     for (i, (q, t)) in clip.rotations.iter().zip(&clip.translations).enumerate() {
         let norm = q.coords.norm();
-        let what = if !t.iter().all(|v| v.is_finite()) {
+        // 1e9 file units (10 000 km in cm) is no motion capture; beyond ~3e38 the f32 features overflow.
+        let what = if !t.iter().all(|v| v.is_finite() && v.abs() < 1e9) {
             Some(format!("translation {t:?}"))
         } else if !q.coords.iter().all(|v| v.is_finite()) || !(0.5..2.0).contains(&norm) {
             Some(format!("rotation quaternion of norm {norm}"))

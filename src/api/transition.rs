@@ -430,25 +430,45 @@ impl<'m> BatchTransition<'m> {
         out
     }
 
-    /// Mean distance (cm) over the feature joints between `frame` of character `character` (FK with the
-    /// context clip's bones) and the target keyframe (FK with the target clip's bones).
-    pub fn target_error_cm(&self, character: usize, frame: &Frame) -> f64 {
-        let c = &self.chars[character];
-        let pos = c.context.feature_positions(frame);
-        pos.iter().zip(&c.target_positions).map(|(a, b)| (a - b).norm()).sum::<f64>() / pos.len() as f64
+    fn character(&self, character: usize) -> Result<&Character, ApiError> {
+        self.chars.get(character).ok_or_else(|| ApiError::Batch {
+            what: format!("character {character} does not exist; the batch has {}", self.chars.len()),
+        })
     }
 
-    /// Character `character`'s context frames (as in the source clip) followed by `generated`, as a clip of the
-    /// context clip's skeleton at the model's frame rate (for `motion::bvh::write`).
-    pub fn to_clip(&self, character: usize, generated: &[Frame], with_context: bool) -> Clip {
-        let c = &self.chars[character];
+    fn check_frames(c: &Character, frames: &[Frame]) -> Result<(), ApiError> {
+        let j = c.context.clip.joints();
+        match frames.iter().position(|f| f.rotations.len() != j || f.translations.len() != j) {
+            None => Ok(()),
+            Some(i) => Err(ApiError::Batch {
+                what: format!(
+                    "frame {i} does not have the context skeleton's {j} joints; pass frames this transition generated"
+                ),
+            }),
+        }
+    }
+
+    /// Mean distance (cm) over the feature joints between `frame` of character `character` (FK with the
+    /// context clip's bones) and the target keyframe (FK with the target clip's bones).
+    pub fn target_error_cm(&self, character: usize, frame: &Frame) -> Result<f64, ApiError> {
+        let c = self.character(character)?;
+        Self::check_frames(c, std::slice::from_ref(frame))?;
+        let pos = c.context.feature_positions(frame);
+        Ok(pos.iter().zip(&c.target_positions).map(|(a, b)| (a - b).norm()).sum::<f64>() / pos.len() as f64)
+    }
+
+    /// Character `character`'s context frames (as in the source clip; with `with_context`) followed by
+    /// `generated`, as a clip of the context clip's skeleton at the model's frame rate (for `motion::bvh::write`).
+    pub fn to_clip(&self, character: usize, generated: &[Frame], with_context: bool) -> Result<Clip, ApiError> {
+        let c = self.character(character)?;
+        Self::check_frames(c, generated)?;
         let ctx = self.model.context_frames();
         let mut frames: Vec<Frame> = Vec::new();
         if with_context {
             frames.extend((c.last + 1 - ctx..=c.last).map(|f| Frame::of_clip(&c.context.clip, f)));
         }
         frames.extend_from_slice(generated);
-        bridge::frames_to_clip(&c.context.clip.skeleton, 1.0 / self.model.fps(), &c.context.clip.name, &frames)
+        Ok(bridge::frames_to_clip(&c.context.clip.skeleton, 1.0 / self.model.fps(), &c.context.clip.name, &frames))
     }
 
     /// `(B, 2P)` the phase vectors the last step produced (for plots of what an edit does).
@@ -502,12 +522,13 @@ impl<'m> Transition<'m> {
     }
 
     /// Mean distance (cm) over the feature joints between `frame` and the target keyframe.
-    pub fn target_error_cm(&self, frame: &Frame) -> f64 {
+    pub fn target_error_cm(&self, frame: &Frame) -> Result<f64, ApiError> {
         self.inner.target_error_cm(0, frame)
     }
 
-    /// The context frames (optionally) followed by `generated`, as a clip of the context clip's skeleton.
-    pub fn to_clip(&self, generated: &[Frame], with_context: bool) -> Clip {
+    /// The context frames (with `with_context`) followed by `generated`, as a clip of the context clip's
+    /// skeleton at the model's frame rate.
+    pub fn to_clip(&self, generated: &[Frame], with_context: bool) -> Result<Clip, ApiError> {
         self.inner.to_clip(0, generated, with_context)
     }
 
