@@ -16,10 +16,14 @@
 
 pub mod channels;
 pub mod ffi;
+pub mod inbetweener;
+pub mod model;
 pub mod status;
 
 use std::ffi::{c_char, c_int};
 
+pub use inbetweener::{PwInbetweener, PW_LAST_FRAME, PW_MAX_CHARACTERS};
+pub use model::{PwBundleBytes, PwModel};
 pub use status::PwStatus;
 
 use status::{run_with_buffer, Failure};

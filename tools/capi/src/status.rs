@@ -12,6 +12,7 @@ use std::any::Any;
 use std::ffi::{c_char, CStr};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 
+use phasewise::api::ApiError;
 use phasewise::motion::BvhError;
 
 /// What a call did. `PW_STATUS_OK` (0) and `PW_STATUS_DONE` (1) are successes; every error is negative.
@@ -39,8 +40,8 @@ pub enum PwStatus {
     UnknownPart = -7,
     /// The caller's output buffer is shorter than the result; nothing was written.
     BufferTooSmall = -8,
-    /// The call is out of order: `step` before `start`, `start` before every character has a context, a
-    /// target and a style, or a setting that cannot change once started.
+    /// The call is out of order: `step` before `start`, or `start` before every character has a context, a
+    /// target and a style and the in-betweener a length.
     State = -9,
     /// A bug inside phasewise (a panic was caught). The handle is unusable from now on: free it. Please report
     /// the message.
@@ -97,6 +98,26 @@ impl Failure {
 
     pub fn state(message: impl Into<String>) -> Failure {
         Failure::new(PwStatus::State, message)
+    }
+}
+
+impl From<ApiError> for Failure {
+    fn from(e: ApiError) -> Failure {
+        let status = match e.root() {
+            ApiError::Read { .. } | ApiError::Write { .. } => PwStatus::Io,
+            ApiError::NotABundle { .. }
+            | ApiError::Manifest { .. }
+            | ApiError::Version { .. }
+            | ApiError::Digest { .. }
+            | ApiError::Checkpoint { .. }
+            | ApiError::Component { .. }
+            | ApiError::Mismatch { .. }
+            | ApiError::Unsupported { .. } => PwStatus::Model,
+            ApiError::Skeleton { .. } | ApiError::SkeletonsDiffer { .. } => PwStatus::Skeleton,
+            ApiError::UnknownPart { .. } => PwStatus::UnknownPart,
+            _ => PwStatus::InvalidArgument,
+        };
+        Failure::new(status, one_line(&e.to_string()))
     }
 }
 
