@@ -344,14 +344,15 @@ unsafe fn ib_mut<'a>(p: *mut PwInbetweener) -> Result<&'a mut PwInbetweener, Fai
     if p.align_offset(std::mem::align_of::<PwInbetweener>()) != 0 {
         return Err(Failure::invalid("inbetweener is not a PwInbetweener pointer (misaligned)"));
     }
-    // SAFETY: the caller promises readable memory; `magic` is the first field of every handle (repr(C)).
-    let h = unsafe { &mut *p };
-    if h.magic != IB_MAGIC {
+    // SAFETY: the caller promises readable memory; every handle of this library starts with its u64 magic
+    // (repr(C)), so the first 8 bytes are read as such before any reference to a `PwInbetweener` is made.
+    if unsafe { p.cast::<u64>().read() } != IB_MAGIC {
         return Err(Failure::invalid(
             "inbetweener is not a live PwInbetweener (freed already, or another kind of handle)",
         ));
     }
-    Ok(h)
+    // SAFETY: the magic says this is a live PwInbetweener; the caller promises no other call uses it now.
+    Ok(unsafe { &mut *p })
 }
 
 /// Runs a call on an in-betweener: the guard, the poisoned check, and the handle's last error.

@@ -76,12 +76,13 @@ pub(crate) unsafe fn model_ref<'a>(p: *const PwModel) -> Result<&'a PwModel, Fai
     if p.align_offset(std::mem::align_of::<PwModel>()) != 0 {
         return Err(Failure::invalid("model is not a PwModel pointer (misaligned)"));
     }
-    // SAFETY: the caller promises readable memory; `magic` is the first field of every handle (repr(C)).
-    let m = unsafe { &*p };
-    if m.magic != MODEL_MAGIC {
+    // SAFETY: the caller promises readable memory; every handle of this library starts with its u64 magic
+    // (repr(C)), so the first 8 bytes are read as such before any reference to a `PwModel` is made.
+    if unsafe { p.cast::<u64>().read() } != MODEL_MAGIC {
         return Err(Failure::invalid("model is not a live PwModel (freed already, or another kind of handle)"));
     }
-    Ok(m)
+    // SAFETY: the magic says this is a live PwModel.
+    Ok(unsafe { &*p })
 }
 
 /// Boxes a model into `*out`.

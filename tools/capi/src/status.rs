@@ -104,9 +104,9 @@ impl Failure {
 impl From<ApiError> for Failure {
     fn from(e: ApiError) -> Failure {
         let status = match e.root() {
-            ApiError::Read { .. } | ApiError::Write { .. } => PwStatus::Io,
-            ApiError::NotABundle { .. }
-            | ApiError::Manifest { .. }
+            // A folder that is not there (or holds no bundle) is a path problem, like an unreadable file.
+            ApiError::Read { .. } | ApiError::Write { .. } | ApiError::NotABundle { .. } => PwStatus::Io,
+            ApiError::Manifest { .. }
             | ApiError::Version { .. }
             | ApiError::Digest { .. }
             | ApiError::Checkpoint { .. }

@@ -161,6 +161,19 @@ fn the_example_run_with_no_arguments_matches_the_rust_api() {
     assert!(stdout.contains("model tiny-2part: 2 parts (arms, rest)"), "{stdout}");
     assert!(stdout.contains("character 1: 30 frames"), "{stdout}");
     check_against_rust(&bundle, &clips, &out);
+    // Linked statically instead (the archive plus the C runtime's libraries), it writes the same bytes.
+    let shared: Vec<Vec<u8>> = (0..2).map(|c| std::fs::read(out.join(format!("infill_{c}.bvh"))).unwrap()).collect();
+    let static_exe = scratch("c-example-static-build").join("infill");
+    compile(&[crate_dir().join("examples/infill.c")], &static_exe, Link::Static);
+    std::fs::remove_dir_all(&out).unwrap();
+    std::fs::create_dir_all(&out).unwrap();
+    run_ok(&static_exe, &[], &root);
+    for (c, bytes) in shared.iter().enumerate() {
+        assert!(
+            std::fs::read(out.join(format!("infill_{c}.bvh"))).unwrap() == *bytes,
+            "character {c}: static != shared"
+        );
+    }
 }
 
 #[test]

@@ -115,7 +115,15 @@ pub fn compile(sources: &[PathBuf], out: &Path, link: Link) {
 
 /// Runs `exe` with `args` in `cwd`.
 pub fn run(exe: &Path, args: &[&str], cwd: &Path) -> Output {
-    Command::new(exe).args(args).current_dir(cwd).output().unwrap_or_else(|e| panic!("run {}: {e}", exe.display()))
+    // Cargo puts target/<profile> on LD_LIBRARY_PATH for tests, and that folder may hold an older copy of the
+    // library from a `cargo build`; the search path would win over the program's rpath (deps/, this build).
+    Command::new(exe)
+        .args(args)
+        .current_dir(cwd)
+        .env_remove("LD_LIBRARY_PATH")
+        .env_remove("DYLD_LIBRARY_PATH")
+        .output()
+        .unwrap_or_else(|e| panic!("run {}: {e}", exe.display()))
 }
 
 /// Runs `exe` and requires exit 0, returning its stdout.
