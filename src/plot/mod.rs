@@ -56,6 +56,7 @@
 
 mod canvas;
 mod chart;
+pub mod edits;
 pub mod font;
 pub mod skeleton;
 

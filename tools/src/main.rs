@@ -16,6 +16,10 @@ struct Cli {
 enum Command {
     /// The main job on the shipped clips: write an in-between BVH and a contact-sheet PNG.
     Demo(cmd::demo::Args),
+    /// Fill in the frames between context frames and a target keyframe, in a style, with per-part edits.
+    Infill(cmd::infill::Args),
+    /// List the body parts (and their joints) of each part scheme of a skeleton profile.
+    Parts(cmd::parts::Args),
     /// Measure the kernels (and, later, inference and training) on this machine.
     Bench(cmd::bench::Args),
     /// Run the finite-difference gradient checks of every layer and print the worst errors.
@@ -58,6 +62,8 @@ fn main() {
     };
     let result = match cli.command {
         Command::Demo(a) => cmd::demo::run(a),
+        Command::Infill(a) => cmd::infill::run(a),
+        Command::Parts(a) => cmd::parts::run(a),
         Command::Bench(a) => cmd::bench::run(a),
         Command::Gradcheck(a) => cmd::gradcheck::run(a),
         Command::Data(a) => cmd::data::run(a),

@@ -1,0 +1,422 @@
+//! `phasewise infill`: the frames between a context and a target keyframe, in a style, with per-part edits.
+//!
+//! ```text
+//! phasewise infill --from A.bvh:FRAME --to B.bvh:FRAME --frames N --style S.bvh
+//!                  [--part NAME [--amp X] [--freq Y]]... [--swap PART=T.bvh]... [--seed K]
+//!                  -o out.bvh [--png sheet.png] [--json] [--model DIR]
+//! ```
+//!
+//! - Context: the 10 frames of A up to and including FRAME (so FRAME >= 9). Target: frame FRAME of B, as it
+//!   stands in B's own coordinates. FRAME counts from 0.
+//! - out.bvh holds the context frames followed by the N generated frames, the last of which lands on the
+//!   target, on A's skeleton at A's frame time.
+//! - `--part NAME` starts an edit of one body part; the `--amp X` (amplitude scale) and `--freq Y` (frequency
+//!   scale) after it apply to that part, 1 = unchanged. `--swap PART=T.bvh` takes that part's phases from
+//!   another clip (paper §4.3). Part names are the model's (`phasewise parts` lists a profile's).
+//! - `--seed K` draws the latent noise (the same seed gives the same frames); default 0.
+//! - `--png` writes a contact sheet; with edits it shows the unedited transition next to the edited one.
+//! - `--json` prints a summary: frames written, target error in cm, the edits applied.
+//!
+//! Every mistake is one `error: ...` line and a non-zero exit, and nothing is written: the outputs are
+//! produced in memory and only then written, each atomically, and a failure writing the second puts the
+//! first back as it was.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context as _};
+use clap::{ArgMatches, FromArgMatches};
+
+/// Largest amplitude or frequency scale accepted (the paper shows 0.5 to 2.5; 10 keeps a typo from
+/// producing poses far outside anything the model has seen).
+pub const MAX_SCALE: f32 = 10.0;
+
+/// The arguments as clap parses them; [`Args`] adds the `--part` groups, which need the order of the flags.
+#[derive(clap::Args, Debug)]
+pub struct RawArgs {
+    /// Context: A.bvh:FRAME, the 10 frames of A up to and including FRAME (counted from 0).
+    #[arg(long, value_name = "A.bvh:FRAME")]
+    pub from: String,
+    /// Target keyframe: B.bvh:FRAME, frame FRAME of B in B's own coordinates.
+    #[arg(long, value_name = "B.bvh:FRAME")]
+    pub to: String,
+    /// Frames to generate; the last one lands on the target.
+    #[arg(long, value_name = "N")]
+    pub frames: String,
+    /// The style clip (BVH of the same skeleton; the style encoder reads its first 120 frames).
+    #[arg(long, value_name = "S.bvh")]
+    pub style: PathBuf,
+    /// Start an edit of body part NAME; the --amp and --freq after it apply to it (repeatable).
+    #[arg(long = "part", value_name = "NAME", action = clap::ArgAction::Append)]
+    pub part: Vec<String>,
+    /// Amplitude scale of the --part before it (1 = unchanged; 0.5 halves, 2.5 enlarges the motion).
+    #[arg(long = "amp", value_name = "X", action = clap::ArgAction::Append, allow_hyphen_values = true)]
+    pub amp: Vec<String>,
+    /// Frequency scale of the --part before it (1 = unchanged; 2 moves that part twice as fast).
+    #[arg(long = "freq", value_name = "Y", action = clap::ArgAction::Append, allow_hyphen_values = true)]
+    pub freq: Vec<String>,
+    /// Take body part PART's phases from clip T.bvh (repeatable).
+    #[arg(long = "swap", value_name = "PART=T.bvh", action = clap::ArgAction::Append)]
+    pub swap: Vec<String>,
+    /// Seed of the latent noise (the same seed gives the same frames).
+    #[arg(long, value_name = "K", default_value = "0")]
+    pub seed: String,
+    /// The BVH file to write: the context frames, then the generated ones.
+    #[arg(short, long, value_name = "out.bvh")]
+    pub output: PathBuf,
+    /// Also write a PNG contact sheet (unedited next to edited when there are edits).
+    #[arg(long, value_name = "sheet.png")]
+    pub png: Option<PathBuf>,
+    /// Print a JSON summary (frames written, target error in cm, edits applied) instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Model bundle directory; default: the shipped assets/models/phasewise-2part.
+    #[arg(long, value_name = "DIR")]
+    pub model: Option<PathBuf>,
+}
+
+/// `phasewise infill`'s arguments: clap's parse plus the flags in command-line order, so each `--amp` and
+/// `--freq` can be given to the `--part` before it.
+#[derive(Debug)]
+pub struct Args {
+    pub raw: RawArgs,
+    /// `(position, flag, value)` of every --part, --amp and --freq, in command-line order.
+    pub ordered: Vec<(usize, Flag, String)>,
+}
+
+/// The three order-dependent flags.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Flag {
+    Part,
+    Amp,
+    Freq,
+}
+
+impl Flag {
+    fn name(self) -> &'static str {
+        match self {
+            Flag::Part => "--part",
+            Flag::Amp => "--amp",
+            Flag::Freq => "--freq",
+        }
+    }
+}
+
+impl FromArgMatches for Args {
+    fn from_arg_matches(m: &ArgMatches) -> Result<Self, clap::Error> {
+        let raw = RawArgs::from_arg_matches(m)?;
+        let mut ordered = Vec::new();
+        for (id, flag) in [("part", Flag::Part), ("amp", Flag::Amp), ("freq", Flag::Freq)] {
+            if let (Some(ix), Some(vals)) = (m.indices_of(id), m.get_many::<String>(id)) {
+                ordered.extend(ix.zip(vals).map(|(i, v)| (i, flag, v.clone())));
+            }
+        }
+        ordered.sort_by_key(|(i, _, _)| *i);
+        Ok(Args { raw, ordered })
+    }
+
+    fn update_from_arg_matches(&mut self, m: &ArgMatches) -> Result<(), clap::Error> {
+        *self = Self::from_arg_matches(m)?;
+        Ok(())
+    }
+}
+
+impl clap::Args for Args {
+    fn augment_args(cmd: clap::Command) -> clap::Command {
+        RawArgs::augment_args(cmd)
+    }
+    fn augment_args_for_update(cmd: clap::Command) -> clap::Command {
+        RawArgs::augment_args_for_update(cmd)
+    }
+}
+
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let r = &args.raw;
+    let _from = parse_clip_frame("--from", &r.from)?;
+    let _to = parse_clip_frame("--to", &r.to)?;
+    let _frames = parse_frames(&r.frames, phasewise::motion::bvh::MAX_JOINTS)?;
+    let _edits = group_edits(&args.ordered)?;
+    let _swaps = r.swap.iter().map(|s| parse_swap(s)).collect::<anyhow::Result<Vec<_>>>()?;
+    let _seed = parse_seed(&r.seed)?;
+    bail!("infill needs the model API (issue 6), which is not merged yet")
+}
+
+/// A clip and a frame of it, from `FILE:FRAME`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ClipFrame {
+    pub path: PathBuf,
+    pub frame: usize,
+}
+
+/// Parses `FILE.bvh:FRAME` (the last `:` splits, so paths may hold colons).
+pub fn parse_clip_frame(flag: &str, s: &str) -> anyhow::Result<ClipFrame> {
+    let example = if flag == "--from" { "walk.bvh:100" } else { "run.bvh:40" };
+    let Some((file, frame)) = s.rsplit_once(':') else {
+        bail!("{flag} {s}: expected FILE.bvh:FRAME with a frame number, e.g. {flag} {example}");
+    };
+    if file.is_empty() {
+        bail!("{flag} {s}: the file name before `:` is missing; expected FILE.bvh:FRAME, e.g. {flag} {example}");
+    }
+    let frame = frame.trim();
+    let Ok(n) = frame.parse::<usize>() else {
+        bail!("{flag} {s}: `{frame}` is not a frame number (0, 1, 2, ... counted from the first frame); e.g. {flag} {example}");
+    };
+    Ok(ClipFrame { path: PathBuf::from(file), frame: n })
+}
+
+/// One body part's edit as given on the command line.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PartEditSpec {
+    pub part: String,
+    pub amp: Option<f32>,
+    pub freq: Option<f32>,
+}
+
+/// A scale factor: a finite number in `[0, MAX_SCALE]`.
+pub fn parse_scale(flag: Flag, part: &str, s: &str) -> anyhow::Result<f32> {
+    let v: f32 = s.trim().parse().map_err(|_| {
+        anyhow::anyhow!(
+            "{} {s} (part {part}): not a number; pass a scale such as 0.5 or 2.5 (1 = unchanged)",
+            flag.name()
+        )
+    })?;
+    if !(v.is_finite() && (0.0..=MAX_SCALE).contains(&v)) {
+        bail!(
+            "{} {s} (part {part}): the scale must be a finite number from 0 to {MAX_SCALE} (1 = unchanged)",
+            flag.name()
+        );
+    }
+    Ok(v)
+}
+
+/// Groups `--part NAME --amp X --freq Y` in command-line order: each --amp/--freq belongs to the --part before
+/// it. Refuses an --amp/--freq before any --part, a value given twice for one part, a part named twice, and a
+/// --part with neither value.
+pub fn group_edits(ordered: &[(usize, Flag, String)]) -> anyhow::Result<Vec<PartEditSpec>> {
+    let mut out: Vec<PartEditSpec> = Vec::new();
+    for (_, flag, value) in ordered {
+        match flag {
+            Flag::Part => {
+                let name = value.trim();
+                if name.is_empty() {
+                    bail!("--part needs a body-part name; `phasewise parts` lists them");
+                }
+                if out.iter().any(|e| e.part == name) {
+                    bail!("--part {name} is given twice; give each part once, with its --amp and --freq after it");
+                }
+                out.push(PartEditSpec { part: name.to_string(), amp: None, freq: None });
+            }
+            Flag::Amp | Flag::Freq => {
+                let Some(cur) = out.last_mut() else {
+                    bail!(
+                        "{} {value} comes before any --part; write --part NAME {} {value} (`phasewise parts` lists the names)",
+                        flag.name(),
+                        flag.name()
+                    );
+                };
+                let v = parse_scale(*flag, &cur.part, value)?;
+                let slot = if *flag == Flag::Amp { &mut cur.amp } else { &mut cur.freq };
+                if slot.is_some() {
+                    bail!("{} is given twice for part {}; give it once", flag.name(), cur.part);
+                }
+                *slot = Some(v);
+            }
+        }
+    }
+    if let Some(e) = out.iter().find(|e| e.amp.is_none() && e.freq.is_none()) {
+        bail!("--part {} has no --amp or --freq after it; add one (e.g. --part {} --amp 2.5)", e.part, e.part);
+    }
+    Ok(out)
+}
+
+/// `--swap PART=T.bvh`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SwapSpec {
+    pub part: String,
+    pub path: PathBuf,
+}
+
+pub fn parse_swap(s: &str) -> anyhow::Result<SwapSpec> {
+    let Some((part, file)) = s.split_once('=') else {
+        bail!("--swap {s}: expected PART=FILE.bvh, e.g. --swap arms=wave.bvh (`phasewise parts` lists the parts)");
+    };
+    let (part, file) = (part.trim(), file.trim());
+    if part.is_empty() || file.is_empty() {
+        bail!("--swap {s}: both the part and the file are needed, as PART=FILE.bvh, e.g. --swap arms=wave.bvh");
+    }
+    Ok(SwapSpec { part: part.to_string(), path: PathBuf::from(file) })
+}
+
+/// `--frames N`: a whole number from 1 to `max`.
+pub fn parse_frames(s: &str, max: usize) -> anyhow::Result<usize> {
+    match s.trim().parse::<usize>() {
+        Ok(0) => bail!("--frames 0: the transition needs at least 1 frame (the last lands on the target)"),
+        Ok(n) if n <= max => Ok(n),
+        Ok(n) => bail!("--frames {n}: at most {max} frames; the model was trained on transitions of 20 to 40"),
+        Err(_) => bail!("--frames {s}: not a whole number of frames; pass e.g. --frames 30"),
+    }
+}
+
+/// `--seed K`: a whole number from 0 to 2^64 - 1.
+pub fn parse_seed(s: &str) -> anyhow::Result<u64> {
+    s.trim()
+        .parse::<u64>()
+        .map_err(|_| anyhow::anyhow!("--seed {s}: not a whole number from 0 to 2^64-1; pass e.g. --seed 7"))
+}
+
+/// The path as the file system resolves it; for a file that does not exist yet, its folder resolved plus its name.
+fn resolved(p: &Path) -> Option<PathBuf> {
+    if let Ok(c) = p.canonicalize() {
+        return Some(c);
+    }
+    let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    Some(parent.canonicalize().ok()?.join(p.file_name()?))
+}
+
+/// Refuses an output path that cannot be written before any work is done: a folder, a path whose folder is
+/// missing or is a file, an input file, or the other output.
+pub fn check_output(flag: &str, out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
+    if out.file_name().is_none() || out.as_os_str().is_empty() {
+        bail!("{flag} {}: not a file path; pass one such as out.bvh", out.display());
+    }
+    if out.is_dir() {
+        bail!(
+            "{flag} {}: this is a folder; pass a file path inside it such as {}",
+            out.display(),
+            out.join("out.bvh").display()
+        );
+    }
+    let dir = out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    if !dir.is_dir() {
+        bail!("{flag} {}: the folder {} does not exist (or is a file); create it first", out.display(), dir.display());
+    }
+    let me = resolved(out);
+    for i in inputs {
+        if me.is_some() && resolved(i) == me {
+            bail!(
+                "{flag} {}: this is one of the input files; pass a different path so no input is overwritten",
+                out.display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Writes every `(path, bytes)` atomically, or none: if a later write fails, the earlier files are put back as
+/// they were (restored, or removed when they did not exist).
+pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
+    let mut done: Vec<(&Path, Option<Vec<u8>>)> = Vec::new();
+    for (path, bytes) in files {
+        let before = std::fs::read(path).ok();
+        if let Err(e) = phasewise::io::atomic::write(path, bytes) {
+            for (p, old) in done.iter().rev() {
+                match old {
+                    Some(b) => {
+                        let _ = phasewise::io::atomic::write(p, b);
+                    }
+                    None => {
+                        let _ = std::fs::remove_file(p);
+                    }
+                }
+            }
+            return Err(e).with_context(|| {
+                format!(
+                    "cannot write {}; check that the folder exists and is writable (nothing was written)",
+                    path.display()
+                )
+            });
+        }
+        done.push((path, before));
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ordered(flags: &[(Flag, &str)]) -> Vec<(usize, Flag, String)> {
+        flags.iter().enumerate().map(|(i, (f, v))| (2 * i + 1, *f, v.to_string())).collect()
+    }
+
+    #[test]
+    fn clip_frame_splits_at_the_last_colon() {
+        assert_eq!(parse_clip_frame("--from", "a.bvh:12").unwrap(), ClipFrame { path: "a.bvh".into(), frame: 12 });
+        assert_eq!(
+            parse_clip_frame("--to", "C:/x/b.bvh:0").unwrap(),
+            ClipFrame { path: "C:/x/b.bvh".into(), frame: 0 }
+        );
+        for bad in ["a.bvh", "a.bvh:", "a.bvh:-1", "a.bvh:1.5", ":3", "a.bvh:x"] {
+            let e = parse_clip_frame("--from", bad).unwrap_err().to_string();
+            assert!(e.contains("--from") && e.contains("FILE.bvh:FRAME") || e.contains("frame number"), "{bad}: {e}");
+        }
+    }
+
+    #[test]
+    fn amp_and_freq_belong_to_the_part_before_them() {
+        let g = group_edits(&ordered(&[
+            (Flag::Part, "rest"),
+            (Flag::Amp, "2.5"),
+            (Flag::Part, "arms"),
+            (Flag::Freq, "2"),
+            (Flag::Amp, "0.5"),
+        ]))
+        .unwrap();
+        assert_eq!(
+            g,
+            vec![
+                PartEditSpec { part: "rest".into(), amp: Some(2.5), freq: None },
+                PartEditSpec { part: "arms".into(), amp: Some(0.5), freq: Some(2.0) },
+            ]
+        );
+        assert!(group_edits(&[]).unwrap().is_empty());
+    }
+
+    #[test]
+    fn edit_mistakes_are_refused_with_what_to_do() {
+        let cases: &[(&[(Flag, &str)], &str)] = &[
+            (&[(Flag::Amp, "2")], "before any --part"),
+            (&[(Flag::Part, "arms")], "no --amp or --freq"),
+            (&[(Flag::Part, "arms"), (Flag::Amp, "2"), (Flag::Amp, "3")], "given twice"),
+            (&[(Flag::Part, "arms"), (Flag::Amp, "2"), (Flag::Part, "arms"), (Flag::Freq, "2")], "given twice"),
+            (&[(Flag::Part, "arms"), (Flag::Amp, "nan")], "finite"),
+            (&[(Flag::Part, "arms"), (Flag::Amp, "inf")], "finite"),
+            (&[(Flag::Part, "arms"), (Flag::Freq, "-1")], "from 0 to"),
+            (&[(Flag::Part, "arms"), (Flag::Freq, "11")], "from 0 to"),
+            (&[(Flag::Part, "arms"), (Flag::Amp, "two")], "not a number"),
+        ];
+        for (flags, want) in cases {
+            let e = group_edits(&ordered(flags)).unwrap_err().to_string();
+            assert!(e.contains(want), "{flags:?}: {e}");
+        }
+    }
+
+    #[test]
+    fn frames_seed_and_swap_parse_or_say_why_not() {
+        assert_eq!(parse_frames("30", 100).unwrap(), 30);
+        assert!(parse_frames("0", 100).unwrap_err().to_string().contains("at least 1"));
+        assert!(parse_frames("101", 100).unwrap_err().to_string().contains("at most 100"));
+        assert!(parse_frames("-3", 100).unwrap_err().to_string().contains("whole number"));
+        assert_eq!(parse_seed("7").unwrap(), 7);
+        assert!(parse_seed("-1").is_err());
+        assert_eq!(parse_swap("arms=w.bvh").unwrap(), SwapSpec { part: "arms".into(), path: "w.bvh".into() });
+        assert!(parse_swap("arms").is_err() && parse_swap("=w.bvh").is_err() && parse_swap("arms=").is_err());
+    }
+
+    #[test]
+    fn a_failed_second_write_puts_the_first_file_back() {
+        let d = std::env::temp_dir().join(format!("phasewise-infill-aon-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        let (a, b) = (d.join("a.bvh"), d.join("no-such-folder").join("b.png"));
+        // A new file is removed again.
+        assert!(write_all_or_nothing(&[(&a, b"new"), (&b, b"png")]).is_err());
+        assert!(!a.exists());
+        // An existing file gets its old bytes back.
+        std::fs::write(&a, b"old").unwrap();
+        assert!(write_all_or_nothing(&[(&a, b"new"), (&b, b"png")]).is_err());
+        assert_eq!(std::fs::read(&a).unwrap(), b"old");
+        let names: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(names.len(), 1, "no temporary left behind: {names:?}");
+        std::fs::remove_dir_all(&d).ok();
+    }
+}
