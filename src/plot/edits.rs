@@ -155,6 +155,16 @@ impl Quantity {
             Quantity::FootHeight => "foot height (left ankle)",
         }
     }
+
+    /// The axis label.
+    pub fn short(self) -> &'static str {
+        match self {
+            Quantity::LegLift => "knee height",
+            Quantity::HandDistance => "hand distance",
+            Quantity::HandHeight => "hand height",
+            Quantity::FootHeight => "ankle height",
+        }
+    }
 }
 
 /// `max - min` of `v[range]` (0 for an empty range).
@@ -205,22 +215,24 @@ pub struct Curve<'a> {
     pub measures: &'a Measures,
 }
 
-/// A chart of `q` over the frames of each curve's motion, with the transition's first generated frame
-/// (`context`) and the target frame (`target`) marked. The curve labelled with scale 1 (or the first) is drawn
-/// dashed black as the reference, as the paper draws the unmodified motion.
+/// A chart of `q` over the frames of each curve's motion, with the first generated frame (`context`) and the
+/// target frame (`target`) marked. A curve labelled "unedited" or ending in "x1" is drawn dashed black as the
+/// reference, as the paper draws the unmodified motion; the others take palette colours in order.
 pub fn edit_chart(title: &str, q: Quantity, curves: &[Curve], context: usize, target: usize) -> Chart {
     let mut c = Chart::new(title)
         .x_label("frame")
-        .y_label(format!("{} (cm)", q.title()))
+        .y_label(format!("{} (cm)", q.short()))
         .legend(LegendPos::Outside)
-        .vline(context as f64 - 0.5, "transition")
+        .vline(context as f64 - 0.5, "start")
         .vline(target as f64, "target");
-    for (i, cv) in curves.iter().enumerate() {
+    let mut colour = 0;
+    for cv in curves {
         let mut s = Series::line_y(cv.label, cv.measures.curve(q));
         if cv.label.ends_with("x1") || cv.label == "unedited" {
             s = s.color(super::Color::BLACK).style(LineStyle::Dashed);
         } else {
-            s = s.color(super::palette(i));
+            s = s.color(super::palette(colour));
+            colour += 1;
         }
         c.push(s);
     }
@@ -301,6 +313,8 @@ mod tests {
         let c = edit_chart("amplitude", Quantity::LegLift, &curves, 10, 39);
         assert_eq!(c.series.len(), 3);
         assert_eq!(c.series[1].line, LineStyle::Dashed);
+        assert_eq!(c.series[0].color, Some(super::super::palette(0)));
+        assert_eq!(c.series[2].color, Some(super::super::palette(1)));
         let png = edit_figure("edits", vec![c.clone(), c]).render();
         assert_eq!((png.width(), png.height()), (1240, 440));
         // Some pixels carry the first curve's colour (the figure is not blank).

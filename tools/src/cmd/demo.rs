@@ -1,19 +1,37 @@
-//! `phasewise demo`: the main job on the shipped clips, in seconds, with no arguments.
+//! `phasewise demo`: the main job on the shipped model and clips, in seconds, with no arguments.
 //!
-//! Until the trained sampler ships (issue 6), the in-between is made by the **interpolation baseline**
-//! (root translation lerped, every local rotation slerped from the last context frame to the target), the
-//! same baseline `phasewise eval` scores. It exercises the whole path a user takes: guarded BVH loading,
-//! profile binding, the transition layout (10 context frames, N generated frames, the last on the target),
-//! BVH export on the source skeleton, and a PNG contact sheet. The output says plainly that it is a baseline.
+//! Ten context frames of a walk, then N generated frames (default 30) that end on a keyframe of a run, in the
+//! walk's style, by the shipped bundle `assets/models/phasewise-2part`. Writes, in `out/demo/`:
+//!
+//! - `inbetween.bvh`: the transition as the model makes it,
+//! - `edited.bvh`: the same transition with one body part edited ([`EDIT_PART`] amplitude x[`EDIT_AMP`]),
+//! - `inbetween.png`: a contact sheet, the unedited transition above the edited one,
+//! - `edit.png`: what the edit changes over the transition (the plot of `plot::edits`).
+//!
+//! If the shipped bundle is missing (a partial checkout), it says so and falls back to the **interpolation
+//! baseline** (root translation lerped, local rotations slerped from the last context frame to the target),
+//! writing `inbetween.bvh` and `inbetween.png` only, so the user path (BVH loading, profile binding, the
+//! transition layout, BVH export on the source skeleton, the contact sheet) still runs.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
+use phasewise::api::{Edits, Model, Request};
 use phasewise::motion::{bvh, kinematics, profile, Clip};
+use phasewise::plot::edits::{edit_chart, edit_figure, Curve, Landmarks, Measures, Quantity};
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
 
-/// Context frames before the transition, as in the paper's protocol.
+use super::infill::{generate, sheet_png, write_all_or_nothing, DEFAULT_BUNDLE};
+
+/// Context frames of the interpolation baseline (the model's own count is in its bundle: 10 too).
 const CONTEXT: usize = 10;
+/// The shipped clips the demo reads, and the frames it joins: the context ends at frame 100 of the walk, the
+/// target is frame 40 of the run; the walk is also the style clip.
+const FROM: (&str, usize) = ("dataset-2_walk_normal_013.bvh", 100);
+const TO: (&str, usize) = ("dataset-2_run_normal_001.bvh", 40);
+/// The demo's edit: the arms' phase amplitude x2.5 (the paper's Flapping example, Fig. 4 (f)).
+pub const EDIT_PART: &str = "arms";
+pub const EDIT_AMP: f32 = 2.5;
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -23,37 +41,119 @@ pub struct Args {
     /// Frames to generate; the last one lands on the target keyframe.
     #[arg(long, default_value_t = 30)]
     frames: usize,
+    /// Model bundle directory; default: the shipped assets/models/phasewise-2part.
+    #[arg(long, value_name = "DIR")]
+    model: Option<PathBuf>,
 }
 
-fn assets() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("assets").join("clips")
+/// The repository's `assets/` folder: beside this source tree when it is there (a build from a clone), else
+/// the first `assets/` above the running binary (a copied `target/release` tree).
+pub fn assets() -> PathBuf {
+    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("assets");
+    if built.is_dir() {
+        return built;
+    }
+    let exe = std::env::current_exe().ok();
+    exe.as_deref()
+        .and_then(|e| e.ancestors().skip(1).map(|d| d.join("assets")).find(|d| d.join("clips").is_dir()))
+        .unwrap_or(built)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let (dir, explicit) = match &args.model {
+        Some(d) => (d.clone(), true),
+        None => (assets().join("models").join(DEFAULT_BUNDLE), false),
+    };
+    run_with(&args, &dir, explicit).map(|_| ())
+}
+
+/// What one demo run wrote (for the tests).
+#[derive(Debug)]
+pub struct Written {
+    pub files: Vec<PathBuf>,
+    /// Mean distance (cm) of the last generated frame to the target keyframe, unedited and edited (`None` for
+    /// the baseline, which lands on the target exactly).
+    pub target_error_cm: Option<(f64, f64)>,
+}
+
+fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Written> {
     if args.frames == 0 || args.frames > 1000 {
         bail!("--frames must be between 1 and 1000 (got {})", args.frames);
     }
-    let dir = assets();
-    let from = bvh::load(&dir.join("dataset-2_walk_normal_013.bvh"))
-        .context("the shipped sample clips are missing; run from a complete clone of the repository")?;
-    let to = bvh::load(&dir.join("dataset-2_run_normal_001.bvh"))
-        .context("the shipped sample clips are missing; run from a complete clone of the repository")?;
+    let clips = assets().join("clips");
+    let missing = "the shipped sample clips are missing; run from a complete clone of the repository";
+    let from = bvh::load(&clips.join(FROM.0)).context(missing)?;
+    let to = bvh::load(&clips.join(TO.0)).context(missing)?;
+    if FROM.1 + 1 < CONTEXT || FROM.1 >= from.frames() || TO.1 >= to.frames() {
+        bail!("the shipped sample clips are shorter than the demo expects; restore assets/clips from the repository");
+    }
+    let have_model = model_dir.join(phasewise::api::bundle::MANIFEST_FILE).is_file();
+    if !have_model && explicit {
+        bail!("{} is not a model bundle (no model.toml in it); pass a bundle directory, or leave out --model for the shipped one", model_dir.display());
+    }
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
+    let written = if have_model {
+        with_model(args, &Model::load(model_dir)?, from, to)?
+    } else {
+        println!(
+            "note: the shipped model {} is missing, so these frames come from the interpolation baseline",
+            model_dir.display()
+        );
+        baseline(args, &from, &to)?
+    };
+    for f in &written.files {
+        println!("wrote {}", f.display());
+    }
+    Ok(written)
+}
+
+fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Result<Written> {
+    let n = args.frames;
+    let request = Request::new(from.clone(), FROM.1, to, TO.1, n, from);
+    let mut edited_request = request.clone();
+    edited_request.edits = Edits::none().amplitude(EDIT_PART, EDIT_AMP);
+    let plain = generate(model, request)?;
+    let edited = generate(model, edited_request)?;
+    let label = format!("{EDIT_PART} amp x{EDIT_AMP}");
+
+    let title = format!("walk -> run, {n} frames, style walk ({})", model.manifest().name);
+    let sheet = sheet_png(model, &[("unedited".into(), &plain.clip), (label.clone(), &edited.clip)], &title, n)?;
+    let lm = Landmarks::from_profile(model.profile(), &plain.clip.skeleton).map_err(anyhow::Error::msg)?;
+    let measure = |c: &Clip| Measures::of(&points(&kinematics::forward_all(c).1), c.joints(), &lm);
+    let (mp, me) = (measure(&plain.clip), measure(&edited.clip));
+    let ctx = model.context_frames();
+    let curves = [Curve { label: "unedited", measures: &mp }, Curve { label: &label, measures: &me }];
+    let charts = [Quantity::HandHeight, Quantity::HandDistance, Quantity::LegLift]
+        .map(|q| edit_chart(q.title(), q, &curves, ctx, ctx + n - 1))
+        .to_vec();
+    let chart = edit_figure(&format!("what {label} changes over the transition"), charts).render().to_png_bytes();
+
+    let out = &args.out;
+    let paths = [out.join("inbetween.bvh"), out.join("edited.bvh"), out.join("inbetween.png"), out.join("edit.png")];
+    let (a, b) = (bvh::to_string(&plain.clip), bvh::to_string(&edited.clip));
+    write_all_or_nothing(&[
+        (&paths[0], a.as_bytes()),
+        (&paths[1], b.as_bytes()),
+        (&paths[2], &sheet),
+        (&paths[3], &chart),
+    ])?;
+    println!(
+        "walk -> run: {ctx} context + {n} generated frames at {:.0} fps; last frame {:.2} cm from the target \
+         (edited: {:.2} cm), mean over joints",
+        plain.clip.fps(),
+        plain.target_error_cm,
+        edited.target_error_cm
+    );
+    Ok(Written { files: paths.to_vec(), target_error_cm: Some((plain.target_error_cm, edited.target_error_cm)) })
+}
+
+fn baseline(args: &Args, from: &Clip, to: &Clip) -> anyhow::Result<Written> {
     let prof = profile::builtin("bandai").context("built-in profile `bandai` is missing")?;
     let bound = prof.check(&from.skeleton)?;
     prof.check(&to.skeleton)?;
-
-    // Context: the 10 frames up to frame 100 of the walk; target: frame 40 of the run, in its own coordinates.
-    let (from_frame, to_frame) = (100usize, 40usize);
-    if from_frame + 1 < CONTEXT || from_frame >= from.frames() || to_frame >= to.frames() {
-        bail!("the shipped sample clips are shorter than the demo expects; restore assets/clips from the repository");
-    }
-    let context = from.slice(from_frame + 1 - CONTEXT, from_frame + 1);
-    let out = interpolate(&context, &to, to_frame, args.frames, bound.root);
-
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
-    let bvh_path = args.out.join("inbetween.bvh");
-    bvh::write(&out, &bvh_path)?;
+    let context = from.slice(FROM.1 + 1 - CONTEXT, FROM.1 + 1);
+    let out = interpolate(&context, to, TO.1, args.frames, bound.root);
 
     // The picture: every 5th frame of the transition, context tinted and the target outlined.
     let (_, pos) = kinematics::forward_all(&out);
@@ -66,19 +166,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     opts.title = format!("walk -> run, {} frames: interpolation baseline", args.frames);
     opts.view = View::Front;
     let rows = [SheetRow::new("interpolation", &pos).with_transition(CONTEXT, CONTEXT + args.frames - 1)];
-    let png_path = args.out.join("inbetween.png");
-    contact_sheet(&rows, &opts).write_png(&png_path)?;
-
-    println!(
-        "wrote {} ({} context + {} generated frames at {:.0} fps)",
-        bvh_path.display(),
-        CONTEXT,
-        args.frames,
-        out.fps()
-    );
-    println!("wrote {} (contact sheet)", png_path.display());
-    println!("note: these frames come from the interpolation baseline; the trained sampler is not shipped yet");
-    Ok(())
+    let sheet = contact_sheet(&rows, &opts).to_png_bytes();
+    let paths = [args.out.join("inbetween.bvh"), args.out.join("inbetween.png")];
+    let text = bvh::to_string(&out);
+    write_all_or_nothing(&[(&paths[0], text.as_bytes()), (&paths[1], &sheet)])?;
+    println!("{CONTEXT} context + {} generated frames at {:.0} fps (interpolation baseline)", args.frames, out.fps());
+    Ok(Written { files: paths.to_vec(), target_error_cm: None })
 }
 
 /// The context frames followed by `frames` frames that go linearly (root translation) and by slerp (local
@@ -113,31 +206,85 @@ fn interpolate(context: &Clip, target: &Clip, at: usize, frames: usize, root: us
 mod tests {
     use super::*;
 
-    /// The written file reloads with context + generated frames at the source frame time; it starts with the
-    /// walk's context and its last frame is the run's target frame (rotations and root position).
+    fn temp(tag: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("phasewise-demo-test-{tag}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// Without a bundle the demo says so and writes the baseline: context + generated frames at the source
+    /// frame time, starting with the walk's context, its last frame the run's target frame.
     #[test]
-    fn demo_writes_a_transition_that_starts_at_the_context_and_ends_on_the_target() {
-        let out = std::env::temp_dir().join(format!("phasewise-demo-test-{}", std::process::id()));
-        run(Args { out: out.clone(), frames: 12 }).unwrap();
+    fn without_a_bundle_the_demo_falls_back_to_the_baseline_that_lands_on_the_target() {
+        let out = temp("baseline");
+        let args = Args { out: out.clone(), frames: 12, model: None };
+        let w = run_with(&args, &out.join("no-such-bundle"), false).unwrap();
+        assert_eq!(w.files.len(), 2);
+        assert!(w.target_error_cm.is_none());
         let got = bvh::load(&out.join("inbetween.bvh")).unwrap();
-        let walk = bvh::load(&assets().join("dataset-2_walk_normal_013.bvh")).unwrap();
-        let runc = bvh::load(&assets().join("dataset-2_run_normal_001.bvh")).unwrap();
+        let walk = bvh::load(&assets().join("clips").join(FROM.0)).unwrap();
+        let runc = bvh::load(&assets().join("clips").join(TO.0)).unwrap();
         assert_eq!(got.frames(), CONTEXT + 12);
         assert!((got.frame_time - walk.frame_time).abs() < 1e-9);
         let hips = got.skeleton.index("Hips").unwrap();
         for j in 0..got.joints() {
             // BVH text keeps 6 decimals of degrees, so compare angles to ~1e-4 rad.
-            assert!(got.rotation(0, j).angle_to(&walk.rotation(100 + 1 - CONTEXT, j)) < 1e-4, "joint {j} context");
-            assert!(got.rotation(CONTEXT + 11, j).angle_to(&runc.rotation(40, j)) < 1e-4, "joint {j} target");
+            assert!(got.rotation(0, j).angle_to(&walk.rotation(FROM.1 + 1 - CONTEXT, j)) < 1e-4, "joint {j} context");
+            assert!(got.rotation(CONTEXT + 11, j).angle_to(&runc.rotation(TO.1, j)) < 1e-4, "joint {j} target");
         }
-        assert!((got.translation(CONTEXT + 11, hips) - runc.translation(40, hips)).norm() < 1e-3);
+        assert!((got.translation(CONTEXT + 11, hips) - runc.translation(TO.1, hips)).norm() < 1e-3);
         assert!(std::fs::metadata(out.join("inbetween.png")).unwrap().len() > 1000);
         std::fs::remove_dir_all(&out).ok();
     }
 
+    /// With the shipped bundle: four files; both BVHs reload with context + generated frames at the model's
+    /// frame rate and start with the walk's context. Skipped (printed) when the bundle is not in this checkout.
+    #[test]
+    fn with_the_shipped_bundle_the_demo_writes_both_transitions_the_sheet_and_the_plot() {
+        let dir = assets().join("models").join(DEFAULT_BUNDLE);
+        if !dir.join(phasewise::api::bundle::MANIFEST_FILE).is_file() {
+            eprintln!("SKIPPED: no shipped bundle at {}", dir.display());
+            return;
+        }
+        let out = temp("model");
+        let args = Args { out: out.clone(), frames: 30, model: None };
+        let w = run_with(&args, &dir, false).unwrap();
+        assert_eq!(w.files.len(), 4);
+        let (plain, edited) = w.target_error_cm.unwrap();
+        eprintln!("demo: last frame {plain:.2} cm from the target, edited {edited:.2} cm");
+        let walk = bvh::load(&assets().join("clips").join(FROM.0)).unwrap();
+        for f in &w.files[..2] {
+            let got = bvh::load(f).unwrap();
+            assert_eq!(got.frames(), CONTEXT + 30, "{}", f.display());
+            assert!((got.frame_time - 1.0 / 30.0).abs() < 1e-9);
+            for j in 0..got.joints() {
+                assert!(got.rotation(9, j).angle_to(&walk.rotation(FROM.1, j)) < 1e-4, "joint {j}");
+            }
+        }
+        assert_ne!(
+            std::fs::read(&w.files[0]).unwrap(),
+            std::fs::read(&w.files[1]).unwrap(),
+            "the edit changes nothing"
+        );
+        for f in &w.files[2..] {
+            assert!(std::fs::metadata(f).unwrap().len() > 1000, "{}", f.display());
+        }
+        std::fs::remove_dir_all(&out).ok();
+    }
+
+    #[test]
+    fn an_explicit_model_that_is_not_a_bundle_is_an_error_not_a_fallback() {
+        let out = temp("explicit");
+        let args = Args { out: out.clone(), frames: 12, model: Some(out.join("nope")) };
+        let err = run_with(&args, &out.join("nope"), true).unwrap_err().to_string();
+        assert!(err.contains("not a model bundle"), "{err}");
+        assert!(!out.exists(), "nothing is created for a mistake");
+    }
+
     #[test]
     fn demo_refuses_a_zero_length() {
-        let err = run(Args { out: std::env::temp_dir().join("phasewise-demo-never"), frames: 0 }).unwrap_err();
+        let err =
+            run(Args { out: std::env::temp_dir().join("phasewise-demo-never"), frames: 0, model: None }).unwrap_err();
         assert!(err.to_string().contains("--frames"));
     }
 }

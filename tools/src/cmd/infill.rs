@@ -25,6 +25,12 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _};
 use clap::{ArgMatches, FromArgMatches};
+use phasewise::api::{Edits, Model, Request, StyleSwap, Transition};
+use phasewise::motion::{bvh, kinematics, Clip};
+use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
+use serde_json::json;
+
+use super::inspect::print_out;
 
 /// Largest amplitude or frequency scale accepted (the paper shows 0.5 to 2.5; 10 keeps a typo from
 /// producing poses far outside anything the model has seen).
@@ -40,11 +46,12 @@ pub struct RawArgs {
     #[arg(long, value_name = "B.bvh:FRAME")]
     pub to: String,
     /// Frames to generate; the last one lands on the target.
-    #[arg(long, value_name = "N")]
+    #[arg(long, value_name = "N", allow_hyphen_values = true)]
     pub frames: String,
-    /// The style clip (BVH of the same skeleton; the style encoder reads its first 120 frames).
+    /// The style clip, S.bvh or S.bvh:START (same skeleton; the style encoder reads 120 frames from START,
+    /// default 0).
     #[arg(long, value_name = "S.bvh")]
-    pub style: PathBuf,
+    pub style: String,
     /// Start an edit of body part NAME; the --amp and --freq after it apply to it (repeatable).
     #[arg(long = "part", value_name = "NAME", action = clap::ArgAction::Append)]
     pub part: Vec<String>,
@@ -58,7 +65,7 @@ pub struct RawArgs {
     #[arg(long = "swap", value_name = "PART=T.bvh", action = clap::ArgAction::Append)]
     pub swap: Vec<String>,
     /// Seed of the latent noise (the same seed gives the same frames).
-    #[arg(long, value_name = "K", default_value = "0")]
+    #[arg(long, value_name = "K", default_value = "0", allow_hyphen_values = true)]
     pub seed: String,
     /// The BVH file to write: the context frames, then the generated ones.
     #[arg(short, long, value_name = "out.bvh")]
@@ -131,13 +138,203 @@ impl clap::Args for Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     let r = &args.raw;
-    let _from = parse_clip_frame("--from", &r.from)?;
-    let _to = parse_clip_frame("--to", &r.to)?;
-    let _frames = parse_frames(&r.frames, phasewise::motion::bvh::MAX_JOINTS)?;
-    let _edits = group_edits(&args.ordered)?;
-    let _swaps = r.swap.iter().map(|s| parse_swap(s)).collect::<anyhow::Result<Vec<_>>>()?;
-    let _seed = parse_seed(&r.seed)?;
-    bail!("infill needs the model API (issue 6), which is not merged yet")
+    // Everything the command line says is checked before any file is read.
+    let from = parse_clip_frame("--from", &r.from)?;
+    let to = parse_clip_frame("--to", &r.to)?;
+    let frames = parse_frames(&r.frames, MAX_FRAMES)?;
+    let edits = group_edits(&args.ordered)?;
+    let swaps = r.swap.iter().map(|s| parse_swap(s)).collect::<anyhow::Result<Vec<_>>>()?;
+    let seed = parse_seed(&r.seed)?;
+    let (style_path, style_start) = parse_style(&r.style);
+    let mut inputs: Vec<&Path> = vec![&from.path, &to.path, &style_path];
+    inputs.extend(swaps.iter().map(|s| s.path.as_path()));
+    check_output("-o", &r.output, &inputs)?;
+    if let Some(png) = &r.png {
+        inputs.push(&r.output);
+        check_output("--png", png, &inputs)?;
+    }
+
+    let model = load_model(r.model.as_deref())?;
+    let load = |p: &Path| bvh::load(p);
+    let context = load(&from.path)?;
+    let target = if to.path == from.path { context.clone() } else { load(&to.path)? };
+    let style = load(&style_path)?;
+    let mut request = Request::new(context, from.frame, target, to.frame, frames, style);
+    request.style_start = style_start;
+    request.seed = seed;
+    request.edits = to_edits(&edits);
+    for sw in &swaps {
+        let (path, start) = parse_style(&sw.path.to_string_lossy());
+        let clip = load(&path)?;
+        request.swaps.push(StyleSwap { part: sw.part.clone(), clip, start });
+    }
+    let edited = !edits.is_empty() || !swaps.is_empty();
+    // The unedited version is only needed for the picture's comparison row.
+    let plain_request = (edited && r.png.is_some()).then(|| {
+        let mut q = request.clone();
+        q.edits = Edits::none();
+        q.swaps.clear();
+        q
+    });
+    let done = generate(&model, request)?;
+    let plain = plain_request.map(|q| generate(&model, q)).transpose()?;
+
+    let bvh_text = bvh::to_string(&done.clip);
+    let png_bytes = match &r.png {
+        Some(_) => {
+            let mut rows: Vec<(String, &Clip)> = Vec::new();
+            if let Some(p) = &plain {
+                rows.push(("unedited".into(), &p.clip));
+            }
+            rows.push((if edited { edit_label(&edits, &swaps) } else { "in-between".into() }, &done.clip));
+            let title = format!(
+                "{} -> {}, {frames} frames ({})",
+                clip_name(&from.path),
+                clip_name(&to.path),
+                model.manifest().name
+            );
+            Some(sheet_png(&model, &rows, &title, frames)?)
+        }
+        None => None,
+    };
+    let mut files: Vec<(&Path, &[u8])> = vec![(&r.output, bvh_text.as_bytes())];
+    if let (Some(p), Some(b)) = (&r.png, &png_bytes) {
+        files.push((p, b));
+    }
+    write_all_or_nothing(&files)?;
+
+    let ctx = model.context_frames();
+    if r.json {
+        let summary = json!({
+            "output": r.output.display().to_string(),
+            "png": r.png.as_ref().map(|p| p.display().to_string()),
+            "frames_written": done.clip.frames(),
+            "context_frames": ctx,
+            "generated_frames": frames,
+            "fps": done.clip.fps(),
+            "target_error_cm": done.target_error_cm,
+            "seed": seed,
+            "model": model.manifest().name,
+            "edits": edits.iter().map(|e| json!({
+                "part": e.part, "amp": e.amp.unwrap_or(1.0), "freq": e.freq.unwrap_or(1.0)
+            })).collect::<Vec<_>>(),
+            "swaps": swaps.iter().map(|s| json!({ "part": s.part, "from": s.path.display().to_string() })).collect::<Vec<_>>(),
+        });
+        return print_out(&(serde_json::to_string_pretty(&summary)? + "\n"));
+    }
+    let mut text = format!(
+        "wrote {} ({ctx} context + {frames} generated frames at {:.0} fps); the last frame is {:.2} cm from the target (mean over joints)\n",
+        r.output.display(),
+        done.clip.fps(),
+        done.target_error_cm
+    );
+    if let Some(p) = &r.png {
+        text +=
+            &format!("wrote {} (contact sheet{})\n", p.display(), if edited { ": unedited above edited" } else { "" });
+    }
+    if edited {
+        text += &format!("edits: {}\n", edit_label(&edits, &swaps));
+    }
+    print_out(&text)
+}
+
+/// Longest `--frames` (the model was trained on 20 to 40; its time-to-arrival code saturates at 45).
+pub const MAX_FRAMES: usize = 1000;
+
+/// The shipped bundle, found as the demo finds the shipped clips.
+pub const DEFAULT_BUNDLE: &str = "phasewise-2part";
+
+/// `--model DIR`, or the shipped bundle; one line saying what to do when it is missing.
+pub fn load_model(dir: Option<&Path>) -> anyhow::Result<Model> {
+    let (dir, shipped) = match dir {
+        Some(d) => (d.to_path_buf(), false),
+        None => (super::demo::assets().join("models").join(DEFAULT_BUNDLE), true),
+    };
+    if shipped && !dir.join(phasewise::api::bundle::MANIFEST_FILE).is_file() {
+        bail!(
+            "the shipped model {} is missing; pass --model DIR (a bundle written by `phasewise bundle`), or restore assets/models from the repository",
+            dir.display()
+        );
+    }
+    Ok(Model::load(&dir)?)
+}
+
+/// `S.bvh` or `S.bvh:START` (the first of the style frames).
+pub fn parse_style(s: &str) -> (PathBuf, usize) {
+    match s.rsplit_once(':') {
+        Some((file, start)) if !file.is_empty() && start.parse::<usize>().is_ok() => {
+            (PathBuf::from(file), start.parse().unwrap_or(0))
+        }
+        _ => (PathBuf::from(s), 0),
+    }
+}
+
+fn to_edits(specs: &[PartEditSpec]) -> Edits {
+    let mut e = Edits::none();
+    for s in specs {
+        e = e.amplitude(&s.part, s.amp.unwrap_or(1.0)).frequency(&s.part, s.freq.unwrap_or(1.0));
+    }
+    e
+}
+
+/// "arms amp x2.5 freq x2, rest swapped from wave.bvh".
+pub fn edit_label(edits: &[PartEditSpec], swaps: &[SwapSpec]) -> String {
+    let mut parts: Vec<String> = edits
+        .iter()
+        .map(|e| {
+            let mut s = e.part.clone();
+            if let Some(a) = e.amp {
+                s += &format!(" amp x{a}");
+            }
+            if let Some(f) = e.freq {
+                s += &format!(" freq x{f}");
+            }
+            s
+        })
+        .collect();
+    parts.extend(swaps.iter().map(|s| format!("{} from {}", s.part, clip_name(&s.path))));
+    parts.join(", ")
+}
+
+fn clip_name(p: &Path) -> String {
+    p.file_stem().map_or_else(|| p.display().to_string(), |s| s.to_string_lossy().into_owned())
+}
+
+/// A generated transition as a clip (context frames, then the generated ones) and how far its last frame is
+/// from the target keyframe.
+pub struct Generated {
+    pub clip: Clip,
+    pub target_error_cm: f64,
+}
+
+pub fn generate(model: &Model, request: Request) -> anyhow::Result<Generated> {
+    let mut t = Transition::start(model, request)?;
+    let frames = t.run();
+    let last = frames.last().context("the transition produced no frame")?;
+    let target_error_cm = t.target_error_cm(last);
+    Ok(Generated { clip: t.to_clip(&frames, true), target_error_cm })
+}
+
+/// A contact sheet of `rows` (each a clip of context + `frames` generated frames), every 5th frame, body parts
+/// coloured by the model's part scheme, context tinted and the target outlined.
+pub fn sheet_png(model: &Model, rows: &[(String, &Clip)], title: &str, frames: usize) -> anyhow::Result<Vec<u8>> {
+    let first = rows.first().context("a contact sheet needs a row")?.1;
+    let bound = model.profile().check(&first.skeleton)?;
+    let ctx = model.context_frames();
+    let pos: Vec<Vec<[f64; 3]>> = rows.iter().map(|(_, c)| points(&kinematics::forward_all(c).1)).collect();
+    let parents: Vec<Option<usize>> = first.skeleton.joints.iter().map(|j| j.parent).collect();
+    let mut opts = SheetOptions::new(parents);
+    opts.colors = part_colors(&part_of_joint(bound.parts(model.manifest().parts).unwrap_or(&[]), first.joints()));
+    opts.hidden = bound.static_joints.clone();
+    opts.root = bound.root;
+    opts.title = title.to_string();
+    opts.view = View::Front;
+    let sheet: Vec<SheetRow> = rows
+        .iter()
+        .zip(&pos)
+        .map(|((label, _), p)| SheetRow::new(label.clone(), p).with_transition(ctx, ctx + frames - 1))
+        .collect();
+    Ok(contact_sheet(&sheet, &opts).to_png_bytes())
 }
 
 /// A clip and a frame of it, from `FILE:FRAME`.
@@ -293,7 +490,7 @@ pub fn check_output(flag: &str, out: &Path, inputs: &[&Path]) -> anyhow::Result<
     for i in inputs {
         if me.is_some() && resolved(i) == me {
             bail!(
-                "{flag} {}: this is one of the input files; pass a different path so no input is overwritten",
+                "{flag} {}: this path is already used (an input file or the other output); pass a different path so nothing is overwritten",
                 out.display()
             );
         }

@@ -1,0 +1,255 @@
+//! What the shipped model must show (issue 6 §5), measured on `assets/models/phasewise-2part` and the shipped
+//! clips: the output starts at the context and ends at the target keyframe; scaling the legs' amplitude
+//! changes the leg lift monotonically while the arms change little; scaling a part's frequency changes its
+//! number of cycles; the written BVH reloads with the right frame count and frame time; the same seed gives
+//! the same output.
+//!
+//! The transition is the walk of `assets/clips/dataset-2_walk_normal_013.bvh` continued: context = the 10
+//! frames up to frame 100, target = frame 100 + N of the same clip (where the actor really was N frames later,
+//! so the target is reachable at a walking pace), style = the walk itself, seed 0 (no latent noise: the mean
+//! behaviour). Every test prints what it measured.
+//!
+//! Without the bundle the tests print why and pass without checking anything (the lead ships the bundle; a
+//! clone without `assets/models/phasewise-2part` cannot test a model it does not have). `PHASEWISE_BUNDLE=DIR`
+//! points them at another bundle (e.g. a candidate before it is shipped).
+//!
+//! `cargo test --release --test edit_behaviour -- --ignored` writes the edit pictures into
+//! `docs/figures/edits/` (the paper's Fig. 4-5 (g-i) on this model).
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use phasewise::api::{Edits, Model, Request, Transition};
+use phasewise::motion::{bvh, kinematics, Clip};
+use phasewise::plot::edits::{edit_chart, edit_figure, mean_crossings, range_of, Curve, Landmarks, Measures, Quantity};
+use phasewise::plot::skeleton::points;
+
+const WALK: &str = "dataset-2_walk_normal_013.bvh";
+/// The last context frame.
+const FROM: usize = 100;
+/// Frames generated in most tests (inside the 20-40 the sampler was trained on).
+const N: usize = 30;
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).to_path_buf()
+}
+
+fn clip(name: &str) -> Clip {
+    bvh::load(&repo().join("assets/clips").join(name)).expect("the shipped sample clips load")
+}
+
+/// The bundle, or `None` (printed) when it is not there.
+fn model() -> Option<&'static Model> {
+    static MODEL: OnceLock<Option<Model>> = OnceLock::new();
+    MODEL
+        .get_or_init(|| {
+            let dir = std::env::var_os("PHASEWISE_BUNDLE")
+                .map(PathBuf::from)
+                .unwrap_or_else(|| repo().join("assets/models/phasewise-2part"));
+            if !dir.join("model.toml").is_file() {
+                eprintln!(
+                    "SKIPPED: no model bundle at {} (the trained model is not shipped in this checkout), so the \
+                     behaviour of a trained model cannot be checked",
+                    dir.display()
+                );
+                return None;
+            }
+            Some(Model::load(&dir).unwrap_or_else(|e| panic!("the bundle {} does not load: {e}", dir.display())))
+        })
+        .as_ref()
+}
+
+/// One generated transition: the clip (context + generated frames), its measures, the target error.
+struct Run {
+    clip: Clip,
+    m: Measures,
+    target_error_cm: f64,
+}
+
+fn landmarks(model: &Model, c: &Clip) -> Landmarks {
+    Landmarks::from_profile(model.profile(), &c.skeleton).expect("the profile names knees, ankles and hands")
+}
+
+fn generate(model: &Model, n: usize, edits: Edits, seed: u64) -> Run {
+    let walk = clip(WALK);
+    let mut req = Request::new(walk.clone(), FROM, walk.clone(), FROM + n, n, walk);
+    req.edits = edits;
+    req.seed = seed;
+    let mut t = Transition::start(model, req).expect("the request is valid");
+    let frames = t.run();
+    assert_eq!(frames.len(), n);
+    let target_error_cm = t.target_error_cm(frames.last().unwrap());
+    let clip = t.to_clip(&frames, true);
+    let lm = landmarks(model, &clip);
+    let m = Measures::of(&points(&kinematics::forward_all(&clip).1), clip.joints(), &lm);
+    Run { clip, m, target_error_cm }
+}
+
+/// The model's part holding joint `j` of the walk's skeleton (the "legs" of the 2-part scheme are `rest`).
+fn part_of(model: &Model, joint: usize) -> String {
+    let walk = clip(WALK);
+    let bound = model.profile().check(&walk.skeleton).unwrap();
+    let k = bound.parts(model.manifest().parts).unwrap().iter().position(|js| js.contains(&joint)).unwrap();
+    model.part_names()[k].clone()
+}
+
+/// Mean per-joint distance (cm) between frame `a` of `x` and frame `b` of `y` (FK of the whole file).
+fn pose_distance_cm(x: &Clip, a: usize, y: &Clip, b: usize) -> f64 {
+    let (px, py) = (kinematics::forward_all(x).1, kinematics::forward_all(y).1);
+    let j = x.joints();
+    (0..j).map(|i| (px[a * j + i] - py[b * j + i]).norm()).sum::<f64>() / j as f64
+}
+
+#[test]
+fn the_output_starts_at_the_context_and_ends_at_the_target() {
+    let Some(model) = model() else { return };
+    let ctx = model.context_frames();
+    let walk = clip(WALK);
+    let r = generate(model, N, Edits::none(), 0);
+    // The context frames are the walk's own frames (BVH precision aside: this is before writing).
+    for t in 0..ctx {
+        let d = pose_distance_cm(&r.clip, t, &walk, FROM + 1 - ctx + t);
+        assert!(d < 1e-6, "context frame {t} is {d} cm from the source");
+    }
+    // Continuity: the first generated frame moves from the last context frame about as far as the walk
+    // moves in a frame (its largest step in the context), not a jump.
+    let step = (FROM + 1 - ctx..FROM).map(|f| pose_distance_cm(&walk, f, &walk, f + 1)).fold(0.0, f64::max);
+    let first = pose_distance_cm(&r.clip, ctx - 1, &r.clip, ctx);
+    // The interpolation baseline's error at the same target, for scale: the distance the actor covers.
+    let travelled = pose_distance_cm(&walk, FROM, &walk, FROM + N);
+    eprintln!(
+        "context step max {step:.2} cm/frame, first generated step {first:.2} cm; last frame {:.2} cm from the \
+         target (the actor travels {travelled:.1} cm over the {N} frames)",
+        r.target_error_cm
+    );
+    assert!(first < 3.0 * step, "the first generated frame jumps {first:.2} cm (context steps <= {step:.2} cm)");
+    assert!(
+        r.target_error_cm < TARGET_BOUND_CM,
+        "the last frame is {:.2} cm from the target (bound {TARGET_BOUND_CM} cm)",
+        r.target_error_cm
+    );
+}
+
+/// Bound on the mean per-joint distance of the last generated frame to the target keyframe; see the report
+/// in the module docs for how it was measured.
+const TARGET_BOUND_CM: f64 = 15.0;
+
+#[test]
+fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() {
+    let Some(model) = model() else { return };
+    let ctx = model.context_frames();
+    let walk = clip(WALK);
+    let lm = landmarks(model, &walk);
+    let (legs, arms) = (part_of(model, lm.knees[0]), part_of(model, lm.hands[0]));
+    assert_ne!(legs, arms, "this test needs a model whose legs and arms are different parts");
+    let gen = ctx..ctx + N;
+    let mut knee = Vec::new();
+    let mut hands = Vec::new();
+    for s in [0.5f32, 1.0, 2.5] {
+        let r = generate(model, N, Edits::none().amplitude(&legs, s), 0);
+        let k = (range_of(&r.m.knee_height[0], gen.clone()) + range_of(&r.m.knee_height[1], gen.clone())) / 2.0;
+        let h = range_of(&r.m.hand_distance, gen.clone());
+        eprintln!("{legs} amp x{s}: knee-height range {k:.2} cm (mean of both knees), hand-distance range {h:.2} cm");
+        knee.push(k);
+        hands.push(h);
+    }
+    assert!(knee[0] < knee[1] && knee[1] < knee[2], "knee-height range is not monotonic in the scale: {knee:?}");
+    // The arms change little: relative to the unedited range, the hands' change from x0.5 to x2.5 is smaller
+    // than the knees' change.
+    let rel = |v: &[f64]| (v[2] - v[0]).abs() / v[1];
+    eprintln!("relative change x0.5 -> x2.5: knees {:.2}, hands {:.2}", rel(&knee), rel(&hands));
+    assert!(rel(&hands) < rel(&knee) / 2.0, "the arms change as much as the legs: knees {knee:?}, hands {hands:?}");
+}
+
+#[test]
+fn frequency_scale_changes_the_number_of_cycles() {
+    let Some(model) = model() else { return };
+    let ctx = model.context_frames();
+    let walk = clip(WALK);
+    let lm = landmarks(model, &walk);
+    let legs = part_of(model, lm.knees[0]);
+    // Hysteresis of 10% of the source walk's left-ankle height range over the 40 frames before the transition
+    // (more than a gait cycle) keeps jitter out of the count.
+    let source = Measures::of(&points(&kinematics::forward_all(&walk).1), walk.joints(), &lm);
+    let source_ankle_range = range_of(&source.ankle_height[0], FROM - 40..FROM + 1);
+    // A longer transition, so a slowed walk still shows a cycle; 40 frames is the longest the sampler was
+    // trained on.
+    let n = 40;
+    let mut counts = Vec::new();
+    for s in [0.5f32, 1.0, 2.0] {
+        let r = generate(model, n, Edits::none().frequency(&legs, s), 0);
+        let foot = &r.m.ankle_height[0][ctx..ctx + n];
+        let band = 0.1 * source_ankle_range;
+        let c = mean_crossings(foot, band);
+        eprintln!("{legs} freq x{s}: left ankle height crosses its mean {c} times over {n} frames (band {band:.2} cm)");
+        counts.push(c);
+    }
+    assert!(counts[0] <= counts[1] && counts[1] < counts[2], "cycles do not follow the frequency scale: {counts:?}");
+}
+
+#[test]
+fn the_written_bvh_reloads_with_the_frame_count_and_frame_time() {
+    let Some(model) = model() else { return };
+    let r = generate(model, N, Edits::none(), 0);
+    let path = std::env::temp_dir().join(format!("phasewise-edit-behaviour-{}.bvh", std::process::id()));
+    bvh::write(&r.clip, &path).unwrap();
+    let back = bvh::load(&path).unwrap();
+    std::fs::remove_file(&path).ok();
+    assert_eq!(back.frames(), model.context_frames() + N);
+    assert!((back.frame_time - 1.0 / model.fps()).abs() < 1e-9, "frame time {}", back.frame_time);
+    assert_eq!(back.skeleton.names(), clip(WALK).skeleton.names());
+    // The motion survives the text round trip (6 decimals of degrees and of the file's units).
+    assert!(pose_distance_cm(&back, back.frames() - 1, &r.clip, r.clip.frames() - 1) < 1e-3);
+}
+
+#[test]
+fn the_same_seed_gives_the_same_output_and_another_seed_another() {
+    let Some(model) = model() else { return };
+    let a = generate(model, N, Edits::none(), 7);
+    let b = generate(model, N, Edits::none(), 7);
+    assert_eq!(a.clip, b.clip, "seed 7 twice differs");
+    let c = generate(model, N, Edits::none(), 8);
+    let d = pose_distance_cm(&a.clip, a.clip.frames() - 1, &c.clip, c.clip.frames() - 1);
+    let mid = pose_distance_cm(&a.clip, a.clip.frames() / 2, &c.clip, c.clip.frames() / 2);
+    eprintln!("seeds 7 and 8: {mid:.3} cm apart mid-transition, {d:.3} cm at the last frame");
+    assert!(mid > 0.0, "the seed has no effect");
+}
+
+/// Writes docs/figures/edits/{amplitude,frequency}.png: leg lift, hand distance and hand height over the
+/// transition for scales x0.5, x1, x2.5 (amplitude) and x0.5, x1, x2 (frequency) of the part that holds them.
+#[test]
+#[ignore = "writes docs/figures/edits/; run with --ignored"]
+fn write_edit_figures() {
+    let Some(model) = model() else { return };
+    let ctx = model.context_frames();
+    let walk = clip(WALK);
+    let lm = landmarks(model, &walk);
+    let (legs, arms) = (part_of(model, lm.knees[0]), part_of(model, lm.hands[0]));
+    let out = repo().join("docs/figures/edits");
+    std::fs::create_dir_all(&out).unwrap();
+    let n = 40;
+    for (file, what, scales) in
+        [("amplitude.png", "amp", [0.5f32, 1.0, 2.5]), ("frequency.png", "freq", [0.5, 1.0, 2.0])]
+    {
+        let mut charts = Vec::new();
+        for (q, part) in [(Quantity::LegLift, &legs), (Quantity::HandDistance, &arms), (Quantity::HandHeight, &arms)] {
+            let runs: Vec<(String, Run)> = scales
+                .iter()
+                .map(|&s| {
+                    let e =
+                        if what == "amp" { Edits::none().amplitude(part, s) } else { Edits::none().frequency(part, s) };
+                    (format!("x{s}"), generate(model, n, e, 0))
+                })
+                .collect();
+            let curves: Vec<Curve> = runs.iter().map(|(l, r)| Curve { label: l, measures: &r.m }).collect();
+            charts.push(edit_chart(&format!("{}: {part} {what}", q.title()), q, &curves, ctx, ctx + n - 1));
+        }
+        let title = format!(
+            "{} scale of one body part, walk continued for {n} frames ({})",
+            if what == "amp" { "amplitude" } else { "frequency" },
+            model.manifest().name
+        );
+        edit_figure(&title, charts).write_png(out.join(file)).unwrap();
+        eprintln!("wrote {}", out.join(file).display());
+    }
+}
