@@ -100,6 +100,17 @@ fn pose_distance_cm(x: &Clip, a: usize, y: &Clip, b: usize) -> f64 {
     (0..j).map(|i| (px[a * j + i] - py[b * j + i]).norm()).sum::<f64>() / j as f64
 }
 
+/// The distance (cm) of the profile root between frame `a` of `x` and frame `b` of `y`, and the mean per-joint
+/// distance of the poses with each root moved to the origin.
+fn root_and_pose_distance_cm(model: &Model, x: &Clip, a: usize, y: &Clip, b: usize) -> (f64, f64) {
+    let root = model.profile().check(&x.skeleton).unwrap().root;
+    let (px, py) = (kinematics::forward_all(x).1, kinematics::forward_all(y).1);
+    let j = x.joints();
+    let (rx, ry) = (px[a * j + root], py[b * j + root]);
+    let pose = (0..j).map(|i| ((px[a * j + i] - rx) - (py[b * j + i] - ry)).norm()).sum::<f64>() / j as f64;
+    ((rx - ry).norm(), pose)
+}
+
 #[test]
 fn the_output_starts_at_the_context_and_ends_at_the_target() {
     let Some(model) = model() else { return };
@@ -117,9 +128,19 @@ fn the_output_starts_at_the_context_and_ends_at_the_target() {
     let first = pose_distance_cm(&r.clip, ctx - 1, &r.clip, ctx);
     // The interpolation baseline's error at the same target, for scale: the distance the actor covers.
     let travelled = pose_distance_cm(&walk, FROM, &walk, FROM + N);
+    // Where the generated frames part from the walk the actor really did (for the report).
+    let drift: Vec<String> = (0..N)
+        .step_by(5)
+        .chain([N - 1])
+        .map(|k| format!("{:.1}", pose_distance_cm(&r.clip, ctx + k, &walk, FROM + 1 + k)))
+        .collect();
+    eprintln!("distance to the real walk at generated frames 0, 5, .., {}: {} cm", N - 1, drift.join(", "));
+    let last = r.clip.frames() - 1;
+    let (root_err, pose_err) = root_and_pose_distance_cm(model, &r.clip, last, &walk, FROM + N);
     eprintln!(
         "context step max {step:.2} cm/frame, first generated step {first:.2} cm; last frame {:.2} cm from the \
-         target (the actor travels {travelled:.1} cm over the {N} frames)",
+         target (root {root_err:.2} cm, root-relative pose {pose_err:.2} cm; the actor travels {travelled:.1} cm \
+         over the {N} frames)",
         r.target_error_cm
     );
     assert!(first < 3.0 * step, "the first generated frame jumps {first:.2} cm (context steps <= {step:.2} cm)");

@@ -26,9 +26,10 @@ use super::infill::{generate, sheet_png, write_all_or_nothing, DEFAULT_BUNDLE};
 /// Context frames of the interpolation baseline (the model's own count is in its bundle: 10 too).
 const CONTEXT: usize = 10;
 /// The shipped clips the demo reads, and the frames it joins: the context ends at frame 100 of the walk, the
-/// target is frame 40 of the run; the walk is also the style clip.
+/// target is frame 48 of the run (its hips 1.2 m ahead of the walk's at frame 100: a walker covers that in
+/// the 30 frames, so the target is reachable); the walk is also the style clip.
 const FROM: (&str, usize) = ("dataset-2_walk_normal_013.bvh", 100);
-const TO: (&str, usize) = ("dataset-2_run_normal_001.bvh", 40);
+const TO: (&str, usize) = ("dataset-2_run_normal_001.bvh", 48);
 /// The demo's edit: the arms' phase amplitude x2.5 (the paper's Flapping example, Fig. 4 (f)).
 pub const EDIT_PART: &str = "arms";
 pub const EDIT_AMP: f32 = 2.5;
