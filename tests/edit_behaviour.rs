@@ -182,6 +182,34 @@ fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() 
     assert!(rel(&hands) < rel(&knee) / 2.0, "the arms change as much as the legs: knees {knee:?}, hands {hands:?}");
 }
 
+/// Cycles the phase of part `part` advances over a transition: each channel's unwrapped angle
+/// `atan2(A sin 2πS, A cos 2πS)` summed step to step (from the last context phase), in cycles, averaged over
+/// the part's channels weighted by their mean amplitude.
+fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
+    let walk = clip(WALK);
+    let mut req = Request::new(walk.clone(), FROM, walk.clone(), FROM + n, n, walk);
+    req.edits = edits;
+    let mut t = Transition::start(model, req).unwrap();
+    let m = model.manifest().channels;
+    let k = model.part_names().iter().position(|p| p == part).unwrap();
+    let angle = |ph: &[f32], j: usize| f64::from(ph[2 * j]).atan2(f64::from(ph[2 * j + 1]));
+    let amp = |ph: &[f32], j: usize| f64::from(ph[2 * j]).hypot(f64::from(ph[2 * j + 1]));
+    let mut prev: Vec<f64> = (k * m..(k + 1) * m).map(|j| angle(t.phase(), j)).collect();
+    let (mut turned, mut weight) = (vec![0.0f64; m], vec![0.0f64; m]);
+    while t.step().is_some() {
+        for (i, j) in (k * m..(k + 1) * m).enumerate() {
+            let a = angle(t.phase(), j);
+            let mut d = a - prev[i];
+            d -= (d / std::f64::consts::TAU).round() * std::f64::consts::TAU;
+            turned[i] += d;
+            weight[i] += amp(t.phase(), j);
+            prev[i] = a;
+        }
+    }
+    let w: f64 = weight.iter().sum();
+    turned.iter().zip(&weight).map(|(d, a)| d.abs() * a).sum::<f64>() / w / std::f64::consts::TAU
+}
+
 #[test]
 fn frequency_scale_changes_the_number_of_cycles() {
     let Some(model) = model() else { return };
@@ -196,16 +224,24 @@ fn frequency_scale_changes_the_number_of_cycles() {
     // A longer transition, so a slowed walk still shows a cycle; 40 frames is the longest the sampler was
     // trained on.
     let n = 40;
-    let mut counts = Vec::new();
+    let (mut counts, mut cycles) = (Vec::new(), Vec::new());
     for s in [0.5f32, 1.0, 2.0] {
         let r = generate(model, n, Edits::none().frequency(&legs, s), 0);
         let foot = &r.m.ankle_height[0][ctx..ctx + n];
         let band = 0.1 * source_ankle_range;
         let c = mean_crossings(foot, band);
-        eprintln!("{legs} freq x{s}: left ankle height crosses its mean {c} times over {n} frames (band {band:.2} cm)");
+        let p = phase_cycles(model, n, Edits::none().frequency(&legs, s), &legs);
+        eprintln!(
+            "{legs} freq x{s}: {p:.2} phase cycles of {legs}; left ankle height crosses its mean {c} times over {n} \
+             frames (band {band:.2} cm)"
+        );
         counts.push(c);
+        cycles.push(p);
     }
-    assert!(counts[0] <= counts[1] && counts[1] < counts[2], "cycles do not follow the frequency scale: {counts:?}");
+    // The mechanism: the part's phase turns faster with the scale.
+    assert!(cycles[0] < cycles[1] && cycles[1] < cycles[2], "phase cycles do not follow the scale: {cycles:?}");
+    // What a viewer sees: the foot goes up and down more often.
+    assert!(counts[0] <= counts[1] && counts[1] < counts[2], "foot cycles do not follow the scale: {counts:?}");
 }
 
 #[test]
