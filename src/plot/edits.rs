@@ -220,11 +220,11 @@ pub struct Curve<'a> {
 /// reference, as the paper draws the unmodified motion; the others take palette colours in order.
 pub fn edit_chart(title: &str, q: Quantity, curves: &[Curve], context: usize, target: usize) -> Chart {
     let mut c = Chart::new(title)
-        .x_label("frame")
+        .x_label("frame (dashed: 1st generated, target)")
         .y_label(format!("{} (cm)", q.short()))
-        .legend(LegendPos::Outside)
-        .vline(context as f64 - 0.5, "start")
-        .vline(target as f64, "target");
+        .legend(LegendPos::Auto)
+        .vline(context as f64, "")
+        .vline(target as f64, "");
     let mut colour = 0;
     for cv in curves {
         let mut s = Series::line_y(cv.label, cv.measures.curve(q));
@@ -242,7 +242,7 @@ pub fn edit_chart(title: &str, q: Quantity, curves: &[Curve], context: usize, ta
 /// A row of edit charts under one title (the paper's (g), (h), (i) panels side by side).
 pub fn edit_figure(title: &str, charts: Vec<Chart>) -> Figure {
     let n = charts.len().max(1);
-    let mut f = Figure::new(1, n).title(title).size(620 * n as u32, 440);
+    let mut f = Figure::new(1, n).title(title).size(560 * n as u32, 480);
     for c in charts {
         f.push(c);
     }
@@ -316,7 +316,7 @@ mod tests {
         assert_eq!(c.series[0].color, Some(super::super::palette(0)));
         assert_eq!(c.series[2].color, Some(super::super::palette(1)));
         let png = edit_figure("edits", vec![c.clone(), c]).render();
-        assert_eq!((png.width(), png.height()), (1240, 440));
+        assert_eq!((png.width(), png.height()), (1120, 480));
         // Some pixels carry the first curve's colour (the figure is not blank).
         let first = super::super::palette(0);
         let hits = (0..png.width())

@@ -73,7 +73,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 pub struct Written {
     pub files: Vec<PathBuf>,
     /// Mean distance (cm) of the last generated frame to the target keyframe, unedited and edited (`None` for
-    /// the baseline, which lands on the target exactly).
+    /// the baseline, which lands on the target exactly). Printed by the run; read here by the tests.
+    #[cfg_attr(not(test), allow(dead_code))]
     pub target_error_cm: Option<(f64, f64)>,
 }
 

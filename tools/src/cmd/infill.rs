@@ -164,9 +164,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     request.seed = seed;
     request.edits = to_edits(&edits);
     for sw in &swaps {
-        let (path, start) = parse_style(&sw.path.to_string_lossy());
-        let clip = load(&path)?;
-        request.swaps.push(StyleSwap { part: sw.part.clone(), clip, start });
+        let clip = load(&sw.path)?;
+        request.swaps.push(StyleSwap { part: sw.part.clone(), clip, start: sw.start });
     }
     let edited = !edits.is_empty() || !swaps.is_empty();
     // The unedited version is only needed for the picture's comparison row.
@@ -425,22 +424,25 @@ pub fn group_edits(ordered: &[(usize, Flag, String)]) -> anyhow::Result<Vec<Part
     Ok(out)
 }
 
-/// `--swap PART=T.bvh`.
+/// `--swap PART=T.bvh[:START]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SwapSpec {
     pub part: String,
     pub path: PathBuf,
+    /// First of the 120 frames read from T.
+    pub start: usize,
 }
 
 pub fn parse_swap(s: &str) -> anyhow::Result<SwapSpec> {
     let Some((part, file)) = s.split_once('=') else {
-        bail!("--swap {s}: expected PART=FILE.bvh, e.g. --swap arms=wave.bvh (`phasewise parts` lists the parts)");
+        bail!("--swap {s}: expected PART=FILE.bvh (or PART=FILE.bvh:START), e.g. --swap arms=wave.bvh (`phasewise parts` lists the parts)");
     };
     let (part, file) = (part.trim(), file.trim());
     if part.is_empty() || file.is_empty() {
         bail!("--swap {s}: both the part and the file are needed, as PART=FILE.bvh, e.g. --swap arms=wave.bvh");
     }
-    Ok(SwapSpec { part: part.to_string(), path: PathBuf::from(file) })
+    let (path, start) = parse_style(file);
+    Ok(SwapSpec { part: part.to_string(), path, start })
 }
 
 /// `--frames N`: a whole number from 1 to `max`.
@@ -595,7 +597,13 @@ mod tests {
         assert!(parse_frames("-3", 100).unwrap_err().to_string().contains("whole number"));
         assert_eq!(parse_seed("7").unwrap(), 7);
         assert!(parse_seed("-1").is_err());
-        assert_eq!(parse_swap("arms=w.bvh").unwrap(), SwapSpec { part: "arms".into(), path: "w.bvh".into() });
+        assert_eq!(parse_swap("arms=w.bvh").unwrap(), SwapSpec { part: "arms".into(), path: "w.bvh".into(), start: 0 });
+        assert_eq!(
+            parse_swap("arms=w.bvh:30").unwrap(),
+            SwapSpec { part: "arms".into(), path: "w.bvh".into(), start: 30 }
+        );
+        assert_eq!(parse_style("C:/s.bvh"), (PathBuf::from("C:/s.bvh"), 0));
+        assert_eq!(parse_style("s.bvh:7"), (PathBuf::from("s.bvh"), 7));
         assert!(parse_swap("arms").is_err() && parse_swap("=w.bvh").is_err() && parse_swap("arms=").is_err());
     }
 
