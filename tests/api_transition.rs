@@ -343,3 +343,21 @@ fn bundles_save_load_and_refuse_damage() {
     assert!(matches!(e, ApiError::Mismatch { .. }), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn models_are_shared_across_threads_and_transitions_move_between_them() {
+    fn shared<T: Send + Sync>() {}
+    fn movable<T: Send>() {}
+    shared::<Model>();
+    movable::<Transition<'static>>();
+    movable::<BatchTransition<'static>>();
+    // Two threads, one model, the same request: the same frames.
+    let f = fx();
+    let frames = std::thread::scope(|s| {
+        let a = s.spawn(|| run(request(3)));
+        let b = s.spawn(|| run(request(3)));
+        (a.join().unwrap(), b.join().unwrap())
+    });
+    assert_eq!(frames.0, frames.1);
+    let _ = &f.model;
+}
