@@ -78,8 +78,8 @@ fn generate(model: &Model, n: usize, edits: Edits, seed: u64) -> Run {
     let mut t = Transition::start(model, req).expect("the request is valid");
     let frames = t.run();
     assert_eq!(frames.len(), n);
-    let target_error_cm = t.target_error_cm(frames.last().unwrap());
-    let clip = t.to_clip(&frames, true);
+    let target_error_cm = t.target_error_cm(frames.last().unwrap()).unwrap();
+    let clip = t.to_clip(&frames, true).unwrap();
     let lm = landmarks(model, &clip);
     let m = Measures::of(&points(&kinematics::forward_all(&clip).1), clip.joints(), &lm);
     Run { clip, m, target_error_cm }
@@ -155,31 +155,59 @@ fn the_output_starts_at_the_context_and_ends_at_the_target() {
 /// in the module docs for how it was measured.
 const TARGET_BOUND_CM: f64 = 15.0;
 
+/// `(knee-height range, hand-distance range)` over the generated frames, cm, for each amplitude scale of
+/// `part` (the knee range is the mean of both knees').
+fn amplitude_sweep(model: &Model, part: &str, scales: &[f32]) -> Vec<(f64, f64)> {
+    let ctx = model.context_frames();
+    let gen = ctx..ctx + N;
+    scales
+        .iter()
+        .map(|&s| {
+            let r = generate(model, N, Edits::none().amplitude(part, s), 0);
+            let k = (range_of(&r.m.knee_height[0], gen.clone()) + range_of(&r.m.knee_height[1], gen.clone())) / 2.0;
+            let h = range_of(&r.m.hand_distance, gen.clone());
+            eprintln!(
+                "{part} amp x{s}: knee-height range {k:.2} cm (mean of both knees), hand-distance range {h:.2} cm"
+            );
+            (k, h)
+        })
+        .collect()
+}
+
+/// Relative change from the first to the last scale, against the middle (unedited) value.
+fn relative_change(v: &[f64]) -> f64 {
+    (v[2] - v[0]).abs() / v[1]
+}
+
 #[test]
 fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() {
     let Some(model) = model() else { return };
-    let ctx = model.context_frames();
-    let walk = clip(WALK);
-    let lm = landmarks(model, &walk);
+    let lm = landmarks(model, &clip(WALK));
     let (legs, arms) = (part_of(model, lm.knees[0]), part_of(model, lm.hands[0]));
     assert_ne!(legs, arms, "this test needs a model whose legs and arms are different parts");
-    let gen = ctx..ctx + N;
-    let mut knee = Vec::new();
-    let mut hands = Vec::new();
-    for s in [0.5f32, 1.0, 2.5] {
-        let r = generate(model, N, Edits::none().amplitude(&legs, s), 0);
-        let k = (range_of(&r.m.knee_height[0], gen.clone()) + range_of(&r.m.knee_height[1], gen.clone())) / 2.0;
-        let h = range_of(&r.m.hand_distance, gen.clone());
-        eprintln!("{legs} amp x{s}: knee-height range {k:.2} cm (mean of both knees), hand-distance range {h:.2} cm");
-        knee.push(k);
-        hands.push(h);
-    }
+    let sweep = amplitude_sweep(model, &legs, &[0.5, 1.0, 2.5]);
+    let (knee, hands): (Vec<f64>, Vec<f64>) = sweep.into_iter().unzip();
+    let (rk, rh) = (relative_change(&knee), relative_change(&hands));
+    eprintln!("{legs} amp x0.5 -> x2.5, relative change: knees {rk:.2}, hands {rh:.2}");
     assert!(knee[0] < knee[1] && knee[1] < knee[2], "knee-height range is not monotonic in the scale: {knee:?}");
-    // The arms change little: relative to the unedited range, the hands' change from x0.5 to x2.5 is smaller
-    // than the knees' change.
-    let rel = |v: &[f64]| (v[2] - v[0]).abs() / v[1];
-    eprintln!("relative change x0.5 -> x2.5: knees {:.2}, hands {:.2}", rel(&knee), rel(&hands));
-    assert!(rel(&hands) < rel(&knee) / 2.0, "the arms change as much as the legs: knees {knee:?}, hands {hands:?}");
+    // The arms change little: relative to the unedited range, the hands change less than half as much as the
+    // knees do.
+    assert!(rh < rk / 2.0, "the arms change as much as the legs: knees {knee:?}, hands {hands:?}");
+}
+
+/// The paper's Fig. 4 (h) on the arms: their amplitude scales the hand distance, the legs change little.
+#[test]
+fn arm_amplitude_scales_the_hand_distance_monotonically_and_the_legs_change_little() {
+    let Some(model) = model() else { return };
+    let lm = landmarks(model, &clip(WALK));
+    let (legs, arms) = (part_of(model, lm.knees[0]), part_of(model, lm.hands[0]));
+    assert_ne!(legs, arms, "this test needs a model whose legs and arms are different parts");
+    let sweep = amplitude_sweep(model, &arms, &[0.5, 1.0, 2.5]);
+    let (knee, hands): (Vec<f64>, Vec<f64>) = sweep.into_iter().unzip();
+    let (rk, rh) = (relative_change(&knee), relative_change(&hands));
+    eprintln!("{arms} amp x0.5 -> x2.5, relative change: hands {rh:.2}, knees {rk:.2}");
+    assert!(hands[0] < hands[1] && hands[1] < hands[2], "hand-distance range is not monotonic: {hands:?}");
+    assert!(rk < rh / 2.0, "the legs change as much as the arms: hands {hands:?}, knees {knee:?}");
 }
 
 /// Cycles the phase of part `part` advances over a transition: each channel's unwrapped angle

@@ -310,8 +310,8 @@ pub fn generate(model: &Model, request: Request) -> anyhow::Result<Generated> {
     let mut t = Transition::start(model, request)?;
     let frames = t.run();
     let last = frames.last().context("the transition produced no frame")?;
-    let target_error_cm = t.target_error_cm(last);
-    Ok(Generated { clip: t.to_clip(&frames, true), target_error_cm })
+    let target_error_cm = t.target_error_cm(last)?;
+    Ok(Generated { clip: t.to_clip(&frames, true)?, target_error_cm })
 }
 
 /// A contact sheet of `rows` (each a clip of context + `frames` generated frames), every 5th frame, body parts
