@@ -155,21 +155,62 @@ fn the_output_starts_at_the_context_and_ends_at_the_target() {
 /// in the module docs for how it was measured.
 const TARGET_BOUND_CM: f64 = 15.0;
 
-/// `(knee-height range, hand-distance range)` over the generated frames, cm, for each amplitude scale of
-/// `part` (the knee range is the mean of both knees').
-fn amplitude_sweep(model: &Model, part: &str, scales: &[f32]) -> Vec<(f64, f64)> {
+/// The joints of the model's part `part` in the walk's skeleton.
+fn joints_of(model: &Model, part: &str) -> Vec<usize> {
+    let bound = model.profile().check(&clip(WALK).skeleton).unwrap();
+    let k = model.part_names().iter().position(|p| p == part).unwrap();
+    bound.parts(model.manifest().parts).unwrap()[k].clone()
+}
+
+/// How far `joints` turn relative to their parents over `frames` of `c`: per joint, the largest angle between
+/// its local rotations at any two of the frames, in degrees, averaged over the joints. This is the motion a
+/// part owns; world positions of its joints also move with the parts they hang from.
+fn local_rotation_range_deg(c: &Clip, joints: &[usize], frames: std::ops::Range<usize>) -> f64 {
+    let per_joint = |j: usize| {
+        let mut widest = 0.0f64;
+        for a in frames.clone() {
+            for b in a + 1..frames.end {
+                widest = widest.max(c.rotation(a, j).angle_to(&c.rotation(b, j)));
+            }
+        }
+        widest.to_degrees()
+    };
+    joints.iter().map(|&j| per_joint(j)).sum::<f64>() / joints.len() as f64
+}
+
+/// One amplitude setting's measures over the generated frames.
+struct Sweep {
+    /// Knee-height range (cm), mean of both knees.
+    knee: f64,
+    /// Hand-distance range (cm).
+    hands: f64,
+    /// Local rotation range (degrees) of the arms' and of the legs' joints.
+    arm_turn: f64,
+    leg_turn: f64,
+}
+
+fn amplitude_sweep(model: &Model, part: &str, scales: &[f32]) -> Vec<Sweep> {
     let ctx = model.context_frames();
     let gen = ctx..ctx + N;
+    let walk = clip(WALK);
+    let lm = landmarks(model, &walk);
+    let arm_joints = joints_of(model, &part_of(model, lm.hands[0]));
+    // The leg joints: the knees, the ankles and the knees' parents (the thighs), whatever part holds them.
+    let mut leg_joints: Vec<usize> = lm.knees.iter().chain(&lm.ankles).copied().collect();
+    leg_joints.extend(lm.knees.iter().filter_map(|&k| walk.skeleton.joints[k].parent));
     scales
         .iter()
         .map(|&s| {
             let r = generate(model, N, Edits::none().amplitude(part, s), 0);
-            let k = (range_of(&r.m.knee_height[0], gen.clone()) + range_of(&r.m.knee_height[1], gen.clone())) / 2.0;
-            let h = range_of(&r.m.hand_distance, gen.clone());
+            let knee = (range_of(&r.m.knee_height[0], gen.clone()) + range_of(&r.m.knee_height[1], gen.clone())) / 2.0;
+            let hands = range_of(&r.m.hand_distance, gen.clone());
+            let arm_turn = local_rotation_range_deg(&r.clip, &arm_joints, gen.clone());
+            let leg_turn = local_rotation_range_deg(&r.clip, &leg_joints, gen.clone());
             eprintln!(
-                "{part} amp x{s}: knee-height range {k:.2} cm (mean of both knees), hand-distance range {h:.2} cm"
+                "{part} amp x{s}: knee-height range {knee:.2} cm (mean of both knees), hand-distance range {hands:.2} \
+                 cm; local rotation range: arm joints {arm_turn:.1} deg, leg joints {leg_turn:.1} deg"
             );
-            (k, h)
+            Sweep { knee, hands, arm_turn, leg_turn }
         })
         .collect()
 }
@@ -186,13 +227,19 @@ fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() 
     let (legs, arms) = (part_of(model, lm.knees[0]), part_of(model, lm.hands[0]));
     assert_ne!(legs, arms, "this test needs a model whose legs and arms are different parts");
     let sweep = amplitude_sweep(model, &legs, &[0.5, 1.0, 2.5]);
-    let (knee, hands): (Vec<f64>, Vec<f64>) = sweep.into_iter().unzip();
-    let (rk, rh) = (relative_change(&knee), relative_change(&hands));
-    eprintln!("{legs} amp x0.5 -> x2.5, relative change: knees {rk:.2}, hands {rh:.2}");
+    let knee: Vec<f64> = sweep.iter().map(|s| s.knee).collect();
+    let arms_turn: Vec<f64> = sweep.iter().map(|s| s.arm_turn).collect();
+    let hands: Vec<f64> = sweep.iter().map(|s| s.hands).collect();
+    let (rk, ra, rh) = (relative_change(&knee), relative_change(&arms_turn), relative_change(&hands));
+    eprintln!(
+        "{legs} amp x0.5 -> x2.5, relative change: knee height {rk:.2}; arm joints' rotation {ra:.2} (hand \
+         distance in the world {rh:.2})"
+    );
     assert!(knee[0] < knee[1] && knee[1] < knee[2], "knee-height range is not monotonic in the scale: {knee:?}");
-    // The arms change little: relative to the unedited range, the hands change less than half as much as the
-    // knees do.
-    assert!(rh < rk / 2.0, "the arms change as much as the legs: knees {knee:?}, hands {hands:?}");
+    // The arms change little: their own joints' rotation range changes, relative to the unedited one, less
+    // than half as much as the knee height does. (The hands' world distance is printed, not tested: in the
+    // 2-part scheme the spine and chest belong to the edited part, and the hands hang from them.)
+    assert!(ra < rk / 2.0, "the arms change as much as the legs: knees {knee:?}, arm joints {arms_turn:?} deg");
 }
 
 /// The paper's Fig. 4 (h) on the arms: their amplitude scales the hand distance, the legs change little.
@@ -203,11 +250,16 @@ fn arm_amplitude_scales_the_hand_distance_monotonically_and_the_legs_change_litt
     let (legs, arms) = (part_of(model, lm.knees[0]), part_of(model, lm.hands[0]));
     assert_ne!(legs, arms, "this test needs a model whose legs and arms are different parts");
     let sweep = amplitude_sweep(model, &arms, &[0.5, 1.0, 2.5]);
-    let (knee, hands): (Vec<f64>, Vec<f64>) = sweep.into_iter().unzip();
-    let (rk, rh) = (relative_change(&knee), relative_change(&hands));
-    eprintln!("{arms} amp x0.5 -> x2.5, relative change: hands {rh:.2}, knees {rk:.2}");
+    let hands: Vec<f64> = sweep.iter().map(|s| s.hands).collect();
+    let legs_turn: Vec<f64> = sweep.iter().map(|s| s.leg_turn).collect();
+    let knee: Vec<f64> = sweep.iter().map(|s| s.knee).collect();
+    let (rh, rl, rk) = (relative_change(&hands), relative_change(&legs_turn), relative_change(&knee));
+    eprintln!(
+        "{arms} amp x0.5 -> x2.5, relative change: hand distance {rh:.2}; leg joints' rotation {rl:.2} (knee \
+         height {rk:.2})"
+    );
     assert!(hands[0] < hands[1] && hands[1] < hands[2], "hand-distance range is not monotonic: {hands:?}");
-    assert!(rk < rh / 2.0, "the legs change as much as the arms: hands {hands:?}, knees {knee:?}");
+    assert!(rl < rh / 2.0, "the legs change as much as the arms: hands {hands:?}, leg joints {legs_turn:?} deg");
 }
 
 /// Cycles the phase of part `part` advances over a transition: each channel's unwrapped angle
