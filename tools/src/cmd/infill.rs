@@ -13,7 +13,7 @@
 //! - `--part NAME` starts an edit of one body part; the `--amp X` (amplitude scale) and `--freq Y` (frequency
 //!   scale) after it apply to that part, 1 = unchanged. `--swap PART=T.bvh` takes that part's phases from
 //!   another clip (paper §4.3). Part names are the model's (`phasewise parts` lists a profile's).
-//! - `--seed K` draws the latent noise (the same seed gives the same frames); default 0.
+//! - `--seed K` draws the latent noise (the same seed gives the same frames); 0, the default, is no noise.
 //! - `--png` writes a contact sheet; with edits it shows the unedited transition next to the edited one.
 //! - `--json` prints a summary: frames written, target error in cm, the edits applied.
 //!
@@ -45,7 +45,7 @@ pub struct RawArgs {
     /// Target keyframe: B.bvh:FRAME, frame FRAME of B in B's own coordinates.
     #[arg(long, value_name = "B.bvh:FRAME")]
     pub to: String,
-    /// Frames to generate; the last one lands on the target.
+    /// Frames to generate; the last is generated to land on the target.
     #[arg(long, value_name = "N", allow_hyphen_values = true)]
     pub frames: String,
     /// The style clip, S.bvh or S.bvh:START (same skeleton; the style encoder reads 120 frames from START,
@@ -61,10 +61,10 @@ pub struct RawArgs {
     /// Frequency scale of the --part before it (1 = unchanged; 2 moves that part twice as fast).
     #[arg(long = "freq", value_name = "Y", action = clap::ArgAction::Append, allow_hyphen_values = true)]
     pub freq: Vec<String>,
-    /// Take body part PART's phases from clip T.bvh (repeatable).
+    /// Take body part PART's phases from clip T.bvh (or T.bvh:START) instead of the style clip (repeatable).
     #[arg(long = "swap", value_name = "PART=T.bvh", action = clap::ArgAction::Append)]
     pub swap: Vec<String>,
-    /// Seed of the latent noise (the same seed gives the same frames).
+    /// Seed of the latent noise: 0 = no noise (the mean behaviour); the same seed gives the same frames.
     #[arg(long, value_name = "K", default_value = "0", allow_hyphen_values = true)]
     pub seed: String,
     /// The BVH file to write: the context frames, then the generated ones.
