@@ -4,6 +4,8 @@
 //! * [`gemm::sgemm`]: `C = alpha * op(A) * op(B) + beta * C` on row-major matrices with leading dimensions,
 //! * [`vec`](mod@vec): elementwise and reduction kernels (bias, activations and their derivatives, softmax, axpy, ...),
 //! * [`im2col`]: data movement for 1-D convolution,
+//! * [`fused`]: inference epilogues (bias + activation, expert blend, LSTM cell, weight-blended gemv),
+//! * [`bf16`](mod@bf16): bf16-stored matrices and their matrix-vector product (`vdpbf16ps` where the CPU has it),
 //! * [`bench`](mod@bench): the machine probes (FMA peak, read bandwidth) and validate-then-time used by the benchmarks.
 //!
 //! # Dispatch
@@ -33,7 +35,9 @@
 //! register tile, one per thread; and a call made from a rayon worker never forks again (no nesting).
 
 pub mod bench;
+pub mod bf16;
 pub mod dispatch;
+pub mod fused;
 pub mod gemm;
 pub mod im2col;
 pub mod par;
