@@ -25,4 +25,5 @@ pub mod optim;
 pub mod params;
 pub mod plot;
 pub mod rng;
+pub mod runtime;
 pub mod train;

@@ -189,24 +189,30 @@ unsafe fn lstm_cell_rows_g<S: Simd>(a: &[f32], b_ih: &[f32], b_hh: &[f32], c: &m
     }
 }
 
-/// `y = (sum_k w[k] M_k) x` with `M (K*rows, cols)` stacked (rows `k*rows..(k+1)*rows` are `M_k`), `x (cols)`,
-/// `y (rows)`. Each row of the blend is formed in registers, chunk by chunk, and dotted with `x`.
-pub fn blended_gemv(w: &[f32], m: &[f32], rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
-    blended_gemv_isa(crate::isa(), w, m, rows, cols, x, y)
+/// `y = (sum_k w[k] M_k) x` for K row-major `rows x cols` matrices `M_k` starting `plane` floats apart in `m`
+/// (`plane = rows * cols` for a tight stack; larger to take the same rows of each expert of a bigger stack),
+/// `x (cols)`, `y (rows)`. Each row of the blend is formed in registers, chunk by chunk, and dotted with `x`.
+pub fn blended_gemv(w: &[f32], m: &[f32], plane: usize, rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
+    blended_gemv_isa(crate::isa(), w, m, plane, rows, cols, x, y)
 }
 isa_fns!(
     /// [`blended_gemv`] on a forced path.
-    pub fn blended_gemv_isa => blended_gemv_g(w: &[f32], m: &[f32], rows: usize, cols: usize, x: &[f32],
-        y: &mut [f32])
+    pub fn blended_gemv_isa => blended_gemv_g(w: &[f32], m: &[f32], plane: usize, rows: usize, cols: usize,
+        x: &[f32], y: &mut [f32])
 );
 #[inline(always)]
-unsafe fn blended_gemv_g<S: Simd>(w: &[f32], m: &[f32], rows: usize, cols: usize, x: &[f32], y: &mut [f32]) {
+unsafe fn blended_gemv_g<S: Simd>(
+    w: &[f32], m: &[f32], plane: usize, rows: usize, cols: usize, x: &[f32], y: &mut [f32],
+) {
     let k = w.len();
     assert!(
-        m.len() == k * rows * cols && x.len() == cols && y.len() == rows,
-        "blended_gemv: M is not (K={k} x {rows}, {cols}) or x, y do not fit"
+        k >= 1
+            && plane >= rows * cols
+            && m.len() >= (k - 1) * plane + rows * cols
+            && x.len() == cols
+            && y.len() == rows,
+        "blended_gemv: M is not K={k} planes of {rows} x {cols} {plane} apart, or x, y do not fit"
     );
-    let plane = rows * cols;
     for r in 0..rows {
         let row = m.as_ptr().add(r * cols);
         let mut acc = S::zero();

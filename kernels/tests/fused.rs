@@ -102,7 +102,7 @@ fn blended_gemv_matches_f64() {
             let m = rng.vec(k * rows * cols, 1.0);
             let x = rng.vec(cols, 1.0);
             let mut y = vec![f32::NAN; rows];
-            blended_gemv_isa(isa, &w, &m, rows, cols, &x, &mut y);
+            blended_gemv_isa(isa, &w, &m, rows * cols, rows, cols, &x, &mut y);
             for r in 0..rows {
                 let (mut s, mut mag) = (0.0f64, 0.0f64);
                 for p in 0..cols {
@@ -114,6 +114,12 @@ fn blended_gemv_matches_f64() {
                 }
                 let tol = (k + cols + 2) as f64 * 2f64.powi(-24) * mag;
                 assert!((y[r] as f64 - s).abs() <= tol, "{} K {k} {rows}x{cols} row {r}: {} vs {s}", isa.name(), y[r]);
+            }
+            // The last rows of every plane, read through a wider plane stride, give the same rows.
+            if rows > 2 {
+                let mut part = vec![f32::NAN; 2];
+                blended_gemv_isa(isa, &w, &m[(rows - 2) * cols..], rows * cols, 2, cols, &x, &mut part);
+                assert_eq!(part, y[rows - 2..], "{} strided planes", isa.name());
             }
         }
     }

@@ -1,0 +1,393 @@
+//! The runtime's layers: a dense layer and a blended-expert layer, each run as one parallel section with its
+//! bias and activation fused into the product's epilogue.
+//!
+//! * **Batch 1**: the output features are cut in two halves, one per thread; each streams its half of the
+//!   weights once (`gemv`, f32 or bf16) and applies bias + activation to its half.
+//! * **Batch B > 1**: the batch rows are cut in two; each thread runs the GEMM of its rows against all the
+//!   weights and the epilogue of its rows.
+//!
+//! Layers below [`PAR_MIN_BYTES`] of weights (batch 1) or [`PAR_MIN_FLOPS`] (batch B) run on one thread: the
+//! join would cost more than the half it saves.
+
+use super::pair::{Pair, SendPtr};
+use crate::kernels::bf16::{gemv_bf16, to_bf16};
+use crate::kernels::fused::{bias_act_rows, blended_gemv, expert_blend_rows, Act};
+use crate::kernels::gemm::sgemm;
+use crate::kernels::par::split_aligned;
+use crate::kernels::{Par, Trans};
+use crate::nn::expert_linear::ExpertLinear;
+use crate::nn::linear::Linear;
+use crate::params::Params;
+
+/// Batch 1: layers with fewer weight bytes than this run on one thread (a join is ~2-5 us; 256 KiB streams in
+/// ~10 us).
+pub const PAR_MIN_BYTES: usize = 256 * 1024;
+/// Batch B: products below this many flops run on one thread (~10 us of GEMM).
+pub const PAR_MIN_FLOPS: f64 = 2.0e6;
+
+/// Which form of the expert product a batch-1 frame uses (batch B always blends outputs: one GEMM).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum ExpertBlend {
+    /// One product with all K experts' stacked weights, then `y = Σ_k ω_k u_k` (the training path's form).
+    Outputs,
+    /// Per output row, `W(ω) = Σ_k ω_k W_k` formed in registers and dotted with `x` (never written out).
+    Weights,
+}
+
+/// Per-call scratch shared by the layers of a frame (sized once by the state).
+#[derive(Debug, Default)]
+pub struct Scratch {
+    /// `(In)` the bf16 copy of a batch-1 input.
+    pub x16: Vec<u16>,
+    /// `(B, K*Out)` expert outputs.
+    pub u: Vec<f32>,
+    /// `(Out)` blended bias of the weight-blended form.
+    pub bias: Vec<f32>,
+}
+
+/// `y = act(x Wᵀ + b)` with `W (out, in)`.
+#[derive(Clone, Debug)]
+pub struct Dense<'a> {
+    pub out: usize,
+    pub inp: usize,
+    w: &'a [f32],
+    /// `(out)` the bias (zeros for a bias-free layer).
+    b: Vec<f32>,
+    /// bf16 copy of `w` (empty in f32 mode).
+    w16: Vec<u16>,
+}
+
+impl<'a> Dense<'a> {
+    pub fn new(l: &Linear, p: &'a Params, bf16: bool) -> Self {
+        let w = p.value(l.w);
+        let b = l.b.map_or_else(|| vec![0.0; l.out_dim], |b| p.value(b).to_vec());
+        let mut w16 = Vec::new();
+        if bf16 {
+            w16 = vec![0u16; w.len()];
+            to_bf16(w, &mut w16);
+        }
+        Dense { out: l.out_dim, inp: l.in_dim, w, b, w16 }
+    }
+
+    /// Bytes of weights one frame reads.
+    pub fn weight_bytes(&self) -> usize {
+        self.w.len() * if self.w16.is_empty() { 4 } else { 2 }
+    }
+
+    /// `x (B, in)` -> `y (B, out)`.
+    pub fn run(&self, pair: &Pair, x: &[f32], batch: usize, y: &mut [f32], act: Act, sc: &mut Scratch) {
+        let (o, i) = (self.out, self.inp);
+        assert!(x.len() == batch * i && y.len() == batch * o, "runtime dense: x/y are not (B={batch}, {i}/{o})");
+        if batch == 1 {
+            let bf16 = !self.w16.is_empty();
+            if bf16 {
+                to_bf16(x, &mut sc.x16[..i]);
+            }
+            let x16 = &sc.x16[..if bf16 { i } else { 0 }];
+            let parts = if o * i * 4 >= PAR_MIN_BYTES { pair.threads() } else { 1 };
+            let yp = SendPtr::new(y);
+            pair.run(parts, &|t| {
+                let r = split_aligned(o, parts, 16, t);
+                if r.is_empty() {
+                    return;
+                }
+                // Disjoint halves of y.
+                let yh = unsafe { yp.slice(r.start, r.len()) };
+                if bf16 {
+                    gemv_bf16(Par::Seq, r.len(), i, &self.w16[r.start * i..], i, x16, yh);
+                } else {
+                    sgemm(
+                        Par::Seq,
+                        Trans::N,
+                        Trans::T,
+                        1,
+                        r.len(),
+                        i,
+                        1.0,
+                        x,
+                        i,
+                        &self.w[r.start * i..],
+                        i,
+                        0.0,
+                        yh,
+                        r.len(),
+                    );
+                }
+                bias_act_rows(yh, &self.b[r], act);
+            });
+        } else {
+            let flops = 2.0 * (batch * o * i) as f64;
+            let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
+            let yp = SendPtr::new(y);
+            pair.run(parts, &|t| {
+                let r = split_aligned(batch, parts, 1, t);
+                if r.is_empty() {
+                    return;
+                }
+                // Disjoint row blocks of y.
+                let yh = unsafe { yp.slice(r.start * o, r.len() * o) };
+                let xh = &x[r.start * i..r.end * i];
+                sgemm(Par::Seq, Trans::N, Trans::T, r.len(), o, i, 1.0, xh, i, self.w, i, 0.0, yh, o);
+                bias_act_rows(yh, &self.b, act);
+            });
+        }
+    }
+}
+
+/// `y = act(Σ_k ω_k (W_k x + b_k))` with K experts stacked `W (K*out, in)`, `b (K*out)`.
+#[derive(Clone, Debug)]
+pub struct Experts<'a> {
+    pub k: usize,
+    pub out: usize,
+    pub inp: usize,
+    w: &'a [f32],
+    b: &'a [f32],
+    w16: Vec<u16>,
+    pub blend: ExpertBlend,
+}
+
+impl<'a> Experts<'a> {
+    pub fn new(l: &ExpertLinear, p: &'a Params, bf16: bool, blend: ExpertBlend) -> Self {
+        let w = p.value(l.w);
+        let mut w16 = Vec::new();
+        if bf16 {
+            w16 = vec![0u16; w.len()];
+            to_bf16(w, &mut w16);
+        }
+        Experts { k: l.experts, out: l.output, inp: l.input, w, b: p.value(l.b), w16, blend }
+    }
+
+    pub fn weight_bytes(&self) -> usize {
+        self.w.len() * if self.w16.is_empty() { 4 } else { 2 }
+    }
+
+    /// `x (B, in)`, `omega (B, K)` -> `y (B, out)`; `sc.u` must hold `B * K * out` floats.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run(&self, pair: &Pair, x: &[f32], omega: &[f32], batch: usize, y: &mut [f32], act: Act, sc: &mut Scratch) {
+        let (k, o, i) = (self.k, self.out, self.inp);
+        let ko = k * o;
+        assert!(
+            x.len() == batch * i && omega.len() == batch * k && y.len() == batch * o,
+            "runtime experts: shapes (B={batch}, In={i}, K={k}, Out={o})"
+        );
+        let parts1 = if ko * i * 4 >= PAR_MIN_BYTES { pair.threads() } else { 1 };
+        if batch == 1 && self.blend == ExpertBlend::Weights && self.w16.is_empty() {
+            // Blended bias on the caller (K*Out multiply-adds), then the rows of the blended product per thread.
+            let bb = &mut sc.bias[..o];
+            bb.fill(0.0);
+            for e in 0..k {
+                crate::kernels::vec::axpy(omega[e], &self.b[e * o..(e + 1) * o], bb);
+            }
+            let bb = &sc.bias[..o];
+            let yp = SendPtr::new(y);
+            pair.run(parts1, &|t| {
+                let r = split_aligned(o, parts1, 16, t);
+                if r.is_empty() {
+                    return;
+                }
+                let yh = unsafe { yp.slice(r.start, r.len()) };
+                blended_gemv(omega, &self.w[r.start * i..], o * i, r.len(), i, x, yh);
+                bias_act_rows(yh, &bb[r], act);
+            });
+            return;
+        }
+        let u = &mut sc.u[..batch * ko];
+        if batch == 1 {
+            let bf16 = !self.w16.is_empty();
+            if bf16 {
+                to_bf16(x, &mut sc.x16[..i]);
+            }
+            let x16 = &sc.x16[..if bf16 { i } else { 0 }];
+            let up = SendPtr::new(u);
+            pair.run(parts1, &|t| {
+                let r = split_aligned(ko, parts1, 16, t);
+                if r.is_empty() {
+                    return;
+                }
+                let uh = unsafe { up.slice(r.start, r.len()) };
+                if bf16 {
+                    gemv_bf16(Par::Seq, r.len(), i, &self.w16[r.start * i..], i, x16, uh);
+                } else {
+                    sgemm(
+                        Par::Seq,
+                        Trans::N,
+                        Trans::T,
+                        1,
+                        r.len(),
+                        i,
+                        1.0,
+                        x,
+                        i,
+                        &self.w[r.start * i..],
+                        i,
+                        0.0,
+                        uh,
+                        r.len(),
+                    );
+                }
+            });
+            expert_blend_rows(&sc.u[..ko], self.b, omega, k, y, act);
+        } else {
+            let flops = 2.0 * (batch * ko * i) as f64;
+            let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
+            let (up, yp) = (SendPtr::new(u), SendPtr::new(y));
+            pair.run(parts, &|t| {
+                let r = split_aligned(batch, parts, 1, t);
+                if r.is_empty() {
+                    return;
+                }
+                let (uh, yh) = unsafe { (up.slice(r.start * ko, r.len() * ko), yp.slice(r.start * o, r.len() * o)) };
+                sgemm(
+                    Par::Seq,
+                    Trans::N,
+                    Trans::T,
+                    r.len(),
+                    ko,
+                    i,
+                    1.0,
+                    &x[r.start * i..r.end * i],
+                    i,
+                    self.w,
+                    i,
+                    0.0,
+                    uh,
+                    ko,
+                );
+                expert_blend_rows(uh, self.b, &omega[r.start * k..r.end * k], k, yh, act);
+            });
+        }
+    }
+}
+
+/// The LSTM cell: `a = x W_ihᵀ + h W_hhᵀ` (then both biases, the gates and the state update, fused), with
+/// `h` and `c` updated in place.
+#[derive(Clone, Debug)]
+pub struct LstmLayer<'a> {
+    pub input: usize,
+    pub hidden: usize,
+    w_ih: &'a [f32],
+    w_hh: &'a [f32],
+    b_ih: &'a [f32],
+    b_hh: &'a [f32],
+    w_ih16: Vec<u16>,
+    w_hh16: Vec<u16>,
+}
+
+impl<'a> LstmLayer<'a> {
+    pub fn new(l: &crate::nn::lstm::LstmCell, p: &'a Params, bf16: bool) -> Self {
+        let (w_ih, w_hh) = (p.value(l.w_ih), p.value(l.w_hh));
+        let conv = |w: &[f32]| {
+            let mut v = vec![0u16; if bf16 { w.len() } else { 0 }];
+            if bf16 {
+                to_bf16(w, &mut v);
+            }
+            v
+        };
+        LstmLayer {
+            input: l.input,
+            hidden: l.hidden,
+            w_ih,
+            w_hh,
+            b_ih: p.value(l.b_ih),
+            b_hh: p.value(l.b_hh),
+            w_ih16: conv(w_ih),
+            w_hh16: conv(w_hh),
+        }
+    }
+
+    pub fn weight_bytes(&self) -> usize {
+        (self.w_ih.len() + self.w_hh.len()) * if self.w_ih16.is_empty() { 4 } else { 2 }
+    }
+
+    /// `x (B, I)`; `h, c (B, H)` the state, replaced by the next one; `gates, tmp (B, 4H)` scratch;
+    /// `h16 (H)` scratch for the bf16 copy of `h`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn run(
+        &self, pair: &Pair, x: &[f32], batch: usize, h: &mut [f32], c: &mut [f32], gates: &mut [f32], tmp: &mut [f32],
+        h16: &mut [u16], sc: &mut Scratch,
+    ) {
+        let (i, hd) = (self.input, self.hidden);
+        let h4 = 4 * hd;
+        assert!(
+            x.len() == batch * i && h.len() == batch * hd && c.len() == batch * hd && gates.len() == batch * h4,
+            "runtime lstm: shapes (B={batch}, I={i}, H={hd})"
+        );
+        if batch == 1 {
+            let bf16 = !self.w_ih16.is_empty();
+            if bf16 {
+                to_bf16(x, &mut sc.x16[..i]);
+                to_bf16(h, &mut h16[..hd]);
+            }
+            let (x16, hh16) = (&sc.x16[..if bf16 { i } else { 0 }], &h16[..if bf16 { hd } else { 0 }]);
+            let parts = if h4 * (i + hd) * 4 >= PAR_MIN_BYTES { pair.threads() } else { 1 };
+            let (gp, tp) = (SendPtr::new(gates), SendPtr::new(tmp));
+            let hr: &[f32] = h;
+            pair.run(parts, &|t| {
+                let r = split_aligned(h4, parts, 16, t);
+                if r.is_empty() {
+                    return;
+                }
+                let gh = unsafe { gp.slice(r.start, r.len()) };
+                if bf16 {
+                    let th = unsafe { tp.slice(r.start, r.len()) };
+                    gemv_bf16(Par::Seq, r.len(), i, &self.w_ih16[r.start * i..], i, x16, gh);
+                    gemv_bf16(Par::Seq, r.len(), hd, &self.w_hh16[r.start * hd..], hd, hh16, th);
+                    crate::kernels::vec::axpy(1.0, th, gh);
+                } else {
+                    let n = r.len();
+                    sgemm(Par::Seq, Trans::N, Trans::T, 1, n, i, 1.0, x, i, &self.w_ih[r.start * i..], i, 0.0, gh, n);
+                    sgemm(
+                        Par::Seq,
+                        Trans::N,
+                        Trans::T,
+                        1,
+                        n,
+                        hd,
+                        1.0,
+                        hr,
+                        hd,
+                        &self.w_hh[r.start * hd..],
+                        hd,
+                        1.0,
+                        gh,
+                        n,
+                    );
+                }
+            });
+            crate::kernels::fused::lstm_cell_rows(gates, self.b_ih, self.b_hh, c, h);
+        } else {
+            let flops = 2.0 * (batch * h4 * (i + hd)) as f64;
+            let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
+            let (gp, hp, cp) = (SendPtr::new(gates), SendPtr::new(h), SendPtr::new(c));
+            pair.run(parts, &|t| {
+                let r = split_aligned(batch, parts, 1, t);
+                if r.is_empty() {
+                    return;
+                }
+                let n = r.len();
+                // Each part reads and then rewrites only its own rows of h and c.
+                let (gh, hh, ch) = unsafe {
+                    (gp.slice(r.start * h4, n * h4), hp.slice(r.start * hd, n * hd), cp.slice(r.start * hd, n * hd))
+                };
+                sgemm(
+                    Par::Seq,
+                    Trans::N,
+                    Trans::T,
+                    n,
+                    h4,
+                    i,
+                    1.0,
+                    &x[r.start * i..r.end * i],
+                    i,
+                    self.w_ih,
+                    i,
+                    0.0,
+                    gh,
+                    h4,
+                );
+                sgemm(Par::Seq, Trans::N, Trans::T, n, h4, hd, 1.0, hh, hd, self.w_hh, hd, 1.0, gh, h4);
+                crate::kernels::fused::lstm_cell_rows(gh, self.b_ih, self.b_hh, ch, hh);
+            });
+        }
+    }
+}
