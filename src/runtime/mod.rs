@@ -26,6 +26,7 @@
 //! Per transition ([`Runtime::start`]) the style CNN, the AdaIN MLPs, the attention keys/values and the target
 //! latent run through the models' own layers (`Sampler`'s modules), then the LSTM warm-up over the context.
 
+pub mod bench;
 mod dense;
 mod pair;
 mod state;
@@ -216,28 +217,34 @@ impl<'a> Runtime<'a> {
     /// Floating-point operations of one generated frame for `batch` characters: 2 per multiply-add of every
     /// product (all K experts of each expert layer, as computed) and of the attention over `tokens` tokens.
     pub fn frame_flops(&self, batch: usize, tokens: usize) -> f64 {
+        self.frame_flops_parts(batch, tokens).total()
+    }
+
+    /// [`frame_flops`](Self::frame_flops) by part: recurrent (encoders, style embedding, LSTM; what a warm-up
+    /// step runs), phase decoder, BPMoE decoder.
+    pub fn frame_flops_parts(&self, batch: usize, tokens: usize) -> bench::FrameFlops {
         let dense = |l: &Dense| (l.out * l.inp) as f64;
-        let mut macs = dense(&self.state_enc.l1)
+        let d = self.sampler.config.style_width;
+        let atn = (2 * tokens * d) as f64;
+        let recurrent = dense(&self.state_enc.l1)
             + dense(&self.state_enc.l2)
             + dense(&self.offset_enc.l1)
             + dense(&self.offset_enc.l2)
             + dense(&self.embed_lin)
             + dense(&self.embed_style.f)
             + dense(&self.embed_style.k)
-            + (4 * self.lstm.hidden * (self.lstm.input + self.lstm.hidden)) as f64
-            + dense(&self.dec_l1)
-            + dense(&self.dec_l2)
-            + dense(&self.dec_head);
-        macs += self.gate.iter().map(dense).sum::<f64>();
-        for e in [&self.e1, &self.e2, &self.e3] {
-            macs += (e.k * e.out * e.inp) as f64;
-        }
+            + atn
+            + (4 * self.lstm.hidden * (self.lstm.input + self.lstm.hidden)) as f64;
+        let mut decoder = dense(&self.dec_l1) + dense(&self.dec_l2) + dense(&self.dec_head);
         if let (Some(s), Some(l3)) = (&self.dec_style, &self.dec_l3) {
-            macs += dense(&s.f) + dense(&s.k) + dense(l3);
+            decoder += dense(&s.f) + dense(&s.k) + dense(l3) + atn;
         }
-        let d = self.sampler.config.style_width;
-        macs += (self.style_blocks() * 2 * tokens * d) as f64;
-        2.0 * macs * batch as f64
+        let mut moe = self.gate.iter().map(dense).sum::<f64>();
+        for e in [&self.e1, &self.e2, &self.e3] {
+            moe += (e.k * e.out * e.inp) as f64;
+        }
+        let f = 2.0 * batch as f64;
+        bench::FrameFlops { recurrent: f * recurrent, decoder: f * decoder, moe: f * moe }
     }
 
     /// Starts a transition (see [`InferState::restart`] for the arguments).

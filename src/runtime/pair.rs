@@ -8,9 +8,13 @@
 //! sequentially. A dedicated helper also wakes faster: it spins briefly on an atomic between sections (a
 //! frame's sections follow each other within microseconds) and parks when idle.
 //!
-//! Protocol: the caller publishes the job (a type-erased `&dyn Fn(usize)`) and bumps `epoch` (release); the
-//! helper sees the new epoch (acquire), runs part 1 and stores `done = epoch` (release); the caller runs part 0
-//! and waits for `done == epoch` (acquire) before it returns, so the borrowed job outlives its use.
+//! Protocol (robust to a busy machine, where the helper may not get a core for milliseconds): parts are
+//! *claimed*, not assigned. The caller publishes the job (a type-erased `&dyn Fn(usize)`) and a ticket
+//! `epoch << 8 | 0` (release), wakes the helper, and then claims parts itself (compare-and-swap on the ticket)
+//! until none is left; the helper, once it runs, claims parts of the same epoch the same way. So if the helper
+//! is late the caller simply runs every part (one-thread speed, never a wait for the scheduler), and the caller
+//! only waits for parts the helper has claimed and is running. The caller returns when `finished == parts`
+//! (acquire), so the borrowed job outlives every use, and the next epoch is published only after that.
 
 use std::cell::UnsafeCell;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
@@ -20,15 +24,17 @@ use std::thread::JoinHandle;
 type Job = *const (dyn Fn(usize) + Sync);
 
 struct Shared {
-    epoch: AtomicU64,
-    done: AtomicU64,
+    /// `epoch << 8 | parts claimed so far`.
+    ticket: AtomicU64,
+    parts: AtomicU64,
+    finished: AtomicU64,
     quit: AtomicBool,
     panicked: AtomicBool,
-    /// Written by the caller before `epoch` is bumped, read by the helper after it sees the bump.
+    /// Written by the caller before the ticket of its epoch is published; read by a claimer of that epoch.
     job: UnsafeCell<Option<Job>>,
 }
 
-// The job cell is only accessed under the epoch protocol above.
+// The job cell is only accessed under the ticket protocol above.
 unsafe impl Sync for Shared {}
 unsafe impl Send for Shared {}
 
@@ -38,16 +44,46 @@ pub struct Pair {
     helper: Option<JoinHandle<()>>,
 }
 
-/// Spins (with `spin_loop` hints) before a waiting side parks or yields: about 20-50 us on this CPU, longer
-/// than the gap between two sections of a frame, far shorter than the gap between frames of a game loop.
-const SPINS: u32 = 20_000;
+/// Spins (with `spin_loop` hints) of the idle helper before it parks: a few microseconds, about the gap between
+/// two sections of a frame.
+const SPINS: u32 = 4_000;
+
+impl Shared {
+    /// Claims the next part of `epoch`, if one is left.
+    fn claim(&self, epoch: u64) -> Option<usize> {
+        let mut cur = self.ticket.load(Ordering::Acquire);
+        loop {
+            // `parts` is stored before the epoch's ticket is published and read after it is acquired.
+            if cur >> 8 != epoch || (cur & 0xFF) >= self.parts.load(Ordering::Relaxed) {
+                return None;
+            }
+            match self.ticket.compare_exchange_weak(cur, cur + 1, Ordering::AcqRel, Ordering::Acquire) {
+                Ok(_) => return Some((cur & 0xFF) as usize),
+                Err(now) => cur = now,
+            }
+        }
+    }
+
+    /// Runs every part of `epoch` this thread can claim.
+    fn work(&self, epoch: u64) {
+        while let Some(i) = self.claim(epoch) {
+            let job = unsafe { (*self.job.get()).expect("a job is published before its ticket") };
+            let ok = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (*job)(i) })).is_ok();
+            if !ok {
+                self.panicked.store(true, Ordering::Relaxed);
+            }
+            self.finished.fetch_add(1, Ordering::AcqRel);
+        }
+    }
+}
 
 impl Pair {
     /// `threads` = 1 runs every section on the caller; 2 starts the helper thread.
     pub fn new(threads: usize) -> Pair {
         let shared = Arc::new(Shared {
-            epoch: AtomicU64::new(0),
-            done: AtomicU64::new(0),
+            ticket: AtomicU64::new(0),
+            parts: AtomicU64::new(0),
+            finished: AtomicU64::new(0),
             quit: AtomicBool::new(false),
             panicked: AtomicBool::new(false),
             job: UnsafeCell::new(None),
@@ -70,8 +106,8 @@ impl Pair {
         }
     }
 
-    /// Runs `f(0..parts)` with `parts` in 1..=2 (more than [`threads`](Self::threads) runs sequentially) and
-    /// returns when every part is done.
+    /// Runs `f(0..parts)` (`parts` <= 255; with one thread, in order on the caller) and returns when every
+    /// part is done.
     pub fn run(&self, parts: usize, f: &(dyn Fn(usize) + Sync)) {
         let Some(helper) = &self.helper else {
             for t in 0..parts {
@@ -80,27 +116,33 @@ impl Pair {
             return;
         };
         if parts <= 1 {
-            f(0);
+            if parts == 1 {
+                f(0);
+            }
             return;
         }
+        assert!(parts < 256, "Pair::run: at most 255 parts");
         let s = &*self.shared;
-        // Erase the borrow's lifetime: the helper uses the job only until it stores `done`, and we wait for that.
+        // Erase the borrow's lifetime: claimers use the job only before they count it finished, and we wait
+        // for every part to be finished before returning.
         let job: Job = unsafe { std::mem::transmute::<&(dyn Fn(usize) + Sync), &'static (dyn Fn(usize) + Sync)>(f) };
         unsafe { *s.job.get() = Some(job) };
-        let epoch = s.epoch.load(Ordering::Relaxed) + 1;
-        s.epoch.store(epoch, Ordering::Release);
+        s.parts.store(parts as u64, Ordering::Relaxed);
+        s.finished.store(0, Ordering::Relaxed);
+        let epoch = (s.ticket.load(Ordering::Relaxed) >> 8) + 1;
+        s.ticket.store(epoch << 8, Ordering::Release);
         helper.thread().unpark();
-        f(0);
+        s.work(epoch);
         let mut spins = 0u32;
-        while s.done.load(Ordering::Acquire) != epoch {
-            if spins < SPINS {
+        while s.finished.load(Ordering::Acquire) != parts as u64 {
+            if spins < 1000 {
                 std::hint::spin_loop();
                 spins += 1;
             } else {
                 std::thread::yield_now();
             }
         }
-        if s.panicked.load(Ordering::Relaxed) {
+        if s.panicked.swap(false, Ordering::Relaxed) {
             panic!("the runtime's helper thread panicked in a parallel section");
         }
     }
@@ -108,30 +150,23 @@ impl Pair {
 
 fn helper_loop(s: &Shared) {
     let mut seen = 0u64;
+    let mut spins = 0u32;
     loop {
-        let mut spins = 0u32;
-        let epoch = loop {
-            if s.quit.load(Ordering::Acquire) {
-                return;
-            }
-            let e = s.epoch.load(Ordering::Acquire);
-            if e != seen {
-                break e;
-            }
-            if spins < SPINS {
-                std::hint::spin_loop();
-                spins += 1;
-            } else {
-                std::thread::park();
-            }
-        };
-        seen = epoch;
-        let job = unsafe { (*s.job.get()).expect("a job is published before the epoch moves") };
-        let ok = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| unsafe { (*job)(1) })).is_ok();
-        if !ok {
-            s.panicked.store(true, Ordering::Relaxed);
+        if s.quit.load(Ordering::Acquire) {
+            return;
         }
-        s.done.store(epoch, Ordering::Release);
+        let epoch = s.ticket.load(Ordering::Acquire) >> 8;
+        if epoch != seen {
+            seen = epoch;
+            s.work(epoch);
+            spins = 0;
+        } else if spins < SPINS {
+            std::hint::spin_loop();
+            spins += 1;
+        } else {
+            std::thread::park();
+            spins = 0;
+        }
     }
 }
 

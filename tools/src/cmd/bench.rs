@@ -1,6 +1,11 @@
-//! `phasewise bench <what>`: measurements on this machine, never assertions. `gemm` today; `infer` and
-//! `train` (issue 8) join as further variants of [`What`], sharing the output conventions here: an aligned
-//! table for people, or with `--json` one JSON object per line with a `what` field.
+//! `phasewise bench <what>`: measurements on this machine, never assertions: `gemm`, `infer` and `train`
+//! (issue 8), sharing the output conventions here: an aligned table for people, or with `--json` one JSON
+//! object per line with a `what` field.
+//!
+//! `bench infer` and `bench train` first probe the machine (FMA peak of the best path and read bandwidth at
+//! the model's own working-set size, 1 and 2 threads), then validate each configuration before timing it
+//! (`phasewise::runtime::bench`), and give every figure as a fraction of its roofline: time = max(bytes read /
+//! bandwidth, FLOPs / FMA peak) for the same thread count, from the model's own weight bytes and FLOPs.
 //!
 //! `bench gemm` first measures the machine itself (FMA peak per ISA and read bandwidth, 1 and 2 threads), then
 //! for each ISA path, shape and thread count validates our SGEMM against the f64 definition and times it, side
@@ -25,6 +30,28 @@ enum What {
     /// SGEMM GFLOP/s per ISA path at the models' shapes and large squares, 1 and 2 threads, next to
     /// matrixmultiply and as a fraction of this CPU's measured FMA peak (gemv: of its read bandwidth).
     Gemm(GemmArgs),
+    /// Runtime frame latency at batch 1 (f32 and bf16, 1 and 2 threads, both expert-blend forms) and
+    /// character-frames/s at batch 64, for the `small` and `paper` configs, against the roofline.
+    Infer(ModelArgs),
+    /// Seconds per training step of each stage (BPMoE over 25 frames, sampler over 40) at batch 32 and 64,
+    /// 1 and 2 threads, for the `small` and `paper` configs, against the FMA-peak roofline.
+    Train(ModelArgs),
+}
+
+#[derive(clap::Args)]
+struct ModelArgs {
+    /// One JSON object per line instead of a table.
+    #[arg(long)]
+    json: bool,
+    /// Seconds instead of minutes: the `small` config only, shorter timings.
+    #[arg(long)]
+    quick: bool,
+    /// Configs to measure, comma-separated (`small`, `paper`).
+    #[arg(long, value_delimiter = ',')]
+    config: Vec<String>,
+    /// Measure everything this many times and keep the best of each (for a machine shared with other work).
+    #[arg(long, default_value_t = 1)]
+    repeat: usize,
 }
 
 #[derive(clap::Args)]
@@ -52,6 +79,8 @@ struct GemmArgs {
 pub fn run(args: Args) -> Result<()> {
     match args.what {
         What::Gemm(a) => gemm(a),
+        What::Infer(a) => infer(a),
+        What::Train(a) => train(a),
     }
 }
 
@@ -341,6 +370,229 @@ fn sweep(out: &Out, isa: Isa, secs: f64) -> Result<()> {
                         if blk.kc == def.kc && blk.mc == def.mc { " (default)" } else { "" }));
             }
         }
+    }
+    Ok(())
+}
+
+// ------------------------------------------------------------------ bench infer / bench train
+
+use phasewise::runtime::bench::{self as rb, InferInputs, Model, MoeTrainStep, SamplerTrainStep};
+use phasewise::runtime::{ExpertBlend, Precision, RuntimeOptions};
+
+fn model_configs(a: &ModelArgs) -> Result<Vec<String>> {
+    let v: Vec<String> = if !a.config.is_empty() {
+        a.config.clone()
+    } else if a.quick {
+        vec!["small".into()]
+    } else {
+        vec!["small".into(), "paper".into()]
+    };
+    for c in &v {
+        if c != "small" && c != "paper" {
+            bail!("--config {c:?}: expected small or paper");
+        }
+    }
+    Ok(v)
+}
+
+/// The machine's FMA peak (best path) for 1 and 2 threads, GFLOP/s, best of a few probes.
+fn probe_peak(out: &Out, secs: f64) -> [f64; 2] {
+    let isa = phasewise_kernels::isa();
+    let mut peak = [0.0; 2];
+    for t in 1..=2 {
+        peak[t - 1] = kb::fma_peak_gflops(isa, t, secs);
+        out.emit(
+            json!({"what": "peak", "isa": isa.name(), "threads": t, "gflops": peak[t - 1]}),
+            format!("  FMA peak {:<7} {t} thread(s): {:8.1} GFLOP/s", isa.name(), peak[t - 1]),
+        );
+    }
+    peak
+}
+
+/// Read bandwidth (GB/s) over a buffer of `bytes` (at least 1 MiB), 1 and 2 threads.
+fn probe_bw(out: &Out, bytes: usize, label: &str, secs: f64) -> [f64; 2] {
+    let bytes = bytes.max(1 << 20).div_ceil(1 << 20) << 20;
+    let mut bw = [0.0; 2];
+    for t in 1..=2 {
+        bw[t - 1] = kb::read_bandwidth_gbps(bytes, t, secs);
+        out.emit(
+            json!({"what": "bandwidth", "bytes": bytes, "threads": t, "gbps": bw[t - 1], "for": label}),
+            format!("  read {:>4} MiB ({label}) {t} thread(s): {:6.1} GB/s", bytes >> 20, bw[t - 1]),
+        );
+    }
+    bw
+}
+
+fn opts(threads: usize, precision: Precision, blend: ExpertBlend) -> RuntimeOptions {
+    RuntimeOptions { par: rb::par_of(threads), precision, blend }
+}
+
+fn infer(a: ModelArgs) -> Result<()> {
+    let out = Out { json: a.json };
+    let secs = if a.quick { 0.1 } else { 0.4 };
+    let configs = model_configs(&a)?;
+    if !out.json {
+        println!(
+            "# machine: {} cpus visible, best path {}; peaks measured now:",
+            std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
+            phasewise_kernels::isa().name()
+        );
+    }
+    let mut peak = probe_peak(&out, 4.0 * secs);
+    let tokens = rb::STYLE_FRAMES - phasewise::models::style::STYLE_FRAMES_LOST;
+    // (config, batch, threads, dtype, blend) -> best seconds per frame
+    let mut rows: Vec<(String, usize, usize, Precision, ExpertBlend, f64, f64, f64, f32)> = Vec::new();
+    for config in &configs {
+        let m = Model::new(config, 1).expect("config checked");
+        let bytes32 = m.runtime(RuntimeOptions::default()).frame_bytes(1, tokens);
+        let bytes16 = m.runtime(opts(1, Precision::Bf16, ExpertBlend::Outputs)).frame_bytes(1, tokens);
+        let bw32 = probe_bw(&out, bytes32 as usize, &format!("{config} f32 weights"), 2.0 * secs);
+        let bw16 = probe_bw(&out, bytes16 as usize, &format!("{config} bf16 weights"), 2.0 * secs);
+        let bytes64 = m.runtime(RuntimeOptions::default()).frame_bytes(64, tokens);
+        let bw64 = probe_bw(&out, bytes64 as usize, &format!("{config} batch-64 working set"), 2.0 * secs);
+        let mut cases = Vec::new();
+        for threads in [1, 2] {
+            cases.push((1, threads, Precision::F32, ExpertBlend::Outputs));
+            cases.push((1, threads, Precision::F32, ExpertBlend::Weights));
+            cases.push((1, threads, Precision::Bf16, ExpertBlend::Outputs));
+            cases.push((64, threads, Precision::F32, ExpertBlend::Outputs));
+        }
+        for &(batch, threads, precision, blend) in &cases {
+            let o = opts(threads, precision, blend);
+            let diff = rb::validate_infer(&m, o, batch)
+                .map_err(anyhow::Error::msg)
+                .context("validation failed before timing")?;
+            let rt = m.runtime(o);
+            let inp = InferInputs::new(&m, batch, 60, 5);
+            let mut st = inp.start(&rt);
+            let mut best = f64::INFINITY;
+            for _ in 0..a.repeat.max(1) {
+                best = best.min(rb::time_frames(&mut st, secs));
+            }
+            let bw = match (batch, precision) {
+                (1, Precision::Bf16) => bw16,
+                (1, _) => bw32,
+                _ => bw64,
+            };
+            let bytes = rt.frame_bytes(batch, tokens);
+            let flops = rt.frame_flops(batch, tokens);
+            rows.push((config.clone(), batch, threads, precision, blend, best, bytes, flops, diff));
+            let _ = bw;
+        }
+        // Probe again at the end (a busy moment early on would make every fraction look better than it is).
+        let p2 = probe_peak(&Out { json: true }, 2.0 * secs);
+        peak = [peak[0].max(p2[0]), peak[1].max(p2[1])];
+        for r in rows.iter_mut().filter(|r| &r.0 == config) {
+            let (batch, threads, precision) = (r.1, r.2, r.3);
+            let bw = match (batch, precision) {
+                (1, Precision::Bf16) => bw16,
+                (1, _) => bw32,
+                _ => bw64,
+            }[threads - 1];
+            let t_bw = r.6 / (bw * 1e9);
+            let t_fl = r.7 / (peak[threads - 1] * 1e9);
+            let roof = t_bw.max(t_fl);
+            let bound = if t_bw >= t_fl { "bandwidth" } else { "compute" };
+            let frac = roof / r.5;
+            let (figure_name, figure) =
+                if batch == 1 { ("ms_per_frame", r.5 * 1e3) } else { ("char_frames_per_s", batch as f64 / r.5) };
+            out.emit(
+                json!({"what": "infer", "config": config, "batch": batch, "threads": threads, "dtype": precision.name(),
+                    "expert_blend": format!("{:?}", r.4).to_lowercase(), figure_name: figure, "ms_per_frame": r.5 * 1e3,
+                    "roofline_ms": roof * 1e3, "roofline_fraction": frac, "bound": bound,
+                    "bytes_per_frame": r.6, "flops_per_frame": r.7, "gbps_measured_bw": bw, "gflops_peak": peak[threads - 1],
+                    "validation_rel_diff": r.8, "parameters": m.parameter_count()}),
+                format!(
+                    "infer {config:<5} B={batch:<3} thr {threads} {:<4} blend {:<7} {:>9.3} ms/frame {:>10}  roofline {:>7.3} ms ({bound}) = {:>5.1}%",
+                    precision.name(),
+                    format!("{:?}", r.4).to_lowercase(),
+                    r.5 * 1e3,
+                    if batch == 1 { String::new() } else { format!("{:.0} ch-fr/s", batch as f64 / r.5) },
+                    roof * 1e3,
+                    frac * 100.0
+                ),
+            );
+        }
+    }
+    Ok(())
+}
+
+fn train(a: ModelArgs) -> Result<()> {
+    let out = Out { json: a.json };
+    let secs = if a.quick { 0.0 } else { 1.0 };
+    let configs = model_configs(&a)?;
+    let batches: Vec<usize> = if a.quick { vec![32] } else { vec![32, 64] };
+    let mut peak = probe_peak(&out, if a.quick { 0.3 } else { 1.5 });
+    let mut rows = Vec::new();
+    for config in &configs {
+        let m = Model::new(config, 1).expect("config checked");
+        for &b in &batches {
+            for stage in ["bpmoe", "sampler"] {
+                let frames = if stage == "bpmoe" { 25 } else { 40 };
+                // One-thread reference on the same batch, then the split step: validate, then time (with updates).
+                let (mut p1, mut p2) = if stage == "bpmoe" {
+                    (m.moe_params.clone(), m.moe_params.clone())
+                } else {
+                    (m.params.clone(), m.params.clone())
+                };
+                for threads in [1usize, 2] {
+                    let what = format!("{stage} {config} batch {b} threads {threads}");
+                    let (best, flops) = if stage == "bpmoe" {
+                        let mut one = MoeTrainStep::new(&m, b, frames, 1, 3);
+                        let mut split = MoeTrainStep::new(&m, b, frames, threads, 3);
+                        let l1 = one.run(&m, &mut p1, false);
+                        let l2 = split.run(&m, &mut p2, false);
+                        rb::validate_train(&what, (l1, one.grad_norm()), (l2, split.grad_norm()))
+                            .map_err(anyhow::Error::msg)
+                            .context("validation failed before timing")?;
+                        let mut pt = m.moe_params.clone();
+                        let mut best = f64::INFINITY;
+                        for _ in 0..a.repeat.max(1) {
+                            best = best.min(
+                                rb::time_steps(2, secs, || split.run(&m, &mut pt, true)).map_err(anyhow::Error::msg)?,
+                            );
+                        }
+                        (best, split.flops(&m))
+                    } else {
+                        let mut one = SamplerTrainStep::new(&m, b, frames, 1, 3);
+                        let mut split = SamplerTrainStep::new(&m, b, frames, threads, 3);
+                        let l1 = one.run(&m, &mut p1, false);
+                        let l2 = split.run(&m, &mut p2, false);
+                        rb::validate_train(&what, (l1, one.grad_norm()), (l2, split.grad_norm()))
+                            .map_err(anyhow::Error::msg)
+                            .context("validation failed before timing")?;
+                        let mut pt = m.params.clone();
+                        let mut best = f64::INFINITY;
+                        for _ in 0..a.repeat.max(1) {
+                            best = best.min(
+                                rb::time_steps(2, secs, || split.run(&m, &mut pt, true)).map_err(anyhow::Error::msg)?,
+                            );
+                        }
+                        (best, split.flops(&m))
+                    };
+                    rows.push((config.clone(), stage, b, threads, frames, best, flops));
+                    if !out.json {
+                        eprintln!("  measured {what}: {best:.3} s");
+                    }
+                }
+            }
+        }
+    }
+    let p2 = probe_peak(&Out { json: true }, if a.quick { 0.3 } else { 1.5 });
+    peak = [peak[0].max(p2[0]), peak[1].max(p2[1])];
+    for (config, stage, b, threads, frames, best, flops) in rows {
+        let roof = flops / (peak[threads - 1] * 1e9);
+        let frac = roof / best;
+        out.emit(
+            json!({"what": "train", "stage": stage, "config": config, "batch": b, "threads": threads, "dtype": "f32",
+                "frames": frames, "s_per_step": best, "flops_per_step": flops, "roofline_s": roof,
+                "roofline_fraction": frac, "gflops": flops / best / 1e9, "gflops_peak": peak[threads - 1]}),
+            format!(
+                "train {stage:<7} {config:<5} B={b:<3} thr {threads} {frames} frames: {best:8.3} s/step  {:7.1} GFLOP/s  roofline {roof:.3} s = {:5.1}% of peak",
+                flops / best / 1e9,
+                frac * 100.0
+            ),
+        );
     }
     Ok(())
 }
