@@ -5,7 +5,7 @@
 //! with rooflines and JSON is `phasewise bench infer` / `phasewise bench train`; this harness is the minimal
 //! view of the same measurements.
 //!
-//! `-- --only infer|train` restricts it, `-- --batch N` sets the inference batch of the throughput row, and
+//! `-- --only infer|infer-batch|train` restricts it, `-- --batch N` sets the inference batch of the throughput row, and
 //! `-- --seconds S` times each row for S seconds (long runs are what `perf record` wants).
 
 use phasewise::runtime::bench::{self as rb, InferInputs, Model, MoeTrainStep, SamplerTrainStep};
@@ -30,7 +30,7 @@ fn main() {
     let tokens = rb::STYLE_FRAMES - phasewise::models::style::STYLE_FRAMES_LOST;
     for config in configs {
         let m = Model::new(config, 1).expect("known config");
-        if only.as_deref().is_none_or(|o| o == "infer") {
+        if only.as_deref().is_none_or(|o| o.starts_with("infer")) {
             for &(batch, threads, precision) in &[
                 (1, 1, Precision::F32),
                 (1, 2, Precision::F32),
@@ -39,6 +39,10 @@ fn main() {
                 (big_batch, 1, Precision::F32),
                 (big_batch, 2, Precision::F32),
             ] {
+                // `--only infer-batch` keeps the throughput rows (for profiling them alone).
+                if only.as_deref() == Some("infer-batch") && batch == 1 {
+                    continue;
+                }
                 let o = RuntimeOptions { par: rb::par_of(threads), precision, blend: ExpertBlend::Outputs };
                 if let Err(e) = rb::validate_infer(&m, o, batch) {
                     eprintln!("error: {e}");

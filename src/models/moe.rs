@@ -171,20 +171,36 @@ impl Mlp {
 
     /// Accumulates parameter grads and `dx (B, in)` (empty to skip) from `dy (B, out)`.
     pub fn backward(&self, p: &Params, g: &mut Grads, cache: &mut MlpCache, dy: &[f32], dx: &mut [f32]) {
+        self.backward_impl(p, Some(g), cache, dy, dx)
+    }
+
+    /// Only `dx (B, in)`, for a frozen stack (no parameter gradients, none of their products).
+    pub fn backward_input(&self, p: &Params, cache: &mut MlpCache, dy: &[f32], dx: &mut [f32]) {
+        self.backward_impl(p, None, cache, dy, dx)
+    }
+
+    fn backward_impl(&self, p: &Params, mut g: Option<&mut Grads>, cache: &mut MlpCache, dy: &[f32], dx: &mut [f32]) {
         let n = self.layers.len();
         let batch = cache.lin[0].batch;
         reuse(&mut cache.d_a, dy.len());
         cache.d_a.copy_from_slice(dy);
         for l in (0..n).rev() {
             if l == 0 {
-                self.layers[0].backward(p, g, &cache.lin[0], &cache.d_a, dx);
+                match g.as_deref_mut() {
+                    Some(g) => self.layers[0].backward(p, g, &cache.lin[0], &cache.d_a, dx),
+                    None if !dx.is_empty() => self.layers[0].backward_input(p, &cache.lin[0], &cache.d_a, dx),
+                    None => {}
+                }
                 break;
             }
             // d of layer l's input = d of layer l-1's post-activation output.
             let d_in = batch * self.layers[l].in_dim;
             reuse(&mut cache.d_b, d_in);
             cache.d_b.fill(0.0);
-            self.layers[l].backward(p, g, &cache.lin[l], &cache.d_a, &mut cache.d_b);
+            match g.as_deref_mut() {
+                Some(g) => self.layers[l].backward(p, g, &cache.lin[l], &cache.d_a, &mut cache.d_b),
+                None => self.layers[l].backward_input(p, &cache.lin[l], &cache.d_a, &mut cache.d_b),
+            }
             reuse(&mut cache.d_a, d_in);
             cache.d_a.fill(0.0);
             Act::Elu.backward_cached(&cache.act[l - 1], &cache.d_b, &mut cache.d_a);
@@ -373,8 +389,6 @@ pub struct MoeStepCache {
     fkc: FkCache,
     // backward scratch
     d: StepGrads,
-    /// Parameter-gradient sink of a frozen decoder (never read).
-    sink: Option<Grads>,
 }
 
 #[derive(Clone, Debug, Default)]
@@ -536,7 +550,7 @@ impl MoeDecoder {
 
     /// Backward of [`MoeDecoder::forward_step`]: from `d_state_next (B, S)` and `d_pos (B, J, 3)` (the gradient on
     /// `cache.pos`; empty for none), accumulates into `g` (unless `params_frozen`: the sampler's stage, where
-    /// parameter gradients go to a private sink) and `d_state_t (B, S)`, `d_hip_next (B, 9)`, `d_z (B, Z)`,
+    /// only input gradients are computed and `g` is not touched) and `d_state_t (B, S)`, `d_hip_next (B, 9)`, `d_z (B, Z)`,
     /// `d_phase_next (B, P)` (all `+=`).
     #[allow(clippy::too_many_arguments)]
     pub fn backward_step(
@@ -559,8 +573,8 @@ impl MoeDecoder {
             d_hip_next.len() == batch * HIP_NEXT_DIM && d_z.len() == batch * zd && d_phase_next.len() == batch * pd,
             "moe backward: input grads shapes"
         );
-        let mut sink = cache.sink.take();
-        let g: &mut Grads = if params_frozen { sink.get_or_insert_with(|| p.new_grads()) } else { g };
+        // A frozen decoder computes input gradients only (its weight-gradient products are skipped).
+        let mut g: Option<&mut Grads> = if params_frozen { None } else { Some(g) };
         let mut d = std::mem::take(&mut cache.d);
         // 5. FK
         zeroed(&mut d.base, batch * jn * 3);
@@ -622,11 +636,17 @@ impl MoeDecoder {
         // 3. experts
         zeroed(&mut d.omega, batch * kx);
         zeroed(&mut d.h2, batch * h);
-        self.e3.backward(p, g, &mut cache.e3c, &d.out, &mut d.h2, &mut d.omega);
+        match g.as_deref_mut() {
+            Some(g) => self.e3.backward(p, g, &mut cache.e3c, &d.out, &mut d.h2, &mut d.omega),
+            None => self.e3.backward_input(p, &mut cache.e3c, &d.out, &mut d.h2, &mut d.omega),
+        }
         zeroed(&mut d.h2pre, batch * h);
         Act::Elu.backward_cached(&cache.a2, &d.h2, &mut d.h2pre);
         zeroed(&mut d.x2, batch * (h + zd));
-        self.e2.backward(p, g, &mut cache.e2c, &d.h2pre, &mut d.x2, &mut d.omega);
+        match g.as_deref_mut() {
+            Some(g) => self.e2.backward(p, g, &mut cache.e2c, &d.h2pre, &mut d.x2, &mut d.omega),
+            None => self.e2.backward_input(p, &mut cache.e2c, &d.h2pre, &mut d.x2, &mut d.omega),
+        }
         // d.h2 is reused as dh1.
         zeroed(&mut d.h2, batch * h);
         for b in 0..batch {
@@ -637,7 +657,10 @@ impl MoeDecoder {
         zeroed(&mut d.h1pre, batch * h);
         Act::Elu.backward_cached(&cache.a1, &d.h2, &mut d.h1pre);
         zeroed(&mut d.x1, batch * (c + zd));
-        self.e1.backward(p, g, &mut cache.e1c, &d.h1pre, &mut d.x1, &mut d.omega);
+        match g.as_deref_mut() {
+            Some(g) => self.e1.backward(p, g, &mut cache.e1c, &d.h1pre, &mut d.x1, &mut d.omega),
+            None => self.e1.backward_input(p, &mut cache.e1c, &d.h1pre, &mut d.x1, &mut d.omega),
+        }
         // 2. condition
         let std = p.value(self.norm.std);
         for b in 0..batch {
@@ -667,14 +690,16 @@ impl MoeDecoder {
         zeroed(&mut d.logits, batch * kx);
         softmax_backward(&cache.sm, &d.omega, &mut d.logits);
         zeroed(&mut d.gate_in, batch * (pd + zd));
-        self.gate.backward(p, g, &mut cache.gate, &d.logits, &mut d.gate_in);
+        match g.as_deref_mut() {
+            Some(g) => self.gate.backward(p, g, &mut cache.gate, &d.logits, &mut d.gate_in),
+            None => self.gate.backward_input(p, &mut cache.gate, &d.logits, &mut d.gate_in),
+        }
         for b in 0..batch {
             let r = &d.gate_in[b * (pd + zd)..(b + 1) * (pd + zd)];
             kv::axpy(1.0, &r[..pd], &mut d_phase_next[b * pd..(b + 1) * pd]);
             kv::axpy(1.0, &r[pd..], &mut d_z[b * zd..(b + 1) * zd]);
         }
         cache.d = d;
-        cache.sink = sink;
     }
 
     /// Slot-name prefix of the decoder (freeze it with `Params::set_trainable_prefix`).

@@ -122,6 +122,21 @@ impl ExpertLinear {
     pub fn backward(
         &self, p: &Params, g: &mut Grads, cache: &mut ExpertLinearCache, dy: &[f32], dx: &mut [f32], domega: &mut [f32],
     ) {
+        self.backward_impl(p, Some(g), cache, dy, dx, domega)
+    }
+
+    /// The input and gate gradients only (`dx`, `dω`), for a frozen layer: the `Sᵀ x` weight-gradient
+    /// product and the bias sums a frozen layer would throw away are skipped.
+    pub fn backward_input(
+        &self, p: &Params, cache: &mut ExpertLinearCache, dy: &[f32], dx: &mut [f32], domega: &mut [f32],
+    ) {
+        self.backward_impl(p, None, cache, dy, dx, domega)
+    }
+
+    fn backward_impl(
+        &self, p: &Params, g: Option<&mut Grads>, cache: &mut ExpertLinearCache, dy: &[f32], dx: &mut [f32],
+        domega: &mut [f32],
+    ) {
         let (bsz, kx, o) = (cache.batch, self.experts, self.output);
         let ko = kx * o;
         assert_eq!(dy.len(), bsz * o, "expert_linear backward: dy shape");
@@ -143,24 +158,26 @@ impl ExpertLinear {
                 }
             }
         }
-        // dW (K*Out, In) += Sᵀ (K*Out, B) · x (B, In)
-        sgemm(
-            self.par,
-            Trans::T,
-            Trans::N,
-            ko,
-            self.input,
-            bsz,
-            1.0,
-            &cache.scaled,
-            ko,
-            &cache.x,
-            self.input,
-            1.0,
-            g.get_mut(self.w),
-            self.input,
-        );
-        kv::sum_rows_into(&cache.scaled, g.get_mut(self.b));
+        if let Some(g) = g {
+            // dW (K*Out, In) += Sᵀ (K*Out, B) · x (B, In)
+            sgemm(
+                self.par,
+                Trans::T,
+                Trans::N,
+                ko,
+                self.input,
+                bsz,
+                1.0,
+                &cache.scaled,
+                ko,
+                &cache.x,
+                self.input,
+                1.0,
+                g.get_mut(self.w),
+                self.input,
+            );
+            kv::sum_rows_into(&cache.scaled, g.get_mut(self.b));
+        }
         if dx.is_empty() {
             return;
         }

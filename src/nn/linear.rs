@@ -111,4 +111,13 @@ impl Linear {
             sgemm(self.par, Trans::N, Trans::N, bsz, i, o, 1.0, dy, o, p.value(self.w), i, 1.0, dx, i);
         }
     }
+
+    /// The input gradient only, `dx += dY W`, for a frozen layer (no weight or bias gradient: the `dYᵀ X`
+    /// product a frozen layer would throw away is skipped). `dx (B, in)`.
+    pub fn backward_input(&self, p: &Params, cache: &LinearCache, dy: &[f32], dx: &mut [f32]) {
+        let (bsz, o, i) = (cache.batch, self.out_dim, self.in_dim);
+        assert_eq!(dy.len(), bsz * o, "Linear backward_input: dy is {} floats, expected B={bsz} x out={o}", dy.len());
+        assert_eq!(dx.len(), bsz * i, "Linear backward_input: dx is {} floats, expected B={bsz} x in={i}", dx.len());
+        sgemm(self.par, Trans::N, Trans::N, bsz, i, o, 1.0, dy, o, p.value(self.w), i, 1.0, dx, i);
+    }
 }

@@ -206,19 +206,29 @@ fn chunks(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
 
 /// One sampler training step at batch B over L generated frames through the frozen BPMoE decoder, with the
 /// batch split over `threads` workers (each its own caches and gradient arena), the gradients reduced in worker
-/// order with weights `B_k / B`, then one AMSGrad update.
+/// order with weights `B_k / B`, then one AMSGrad update. The workers' shares of the (random) batch are
+/// gathered once, at construction: data loading is not what this measures.
 pub struct SamplerTrainStep {
     pub batch: usize,
     pub len: usize,
+    workers: Vec<SamplerWorkerBufs>,
+    total: Grads,
+    adam: Adam,
+}
+
+/// One worker's share of the batch (time-major) and its caches.
+struct SamplerWorkerBufs {
+    rows: usize,
     states: Vec<f32>,
     phases: Vec<f32>,
     amps: Vec<f32>,
     freqs: Vec<f32>,
     style: Vec<f32>,
     noise: Vec<f32>,
-    workers: Vec<(SeqCache<MoeStepCache>, Grads, Grads, Vec<StepGrads>)>,
-    total: Grads,
-    adam: Adam,
+    seq: SeqCache<MoeStepCache>,
+    grads: Grads,
+    moe_grads: Grads,
+    dout: Vec<StepGrads>,
 }
 
 /// Time-major slice of frames `0..t` for samples `r` of a `(T, B, dim)` buffer.
@@ -233,20 +243,34 @@ fn take_rows(src: &[f32], t: usize, b: usize, dim: usize, r: &std::ops::Range<us
 impl SamplerTrainStep {
     pub fn new(m: &Model, batch: usize, len: usize, threads: usize, seed: u64) -> Self {
         let cfg = &m.sampler.config;
-        let (s, p, t) = (cfg.state_dim, cfg.phase_channels(), cfg.context + len);
+        let (s, p, t, e2) = (cfg.state_dim, cfg.phase_channels(), cfg.context + len, 2 * cfg.enc_out);
         let mut rng = Rng::new(seed);
-        let workers = (0..threads)
-            .map(|_| (SeqCache::default(), m.params.new_grads(), m.moe_params.new_grads(), Vec::new()))
+        let states: Vec<f32> = (0..t * batch * s).map(|_| 0.3 * rng.normal()).collect();
+        let phases: Vec<f32> = (0..t * batch * 2 * p).map(|_| 0.5 * rng.normal()).collect();
+        let amps: Vec<f32> = (0..t * batch * p).map(|_| rng.uniform()).collect();
+        let freqs: Vec<f32> = (0..t * batch * p).map(|_| 2.0 * rng.uniform()).collect();
+        let style_dim = cfg.style_channels * STYLE_FRAMES;
+        let style: Vec<f32> = (0..batch * style_dim).map(|_| rng.normal()).collect();
+        let noise = m.sampler.draw_noise(batch, &mut rng);
+        let workers = chunks(batch, threads)
+            .into_iter()
+            .map(|r| SamplerWorkerBufs {
+                rows: r.len(),
+                states: take_rows(&states, t, batch, s, &r),
+                phases: take_rows(&phases, t, batch, 2 * p, &r),
+                amps: take_rows(&amps, t, batch, p, &r),
+                freqs: take_rows(&freqs, t, batch, p, &r),
+                style: style[r.start * style_dim..r.end * style_dim].to_vec(),
+                noise: noise[r.start * e2..r.end * e2].to_vec(),
+                seq: SeqCache::default(),
+                grads: m.params.new_grads(),
+                moe_grads: m.moe_params.new_grads(),
+                dout: Vec::new(),
+            })
             .collect();
         SamplerTrainStep {
             batch,
             len,
-            states: (0..t * batch * s).map(|_| 0.3 * rng.normal()).collect(),
-            phases: (0..t * batch * 2 * p).map(|_| 0.5 * rng.normal()).collect(),
-            amps: (0..t * batch * p).map(|_| rng.uniform()).collect(),
-            freqs: (0..t * batch * p).map(|_| 2.0 * rng.uniform()).collect(),
-            style: (0..batch * cfg.style_channels * STYLE_FRAMES).map(|_| rng.normal()).collect(),
-            noise: m.sampler.draw_noise(batch, &mut rng),
             workers,
             total: m.params.new_grads(),
             adam: Adam::new(AdamConfig::paper(), &m.params),
@@ -257,59 +281,55 @@ impl SamplerTrainStep {
     /// the optimizer on `params` (pass a copy of the model's, so the benchmark does not drift its weights).
     pub fn run(&mut self, m: &Model, params: &mut Params, update: bool) -> f64 {
         let cfg = &m.sampler.config;
-        let (b, s, p, e2) = (self.batch, cfg.state_dim, cfg.phase_channels(), 2 * cfg.enc_out);
-        let (len, t) = (self.len, cfg.context + self.len);
-        let Self { states, phases, amps, freqs, style, noise, workers, total, adam, .. } = self;
-        let parts = chunks(b, workers.len());
+        let (b, len) = (self.batch, self.len);
         let p_ref: &Params = params;
-        let style_dim = cfg.style_channels * STYLE_FRAMES;
         let losses: Vec<f64> = std::thread::scope(|sc| {
-            let handles: Vec<_> = workers
+            let handles: Vec<_> = self
+                .workers
                 .iter_mut()
-                .zip(parts)
-                .map(|((seq, g, gd, dout), r)| {
-                    // The worker's share of the batch, gathered as the training loop's workers gather theirs.
-                    let st = take_rows(states, t, b, s, &r);
-                    let ph = take_rows(phases, t, b, 2 * p, &r);
-                    let am = take_rows(amps, t, b, p, &r);
-                    let fr = take_rows(freqs, t, b, p, &r);
-                    let sty = style[r.start * style_dim..r.end * style_dim].to_vec();
-                    let nz = noise[r.start * e2..r.end * e2].to_vec();
+                .map(|w| {
                     sc.spawn(move || {
-                        let bk = r.len();
                         let tr = Transition {
-                            batch: bk,
+                            batch: w.rows,
                             len,
-                            states: &st,
-                            phases: &ph,
-                            style: &sty,
+                            states: &w.states,
+                            phases: &w.phases,
+                            style: &w.style,
                             style_frames: STYLE_FRAMES,
-                            noise: &nz,
+                            noise: &w.noise,
                         };
                         let dec = MoeStep::new(&m.moe.decoder, &m.pose);
-                        m.sampler.rollout_forward(p_ref, &dec, &m.moe_params, &tr, seq);
-                        let gt = PhaseTargets { amps: &am, freqs: &fr };
-                        let lp = rollout_loss(cfg, &dec.layout, &LossWeights::default(), &tr, &gt, seq, dout);
-                        let scale = bk as f32 / b as f32;
-                        for d in dout.iter_mut() {
+                        m.sampler.rollout_forward(p_ref, &dec, &m.moe_params, &tr, &mut w.seq);
+                        let gt = PhaseTargets { amps: &w.amps, freqs: &w.freqs };
+                        let lp = rollout_loss(cfg, &dec.layout, &LossWeights::default(), &tr, &gt, &w.seq, &mut w.dout);
+                        let scale = w.rows as f32 / b as f32;
+                        for d in w.dout.iter_mut() {
                             for v in [&mut d.state_next, &mut d.phase_next, &mut d.head] {
                                 v.iter_mut().for_each(|x| *x *= scale);
                             }
                         }
-                        g.zero();
-                        m.sampler.rollout_backward(p_ref, g, &dec, &m.moe_params, gd, seq, dout);
+                        w.grads.zero();
+                        m.sampler.rollout_backward(
+                            p_ref,
+                            &mut w.grads,
+                            &dec,
+                            &m.moe_params,
+                            &mut w.moe_grads,
+                            &mut w.seq,
+                            &w.dout,
+                        );
                         lp.total() * scale as f64
                     })
                 })
                 .collect();
             handles.into_iter().map(|h| h.join().expect("a benchmark worker panicked")).collect()
         });
-        total.zero();
-        for (_, g, _, _) in workers.iter() {
-            crate::kernels::vec::axpy(1.0, g.as_slice(), total.as_mut_slice());
+        self.total.zero();
+        for w in &self.workers {
+            crate::kernels::vec::axpy(1.0, w.grads.as_slice(), self.total.as_mut_slice());
         }
         if update {
-            adam.step(params, total, 1e-4);
+            self.adam.step(params, &self.total, 1e-4);
         }
         losses.iter().sum()
     }

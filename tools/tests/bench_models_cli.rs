@@ -1,0 +1,50 @@
+//! `phasewise bench infer` end to end on the `small` config (`--quick`): every JSON line parses and each
+//! measurement carries the fields issue 8 asks for, with a positive figure and a roofline fraction in (0, 2]
+//! (above 1 would mean the roofline's measured bandwidth or peak is wrong, far above it a broken figure).
+//! And a wrong `--config` is one `error:` line. (`bench train` runs for tens of seconds even with `--quick`; it
+//! shares this output code and is exercised by hand, see BENCHMARKS.md.)
+
+use std::process::Command;
+
+const BIN: &str = env!("CARGO_BIN_EXE_phasewise");
+
+#[test]
+fn bench_infer_json_has_the_issue_fields() {
+    let out = Command::new(BIN)
+        .args(["bench", "infer", "--quick", "--json", "--config", "small"])
+        .output()
+        .expect("the phasewise binary runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "bench infer failed: {}", String::from_utf8_lossy(&out.stderr));
+    let mut seen = std::collections::BTreeSet::new();
+    for line in stdout.lines() {
+        let v: serde_json::Value = serde_json::from_str(line).unwrap_or_else(|e| panic!("not JSON ({e}): {line}"));
+        if v["what"] != "infer" {
+            continue;
+        }
+        for key in ["config", "batch", "threads", "dtype", "roofline_fraction"] {
+            assert!(!v[key].is_null(), "{key} missing in {line}");
+        }
+        let batch = v["batch"].as_u64().unwrap();
+        let figure = if batch == 1 { "ms_per_frame" } else { "char_frames_per_s" };
+        let f = v[figure].as_f64().unwrap_or_else(|| panic!("{figure} missing in {line}"));
+        assert!(f > 0.0 && f.is_finite(), "{line}");
+        let r = v["roofline_fraction"].as_f64().unwrap();
+        assert!(r > 0.0 && r <= 2.0, "roofline fraction {r} in {line}");
+        seen.insert((batch, v["threads"].as_u64().unwrap(), v["dtype"].as_str().unwrap().to_string()));
+    }
+    for want in [(1, 1, "f32"), (1, 2, "f32"), (1, 1, "bf16"), (1, 2, "bf16"), (64, 1, "f32"), (64, 2, "f32")] {
+        assert!(seen.contains(&(want.0, want.1, want.2.to_string())), "no measurement for {want:?}: {seen:?}");
+    }
+}
+
+#[test]
+fn bench_wrong_config_is_one_error_line() {
+    for what in ["infer", "train"] {
+        let out = Command::new(BIN).args(["bench", what, "--config", "huge"]).output().expect("runs");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert_eq!(err.lines().count(), 1, "{err}");
+        assert!(err.starts_with("error: ") && err.contains("small or paper"), "{err}");
+    }
+}
