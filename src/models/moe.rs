@@ -387,6 +387,10 @@ pub struct MoeStepCache {
     /// `(B, J, 3)` every joint's position relative to the hip after the step (FK for J_r).
     pub pos: Vec<f32>,
     fkc: FkCache,
+    /// Forward scratch: `(B, H)` expert pre-activations and first hidden layer, `(B, O)` expert output.
+    pre: Vec<f32>,
+    h1: Vec<f32>,
+    out: Vec<f32>,
     // backward scratch
     d: StepGrads,
 }
@@ -486,9 +490,12 @@ impl MoeDecoder {
             x[c..].copy_from_slice(&z[b * zd..(b + 1) * zd]);
         }
         // 3. experts
-        let mut pre = vec![0.0; batch * h];
+        let (mut pre, mut h1, mut out) =
+            (std::mem::take(&mut cache.pre), std::mem::take(&mut cache.h1), std::mem::take(&mut cache.out));
+        reuse(&mut pre, batch * h);
+        reuse(&mut h1, batch * h);
+        reuse(&mut out, batch * o);
         self.e1.forward(p, &cache.x1, &cache.omega, batch, &mut pre, &mut cache.e1c, Mode::Train);
-        let mut h1 = vec![0.0; batch * h];
         Act::Elu.forward_cached(&pre, &mut h1, &mut cache.a1);
         reuse(&mut cache.x2, batch * (h + zd));
         for b in 0..batch {
@@ -498,7 +505,6 @@ impl MoeDecoder {
         self.e2.forward(p, &cache.x2, &cache.omega, batch, &mut pre, &mut cache.e2c, Mode::Train);
         reuse(&mut cache.h2, batch * h);
         Act::Elu.forward_cached(&pre, &mut cache.h2, &mut cache.a2);
-        let mut out = vec![0.0; batch * o];
         self.e3.forward(p, &cache.h2, &cache.omega, batch, &mut out, &mut cache.e3c, Mode::Train);
         // 4. residual update
         let out_std = p.value(self.norm.out_std);
@@ -546,6 +552,7 @@ impl MoeDecoder {
         let mut pos = std::mem::take(&mut cache.pos);
         self.fk.forward(&cache.base, &cache.rot, offsets, batch, &mut pos, &mut cache.fkc);
         cache.pos = pos;
+        (cache.pre, cache.h1, cache.out) = (pre, h1, out);
     }
 
     /// Backward of [`MoeDecoder::forward_step`]: from `d_state_next (B, S)` and `d_pos (B, J, 3)` (the gradient on

@@ -316,6 +316,41 @@ pub struct SeqCache<C> {
     noise: Vec<f32>,
     pe: Vec<f32>,
     pub steps: Vec<StepCache<C>>,
+    /// The backward's per-step gradient buffers, reused across steps and rollouts.
+    bw: BackScratch,
+}
+
+/// Gradient buffers of [`Sampler::rollout_backward`] (sized on first use, then reused: no allocation per step).
+#[derive(Clone, Debug, Default)]
+struct BackScratch {
+    dh: Vec<f32>,
+    dc: Vec<f32>,
+    dh_prev: Vec<f32>,
+    dc_prev: Vec<f32>,
+    d_state_carry: Vec<f32>,
+    d_phase_carry: Vec<f32>,
+    d_state: Vec<f32>,
+    d_phase: Vec<f32>,
+    d_dec_in: Vec<f32>,
+    d_state_next: Vec<f32>,
+    d_phase_next: Vec<f32>,
+    d_head: Vec<f32>,
+    d_hip: Vec<f32>,
+    d_z: Vec<f32>,
+    d_in: Vec<f32>,
+    d_emb: Vec<f32>,
+    d_olat: Vec<f32>,
+    d_pre: Vec<f32>,
+    d_slat: Vec<f32>,
+    d_off: Vec<f32>,
+}
+
+/// Phase channels the backward's per-row stack scratch holds (the configs use 10).
+const MAX_CH: usize = 64;
+
+fn zeroed(v: &mut Vec<f32>, n: usize) {
+    reuse(v, n);
+    v.fill(0.0);
 }
 
 /// Upstream gradients of one generation step: `d state_next (B, S)`, `d phase_next (B, 2P)`, `d head (B, O)`.
@@ -736,38 +771,34 @@ impl Sampler {
         let head = Head { p: pch };
         let li = d + 2 * e;
         let di = hd + 2 * pch + 2 * e;
-        let (mut dh, mut dc) = (vec![0.0f32; b * hd], vec![0.0f32; b * hd]);
+        // Every per-step gradient buffer lives in `sc.bw` and is reused from rollout to rollout.
+        let mut w = std::mem::take(&mut sc.bw);
+        zeroed(&mut w.dh, b * hd);
+        zeroed(&mut w.dc, b * hd);
         // Gradient reaching the state / phase that step k produced (from step k+1's inputs).
-        let mut d_state_carry = vec![0.0f32; b * s];
-        let mut d_phase_carry = vec![0.0f32; b * 2 * pch];
+        zeroed(&mut w.d_state_carry, b * s);
+        zeroed(&mut w.d_phase_carry, b * 2 * pch);
         let mut steps = std::mem::take(&mut sc.steps);
         let hip_rot = dec.layout().hip_rot.clone();
         for k in (0..wu + l).rev() {
             let st = &mut steps[k];
-            let mut d_state = vec![0.0f32; b * s];
-            let mut d_phase = vec![0.0f32; b * 2 * pch];
-            let mut d_dec_in = vec![0.0f32; b * di];
+            zeroed(&mut w.d_state, b * s);
+            zeroed(&mut w.d_phase, b * 2 * pch);
+            zeroed(&mut w.d_dec_in, b * di);
             if st.generate {
                 let j = k - wu;
                 let up = &dout[j];
-                let mut d_state_next = d_state_carry.clone();
-                kv::axpy(1.0, &up.state_next, &mut d_state_next);
-                let mut d_phase_next = d_phase_carry.clone();
-                kv::axpy(1.0, &up.phase_next, &mut d_phase_next);
-                let mut d_head = up.head.clone();
-                let mut d_hip = vec![0.0f32; b * HIP_DIM];
-                let mut d_z = vec![0.0f32; b * cfg.z_dim];
-                dec.backward_step(
-                    pd,
-                    gd,
-                    &mut st.moe,
-                    &d_state_next,
-                    &mut d_state,
-                    &mut d_hip,
-                    &mut d_z,
-                    &mut d_phase_next,
-                    true,
-                );
+                w.d_state_next.clone_from(&w.d_state_carry);
+                kv::axpy(1.0, &up.state_next, &mut w.d_state_next);
+                w.d_phase_next.clone_from(&w.d_phase_carry);
+                kv::axpy(1.0, &up.phase_next, &mut w.d_phase_next);
+                w.d_head.clone_from(&up.head);
+                zeroed(&mut w.d_hip, b * HIP_DIM);
+                zeroed(&mut w.d_z, b * cfg.z_dim);
+                let BackScratch {
+                    d_state_next, d_phase_next, d_head, d_hip, d_z, d_state, d_phase, d_dec_in, dh, ..
+                } = &mut w;
+                dec.backward_step(pd, gd, &mut st.moe, d_state_next, d_state, d_hip, d_z, d_phase_next, true);
                 for r in 0..b {
                     let dh_row = &mut d_head[r * od..(r + 1) * od];
                     for q in 0..HIP_DIM {
@@ -785,9 +816,8 @@ impl Sampler {
                 }
                 for r in 0..b {
                     let row = &st.head[r * od..(r + 1) * od];
-                    let mut dphat = vec![0.0f32; 2 * pch];
-                    let mut damp = vec![0.0f32; pch];
-                    let mut dfreq = vec![0.0f32; pch];
+                    let (mut dphat, mut damp, mut dfreq) = ([0.0f32; 2 * MAX_CH], [0.0f32; MAX_CH], [0.0f32; MAX_CH]);
+                    let (dphat, damp, dfreq) = (&mut dphat[..2 * pch], &mut damp[..pch], &mut dfreq[..pch]);
                     phase_update_backward(
                         &st.phase[r * 2 * pch..(r + 1) * 2 * pch],
                         &row[head.phat()],
@@ -796,14 +826,14 @@ impl Sampler {
                         cfg.dt,
                         &d_phase_next[r * 2 * pch..(r + 1) * 2 * pch],
                         &mut d_phase[r * 2 * pch..(r + 1) * 2 * pch],
-                        &mut dphat,
-                        &mut damp,
-                        &mut dfreq,
+                        dphat,
+                        damp,
+                        dfreq,
                     );
                     let dh_row = &mut d_head[r * od..(r + 1) * od];
-                    kv::axpy(1.0, &dphat, &mut dh_row[head.phat()]);
-                    kv::axpy(1.0, &damp, &mut dh_row[head.amp()]);
-                    kv::axpy(1.0, &dfreq, &mut dh_row[head.freq()]);
+                    kv::axpy(1.0, dphat, &mut dh_row[head.phat()]);
+                    kv::axpy(1.0, damp, &mut dh_row[head.amp()]);
+                    kv::axpy(1.0, dfreq, &mut dh_row[head.freq()]);
                     // The edits scaled the raw head: d raw = d edited * scale.
                     for jj in 0..pch {
                         let (a, f) = (st.amp_scale[r * pch + jj], st.freq_scale[r * pch + jj]);
@@ -814,7 +844,7 @@ impl Sampler {
                     }
                 }
                 let mut dec_cache = std::mem::take(&mut st.dec);
-                self.decoder_backward(p, g, sc, &mut dec_cache, &d_head, &mut d_dec_in);
+                self.decoder_backward(p, g, sc, &mut dec_cache, d_head, d_dec_in);
                 st.dec = dec_cache;
                 for r in 0..b {
                     let row = &d_dec_in[r * di..(r + 1) * di];
@@ -823,36 +853,53 @@ impl Sampler {
                 }
             }
             // LSTM.
-            let mut d_in = vec![0.0f32; b * li];
-            let (mut dh_prev, mut dc_prev) = (vec![0.0f32; b * hd], vec![0.0f32; b * hd]);
-            self.lstm.step_backward(p, g, &mut st.lstm, &dh, &dc, &mut d_in, &mut dh_prev, &mut dc_prev);
+            zeroed(&mut w.d_in, b * li);
+            zeroed(&mut w.dh_prev, b * hd);
+            zeroed(&mut w.dc_prev, b * hd);
+            let BackScratch {
+                dh,
+                dc,
+                dh_prev,
+                dc_prev,
+                d_in,
+                d_dec_in,
+                d_emb,
+                d_olat,
+                d_pre,
+                d_slat,
+                d_off,
+                d_state,
+                ..
+            } = &mut w;
+            self.lstm.step_backward(p, g, &mut st.lstm, dh, dc, d_in, dh_prev, dc_prev);
             if st.generate {
                 for r in 0..b {
                     kv::axpy(1.0, &d_dec_in[r * di + hd + 2 * pch..(r + 1) * di], &mut d_in[r * li + d..(r + 1) * li]);
                 }
             }
             // h_ctrl -> offset latent and target latent (the PE and the noise are constants).
-            let mut d_emb = vec![0.0f32; b * d];
-            let mut d_olat = vec![0.0f32; b * e];
+            zeroed(d_emb, b * d);
+            zeroed(d_olat, b * e);
             for r in 0..b {
                 d_emb[r * d..(r + 1) * d].copy_from_slice(&d_in[r * li..r * li + d]);
                 d_olat[r * e..(r + 1) * e].copy_from_slice(&d_in[r * li + d..r * li + d + e]);
                 kv::axpy(1.0, &d_in[r * li + d + e..(r + 1) * li], &mut sc.d_t_lat[r * e..(r + 1) * e]);
             }
-            let mut d_pre = vec![0.0f32; b * d];
-            self.embed_style.frame_backward(p, g, &mut sc.embed_seq, &mut st.embed_style, &d_emb, &mut d_pre);
-            let mut d_slat = vec![0.0f32; b * e];
-            self.embed_lin.backward(p, g, &st.embed_lin, &d_pre, &mut d_slat);
-            self.state_enc.backward(p, g, &mut st.senc, &d_slat, &mut d_state);
-            let mut d_off = vec![0.0f32; b * s];
-            self.offset_enc.backward(p, g, &mut st.oenc, &d_olat, &mut d_off);
-            kv::axpy(-1.0, &d_off, &mut d_state); // offset = target - state; the target is data
-            dh = dh_prev;
-            dc = dc_prev;
+            zeroed(d_pre, b * d);
+            self.embed_style.frame_backward(p, g, &mut sc.embed_seq, &mut st.embed_style, d_emb, d_pre);
+            zeroed(d_slat, b * e);
+            self.embed_lin.backward(p, g, &st.embed_lin, d_pre, d_slat);
+            self.state_enc.backward(p, g, &mut st.senc, d_slat, d_state);
+            zeroed(d_off, b * s);
+            self.offset_enc.backward(p, g, &mut st.oenc, d_olat, d_off);
+            kv::axpy(-1.0, d_off, d_state); // offset = target - state; the target is data
+            std::mem::swap(&mut w.dh, &mut w.dh_prev);
+            std::mem::swap(&mut w.dc, &mut w.dc_prev);
             // Inputs of step k came from step k-1's outputs only during generation after its first step.
-            d_state_carry = d_state;
-            d_phase_carry = d_phase;
+            std::mem::swap(&mut w.d_state_carry, &mut w.d_state);
+            std::mem::swap(&mut w.d_phase_carry, &mut w.d_phase);
         }
+        sc.bw = w;
         sc.steps = steps;
         // Sequence level.
         let d_t_lat = std::mem::take(&mut sc.d_t_lat);

@@ -58,6 +58,8 @@ pub struct StyleCache {
     /// Backward scratch: `(B, W, T_k)` gradients.
     d_act: Vec<f32>,
     d_pre: Vec<f32>,
+    /// Forward scratch: `(B, W, T_k)` a conv's output before the ReLU (reused across calls).
+    pre: Vec<f32>,
 }
 
 impl StyleEncoder {
@@ -91,7 +93,7 @@ impl StyleEncoder {
         assert_eq!(tokens.len(), batch * n * w, "style encoder: tokens is not (B={batch}, N={n}, W={w})");
         (cache.batch, cache.t_in) = (batch, t_in);
         let mut t = t_in;
-        let mut pre = Vec::new();
+        let mut pre = std::mem::take(&mut cache.pre);
         for i in 0..4 {
             let t_out = self.convs[i].t_out(t);
             reuse(&mut pre, batch * w * t_out);
@@ -106,6 +108,7 @@ impl StyleEncoder {
             t = t_out;
         }
         transpose_bct_btc(&cache.outs[3], batch, w, n, tokens);
+        cache.pre = pre;
     }
 
     /// Accumulates the conv gradients from `d_tokens (B, N, W)`; `dx (B, C_in, T)` may be empty (data input).
