@@ -481,20 +481,42 @@ pub fn validate_train(what: &str, one: (f64, f64), split: (f64, f64)) -> Result<
 }
 
 /// Best seconds of `step()` over at least `runs` calls and `min_seconds`.
-pub fn time_steps(runs: usize, min_seconds: f64, mut step: impl FnMut() -> f64) -> Result<f64, String> {
-    let mut best = f64::INFINITY;
+pub fn time_steps(runs: usize, min_seconds: f64, step: impl FnMut() -> f64) -> Result<f64, String> {
+    time_steps_cpu(runs, min_seconds, step).map(|(wall, _)| wall)
+}
+
+/// [`time_steps`], also returning the process CPU seconds (all threads, user + system) of the fastest step:
+/// on a machine shared with other work the wall time includes waiting for a core, the CPU time does not
+/// (10 ms resolution; `None` where `/proc/self/stat` cannot be read).
+pub fn time_steps_cpu(
+    runs: usize, min_seconds: f64, mut step: impl FnMut() -> f64,
+) -> Result<(f64, Option<f64>), String> {
+    let mut best = (f64::INFINITY, None);
     let start = Instant::now();
     let mut done = 0;
     while done < runs || start.elapsed().as_secs_f64() < min_seconds {
-        let t = Instant::now();
+        let (t, c0) = (Instant::now(), process_cpu_seconds());
         let l = step();
-        best = best.min(t.elapsed().as_secs_f64());
+        let (wall, c1) = (t.elapsed().as_secs_f64(), process_cpu_seconds());
+        if wall < best.0 {
+            best = (wall, c0.zip(c1).map(|(a, b)| b - a));
+        }
         if !l.is_finite() {
             return Err(format!("the loss became {l} during timing"));
         }
         done += 1;
     }
     Ok(best)
+}
+
+/// User + system CPU seconds of this process so far (Linux `/proc/self/stat`, clock ticks of 10 ms).
+pub fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15 (1-based).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    let (u, s): (f64, f64) = (f.get(11)?.parse().ok()?, f.get(12)?.parse().ok()?);
+    Some((u + s) / 100.0)
 }
 
 /// FLOPs of the per-frame parts: recurrent (encoders, style embedding, LSTM), phase decoder, BPMoE decoder.

@@ -537,7 +537,7 @@ fn train(a: ModelArgs) -> Result<()> {
                 };
                 for threads in [1usize, 2] {
                     let what = format!("{stage} {config} batch {b} threads {threads}");
-                    let (best, flops) = if stage == "bpmoe" {
+                    let ((best, cpu), flops) = if stage == "bpmoe" {
                         let mut one = MoeTrainStep::new(&m, b, frames, 1, 3);
                         let mut split = MoeTrainStep::new(&m, b, frames, threads, 3);
                         let l1 = one.run(&m, &mut p1, false);
@@ -546,11 +546,13 @@ fn train(a: ModelArgs) -> Result<()> {
                             .map_err(anyhow::Error::msg)
                             .context("validation failed before timing")?;
                         let mut pt = m.moe_params.clone();
-                        let mut best = f64::INFINITY;
+                        let mut best = (f64::INFINITY, None);
                         for _ in 0..a.repeat.max(1) {
-                            best = best.min(
-                                rb::time_steps(2, secs, || split.run(&m, &mut pt, true)).map_err(anyhow::Error::msg)?,
-                            );
+                            let r = rb::time_steps_cpu(2, secs, || split.run(&m, &mut pt, true))
+                                .map_err(anyhow::Error::msg)?;
+                            if r.0 < best.0 {
+                                best = r;
+                            }
                         }
                         (best, split.flops(&m))
                     } else {
@@ -562,15 +564,17 @@ fn train(a: ModelArgs) -> Result<()> {
                             .map_err(anyhow::Error::msg)
                             .context("validation failed before timing")?;
                         let mut pt = m.params.clone();
-                        let mut best = f64::INFINITY;
+                        let mut best = (f64::INFINITY, None);
                         for _ in 0..a.repeat.max(1) {
-                            best = best.min(
-                                rb::time_steps(2, secs, || split.run(&m, &mut pt, true)).map_err(anyhow::Error::msg)?,
-                            );
+                            let r = rb::time_steps_cpu(2, secs, || split.run(&m, &mut pt, true))
+                                .map_err(anyhow::Error::msg)?;
+                            if r.0 < best.0 {
+                                best = r;
+                            }
                         }
                         (best, split.flops(&m))
                     };
-                    rows.push((config.clone(), stage, b, threads, frames, best, flops));
+                    rows.push((config.clone(), stage, b, threads, frames, best, cpu, flops));
                     if !out.json {
                         eprintln!("  measured {what}: {best:.3} s");
                     }
@@ -580,15 +584,17 @@ fn train(a: ModelArgs) -> Result<()> {
     }
     let p2 = probe_peak(&Out { json: true }, if a.quick { 0.3 } else { 1.5 });
     peak = [peak[0].max(p2[0]), peak[1].max(p2[1])];
-    for (config, stage, b, threads, frames, best, flops) in rows {
+    for (config, stage, b, threads, frames, best, cpu, flops) in rows {
         let roof = flops / (peak[threads - 1] * 1e9);
         let frac = roof / best;
         out.emit(
             json!({"what": "train", "stage": stage, "config": config, "batch": b, "threads": threads, "dtype": "f32",
                 "frames": frames, "s_per_step": best, "flops_per_step": flops, "roofline_s": roof,
-                "roofline_fraction": frac, "gflops": flops / best / 1e9, "gflops_peak": peak[threads - 1]}),
+                "roofline_fraction": frac, "gflops": flops / best / 1e9, "gflops_peak": peak[threads - 1],
+                "cpu_s_per_step": cpu}),
             format!(
-                "train {stage:<7} {config:<5} B={b:<3} thr {threads} {frames} frames: {best:8.3} s/step  {:7.1} GFLOP/s  roofline {roof:.3} s = {:5.1}% of peak",
+                "train {stage:<7} {config:<5} B={b:<3} thr {threads} {frames} frames: {best:8.3} s/step ({:6.2} CPU s)  {:7.1} GFLOP/s  roofline {roof:.3} s = {:5.1}% of peak",
+                cpu.unwrap_or(f64::NAN),
                 flops / best / 1e9,
                 frac * 100.0
             ),
