@@ -65,16 +65,18 @@ fn main() {
             for threads in [1, 2] {
                 let mut p = m.moe_params.clone();
                 let mut step = MoeTrainStep::new(&m, 32, 25, threads, 3);
-                let t = rb::time_steps(2, secs, || step.run(&m, &mut p, true)).expect("finite loss");
+                let (t, cpu) = rb::time_steps_cpu(2, secs, || step.run(&m, &mut p, true)).expect("finite loss");
                 println!(
-                    "train bpmoe {config} B=32 T=25 threads={threads}: {t:.3} s/step, {:.1} GFLOP/s",
+                    "train bpmoe {config} B=32 T=25 threads={threads}: {t:.3} s/step ({:.2} CPU s), {:.1} GFLOP/s",
+                    cpu.unwrap_or(f64::NAN),
                     step.flops(&m) / t / 1e9
                 );
                 let mut p = m.params.clone();
                 let mut step = SamplerTrainStep::new(&m, 32, 40, threads, 3);
-                let t = rb::time_steps(2, secs, || step.run(&m, &mut p, true)).expect("finite loss");
+                let (t, cpu) = rb::time_steps_cpu(2, secs, || step.run(&m, &mut p, true)).expect("finite loss");
                 println!(
-                    "train sampler {config} B=32 L=40 threads={threads}: {t:.3} s/step, {:.1} GFLOP/s",
+                    "train sampler {config} B=32 L=40 threads={threads}: {t:.3} s/step ({:.2} CPU s), {:.1} GFLOP/s",
+                    cpu.unwrap_or(f64::NAN),
                     step.flops(&m) / t / 1e9
                 );
             }
