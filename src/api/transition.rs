@@ -266,6 +266,9 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
     Ok((prep, Character { context, last, target_positions }))
 }
 
+/// One generated frame in the world: the profile root's position (cm) and every feature joint's rotation.
+pub(crate) type WorldPose = (Vector3<f64>, Vec<UnitQuaternion<f64>>);
+
 /// The state-space batch shared by the clip API and the evaluation: B prepared characters of one length,
 /// stepped together, each step's states turned into world globals.
 pub(crate) struct WorldBatch<'m> {
@@ -325,7 +328,7 @@ impl<'m> WorldBatch<'m> {
     }
 
     /// The next frame of every character as (root world position cm, feature joints' world rotations).
-    pub fn step(&mut self) -> Option<Vec<(Vector3<f64>, Vec<UnitQuaternion<f64>>)>> {
+    pub fn step(&mut self) -> Option<Vec<WorldPose>> {
         if self.produced >= self.len {
             return None;
         }
