@@ -207,11 +207,38 @@ const EVAL_BATCH: usize = 64;
 pub struct Phasewise {
     name: &'static str,
     model: Model,
+    /// Style inputs by a digest of the style clip's body and poses: every length of a test set pairs a
+    /// window with the same style clip, and labelling 120 frames with the PAE is most of a query's setup.
+    style_cache: std::collections::HashMap<u64, Vec<f32>>,
+}
+
+/// Style inputs kept at most (each `2P x 119` floats, ~10 KB at P = 10).
+const STYLE_CACHE: usize = 4096;
+
+/// FNV-64 of everything a style input is computed from: the body's parents, offsets and rig, and the poses.
+fn style_digest(style: &StyleClip, frames: usize) -> u64 {
+    let mut h = crate::data::hash::Fnv64::new();
+    let b = &style.body;
+    for (p, o) in b.parents.iter().zip(&b.offsets_cm) {
+        h.write_u64(p.map_or(u64::MAX, |p| p as u64));
+        for v in o.iter() {
+            h.write(&v.to_le_bytes());
+        }
+    }
+    for j in [b.rig.root, b.rig.left_hip, b.rig.right_hip].iter().chain(&b.rig.feet) {
+        h.write_u64(*j as u64);
+    }
+    for p in &style.poses[..frames] {
+        for v in p.root.iter().chain(p.local.iter().flat_map(|q| q.coords.iter())) {
+            h.write(&v.to_le_bytes());
+        }
+    }
+    h.finish()
 }
 
 impl Phasewise {
     pub fn new(name: &'static str, model: Model) -> Self {
-        Phasewise { name, model }
+        Phasewise { name, model, style_cache: std::collections::HashMap::new() }
     }
 
     pub fn model(&self) -> &Model {
@@ -224,7 +251,7 @@ impl Phasewise {
         (pos, rot, vec![0.0; poses.len() * body.rig.feet.len()])
     }
 
-    fn prepare(&self, q: &Query) -> Prepared {
+    fn prepare(&mut self, q: &Query) -> Prepared {
         let model = &self.model;
         let pose = model.pose_layout();
         let ctx_n = model.context_frames();
@@ -264,13 +291,24 @@ impl Phasewise {
             self.name,
             q.style.poses.len()
         );
-        let (sp, sr, sc) = Self::frames(&q.style.body, &q.style.poses[..sf]);
-        let sm = Motion {
-            seq: crate::data::features::SeqFrames::new(sf, q.style.body.joints(), &sp, &sr),
-            rig: &q.style.body.rig,
-            contacts: &sc,
+        let key = style_digest(q.style, sf);
+        let style = match self.style_cache.get(&key) {
+            Some(v) => v.clone(),
+            None => {
+                let (sp, sr, sc) = Self::frames(&q.style.body, &q.style.poses[..sf]);
+                let sm = Motion {
+                    seq: crate::data::features::SeqFrames::new(sf, q.style.body.joints(), &sp, &sr),
+                    rig: &q.style.body.rig,
+                    contacts: &sc,
+                };
+                let v = bridge::style_input(model, &sm, 0, sf);
+                if self.style_cache.len() >= STYLE_CACHE {
+                    self.style_cache.clear();
+                }
+                self.style_cache.insert(key, v.clone());
+                v
+            }
         };
-        let style = bridge::style_input(model, &sm, 0, sf);
         let parts = model.part_names().len();
         Prepared {
             facing,
