@@ -2,9 +2,11 @@
 //! source skeleton, determinism per seed, batches equal single runs, edits act, and every bad input gets its
 //! error.
 
+use phasewise::api::bundle::FileEntry;
 use phasewise::api::{
     testing, ApiError, BatchTransition, Bundle, Edits, Frame, Model, PhaseWindow, Request, StyleSwap, Transition,
 };
+use phasewise::models::style::StyleInput;
 use phasewise::motion::{bvh, Clip};
 use std::sync::OnceLock;
 
@@ -341,6 +343,22 @@ fn bundles_save_load_and_refuse_damage() {
     mixed.manifest.files.pae = one.manifest.files.pae.clone();
     let e = Model::from_bundle(mixed).unwrap_err();
     assert!(matches!(e, ApiError::Mismatch { .. }), "{e}");
+    // A damaged checkpoint whose digest was updated: the checkpoint's own checksum catches it.
+    let mut damaged = b.clone();
+    let n = damaged.sampler.len();
+    damaged.sampler[n - 5] ^= 4;
+    damaged.manifest.files.sampler = FileEntry::of("sampler.safetensors", &damaged.sampler);
+    let e = Model::from_bundle(damaged).unwrap_err();
+    assert!(matches!(e, ApiError::Checkpoint { .. }), "{e}");
+    // The PAE where the sampler belongs: not a sampler model.
+    let mut swapped = b.clone();
+    swapped.sampler = b.pae.clone();
+    swapped.manifest.files.sampler = FileEntry::of("sampler.safetensors", &swapped.sampler);
+    let e = Model::from_bundle(swapped).unwrap_err();
+    assert!(matches!(e, ApiError::Component { .. }), "{e}");
+    // The motion-style ablation's sampler is refused until a trainer defines its input.
+    let e = testing::tiny_bundle_with("bandai", &f.walk, 2, 11, StyleInput::Motion).unwrap_err();
+    assert!(matches!(e, ApiError::Unsupported { .. }), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -62,7 +62,8 @@ pub struct FileEntry {
 }
 
 impl FileEntry {
-    fn of(path: &str, bytes: &[u8]) -> Self {
+    /// The entry of a file's bytes.
+    pub fn of(path: &str, bytes: &[u8]) -> Self {
         FileEntry { path: path.into(), bytes: bytes.len() as u64, fnv64: format!("{:016x}", fnv64(bytes)) }
     }
 

@@ -8,6 +8,7 @@ use crate::data::Settings;
 use crate::models::moe::{Moe, MoeCheckpointConfig, MoeConfig, PoseLayout, CHECKPOINT_KIND};
 use crate::models::pae::{Pae, PaeConfig};
 use crate::models::sampler::{Sampler, SamplerConfig};
+use crate::models::style::StyleInput;
 use crate::motion::{profile, Clip};
 use crate::params::Params;
 use crate::rng::Rng;
@@ -19,6 +20,14 @@ pub const TINY_CHANNELS: usize = 2;
 /// weights from `seed` and tiny widths (the PAE keeps the real 61-frame window, so its labelling reads the
 /// same frames a trained one does).
 pub fn tiny_bundle(profile_name: &str, clip: &Clip, parts: usize, seed: u64) -> Result<Bundle, ApiError> {
+    tiny_bundle_with(profile_name, clip, parts, seed, StyleInput::Phase)
+}
+
+/// [`tiny_bundle`] with the style encoder reading `style_input` (the motion ablation's bundle is refused by
+/// `Model::from_bundle`, so this returns that error for `StyleInput::Motion`).
+pub fn tiny_bundle_with(
+    profile_name: &str, clip: &Clip, parts: usize, seed: u64, style_input: StyleInput,
+) -> Result<Bundle, ApiError> {
     let prof = profile::builtin(profile_name)
         .ok_or_else(|| ApiError::Unsupported { what: format!("no built-in profile `{profile_name}`") })?;
     let settings = Settings::default();
@@ -53,7 +62,12 @@ pub fn tiny_bundle(profile_name: &str, clip: &Clip, parts: usize, seed: u64) -> 
     let _moe = Moe::new(&mut moe_p, &layout, &moe_cfg, &mut rng);
     let moe_ck =
         MoeCheckpointConfig { kind: CHECKPOINT_KIND.into(), config: moe_cfg.clone(), layout: layout.clone(), parts };
-    let scfg = SamplerConfig::tiny(layout.state_dim(), &vec![TINY_CHANNELS; parts], moe_cfg.z_dim, 1.0 / fps);
+    let mut scfg = SamplerConfig::tiny(layout.state_dim(), &vec![TINY_CHANNELS; parts], moe_cfg.z_dim, 1.0 / fps);
+    if style_input == StyleInput::Motion {
+        // RSMT's motion features: (joints - 1) x (3 + 3 + 6) channels (METHOD §3.7).
+        scfg.style_input = style_input;
+        scfg.style_channels = 12 * (layout.joints - 1);
+    }
     let mut sampler_p = Params::new();
     let sampler = Sampler::new(&mut sampler_p, scfg, &mut rng);
     let what = format!("random weights (seed {seed}), tiny widths: for tests only");
