@@ -379,3 +379,24 @@ fn models_are_shared_across_threads_and_transitions_move_between_them() {
     assert_eq!(frames.0, frames.1);
     let _ = &f.model;
 }
+
+#[test]
+fn the_output_clip_is_written_as_bvh_and_reads_back() {
+    let f = fx();
+    let mut t = Transition::start(&f.model, request(12)).unwrap();
+    let frames = t.run();
+    let c = t.to_clip(&frames, true).unwrap();
+    let path = std::env::temp_dir().join(format!("phasewise_api_out_{}.bvh", std::process::id()));
+    bvh::write(&c, &path).unwrap();
+    let back = bvh::load(&path).unwrap();
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(back.frames(), 22);
+    assert_eq!(back.skeleton.names(), f.walk.skeleton.names());
+    assert!((back.frame_time - 1.0 / 30.0).abs() < 1e-6, "frame time {}", back.frame_time);
+    // The written root translations are the generated ones (to the file's printed precision).
+    let hips = f.walk.skeleton.index("Hips").unwrap();
+    for (k, fr) in frames.iter().enumerate() {
+        let d = (back.translation(10 + k, hips) - fr.translations[hips]).norm();
+        assert!(d < 1e-3, "frame {k}: the root moved {d} through the file");
+    }
+}
