@@ -107,3 +107,25 @@ fn online_context_phases_read_nothing_after_the_context() {
     assert!(max_abs(&online, &centred) > 1e-4, "centred and online phases agree: the window reads nothing after");
     assert!(online.iter().all(|v| v.is_finite()));
 }
+
+#[test]
+fn labelling_some_frames_gives_their_labels_of_the_whole_sequence() {
+    // Pae::label_frames (what the bridge labels: only the frames it reads) against Pae::label_sequence (what
+    // the dataset's labels are), on the shipped 2-part PAE.
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/pae-2part/model.safetensors");
+    let (pae, p) = phasewise::models::pae::load(&dir).unwrap();
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/clips/dataset-2_walk_normal_013.bvh");
+    let ph = phasewise::train::pae::clip_phases(&pae, &p, &path).unwrap();
+    let m = pae.config.channels;
+    for centres in [0..10, 50..70, 100..171, 200..210] {
+        let sub = pae.label_frames(&p, &ph.inputs, ph.frames, centres.clone(), &mut Vec::new());
+        for k in 0..pae.parts.len() {
+            let r = centres.start * m..centres.end * m;
+            for (got, want) in [(&sub.amp[k], &ph.labels.amp[k]), (&sub.shift[k], &ph.labels.shift[k])] {
+                let d = max_abs(got, &want[r.clone()]);
+                // The same windows through the same layers; only the batch composition differs.
+                assert!(d < 1e-5, "centres {centres:?}, part {k}: labels differ by {d}");
+            }
+        }
+    }
+}

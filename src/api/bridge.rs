@@ -324,9 +324,10 @@ pub fn states(m: &Motion, start: usize, len: usize, facing: &FacingFrame, pose: 
     out
 }
 
-/// PAE labels of frames `lo..m.seq.frames` of `m`, each from the window centred on it, reflected at both ends
-/// of that range (`Pae::label_sequence`). Velocities at `lo` use frame `lo - 1` when there is one.
-fn label_range(model: &Model, m: &Motion, lo: usize) -> SequenceLabels {
+/// PAE labels of frames `centres` of `m`, each from the window centred on it within frames
+/// `lo..m.seq.frames`, reflected at both ends of that range (`Pae::label_frames`, the windows of
+/// `Pae::label_sequence` over that range). Velocities at `lo` use frame `lo - 1` when there is one.
+fn label_range(model: &Model, m: &Motion, lo: usize, centres: std::ops::Range<usize>) -> SequenceLabels {
     let cfg = &model.pae.config;
     let n = m.seq.frames - lo;
     let facings = features::frame_facings(&m.seq, m.rig);
@@ -339,7 +340,7 @@ fn label_range(model: &Model, m: &Motion, lo: usize) -> SequenceLabels {
             out
         })
         .collect();
-    model.pae.label_sequence(&model.pae_params, &inputs, n, &mut Vec::new())
+    model.pae.label_frames(&model.pae_params, &inputs, n, centres.start - lo..centres.end - lo, &mut Vec::new())
 }
 
 /// `(n, 2P)` phase vectors of label frames `range` (relative to the labelled range).
@@ -367,8 +368,8 @@ pub fn context_phases(model: &Model, m: &Motion, last: usize, context: usize, wi
         PhaseWindow::Centered => (last + 1 + half).min(m.seq.frames),
     };
     let lo = first.saturating_sub(half);
-    let labels = label_range(model, &m.until(end), lo);
-    phase_rows(&labels, model.pae.config.channels, first - lo..last + 1 - lo)
+    let labels = label_range(model, &m.until(end), lo, first..last + 1);
+    phase_rows(&labels, model.pae.config.channels, 0..context)
 }
 
 /// The style encoder's input `(2P, frames - 1)`, channel-major, of frames `start+1 .. start+frames` of `m`
@@ -377,8 +378,8 @@ pub fn style_input(model: &Model, m: &Motion, start: usize, frames: usize) -> Ve
     let half = model.pae.config.window / 2;
     let end = (start + frames + half).min(m.seq.frames);
     let lo = start.saturating_sub(half);
-    let labels = label_range(model, &m.until(end), lo);
-    let rows = phase_rows(&labels, model.pae.config.channels, start + 1 - lo..start + frames - lo);
+    let labels = label_range(model, &m.until(end), lo, start + 1..start + frames);
+    let rows = phase_rows(&labels, model.pae.config.channels, 0..frames - 1);
     let (t, c) = (frames - 1, rows.len() / (frames - 1));
     let mut out = vec![0.0f32; rows.len()];
     for f in 0..t {

@@ -295,21 +295,32 @@ impl Pae {
     pub fn label_sequence(
         &self, p: &Params, inputs: &[Vec<f32>], frames: usize, caches: &mut Vec<PartCache>,
     ) -> SequenceLabels {
+        self.label_frames(p, inputs, frames, 0..frames, caches)
+    }
+
+    /// [`label_sequence`](Self::label_sequence) of the frames `centres` only (the same windows, so the same
+    /// labels): `out[k]` is `(centres.len(), m)`.
+    pub fn label_frames(
+        &self, p: &Params, inputs: &[Vec<f32>], frames: usize, centres: std::ops::Range<usize>,
+        caches: &mut Vec<PartCache>,
+    ) -> SequenceLabels {
         let (t, m, half) = (self.config.window, self.config.channels, self.config.window / 2);
+        assert!(centres.end <= frames, "label_frames: centres {centres:?} outside {frames} frames");
+        let count = centres.len();
         caches.resize_with(self.parts.len(), PartCache::default);
         let mut out = SequenceLabels::default();
         for (k, pt) in self.parts.iter().enumerate() {
             let x = &inputs[k];
             assert_eq!(x.len(), pt.c * frames, "label_sequence: part {} input is not (C={}, {frames})", pt.name, pt.c);
             let (mut a, mut f, mut s, mut b) =
-                (vec![0.0; frames * m], vec![0.0; frames * m], vec![0.0; frames * m], vec![0.0; frames * m]);
+                (vec![0.0; count * m], vec![0.0; count * m], vec![0.0; count * m], vec![0.0; count * m]);
             let mut batch_x = Vec::new();
-            for start in (0..frames).step_by(LABEL_BATCH) {
-                let n = LABEL_BATCH.min(frames - start);
+            for start in (0..count).step_by(LABEL_BATCH) {
+                let n = LABEL_BATCH.min(count - start);
                 batch_x.clear();
                 batch_x.resize(n * pt.c * t, 0.0);
                 for bi in 0..n {
-                    let centre = (start + bi) as isize;
+                    let centre = (centres.start + start + bi) as isize;
                     for ch in 0..pt.c {
                         let row = &mut batch_x[(bi * pt.c + ch) * t..(bi * pt.c + ch + 1) * t];
                         for (w, v) in row.iter_mut().enumerate() {
