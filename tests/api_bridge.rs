@@ -42,7 +42,7 @@ fn state_pose_state_and_pose_state_pose_round_trip() {
     let mut frames = Vec::new();
     let (mut worst_rot, mut worst_root) = (0.0f64, 0.0f64);
     for t in 0..n {
-        let (root, rots) = bridge::state_to_world(&gt[t * s..(t + 1) * s], pose, &facing);
+        let (root, rots) = bridge::state_to_world(&gt[t * s..(t + 1) * s], pose, &facing, None);
         let f = b.frame_from_world(LAST, &root, &rots);
         let src = Frame::of_clip(&walk, start + t);
         for j in 0..walk.joints() {
@@ -128,4 +128,88 @@ fn labelling_some_frames_gives_their_labels_of_the_whole_sequence() {
             }
         }
     }
+}
+
+#[test]
+fn limb_ik_turns_the_limbs_to_the_predicted_positions_and_leaves_consistent_poses_alone() {
+    use nalgebra::{UnitQuaternion, Vector3};
+    let (model, walk) = model();
+    let b = bridge::bind(&model, walk, "context").unwrap();
+    let m = b.motion();
+    let pose = model.pose_layout();
+    let names = &b.frames.skeleton.joints;
+    let offsets: Vec<Vector3<f64>> =
+        b.frames.skeleton.offsets_cm.iter().map(|o| Vector3::new(o[0] as f64, o[1] as f64, o[2] as f64)).collect();
+    let ik = bridge::LimbIk::new(pose, offsets.clone());
+    // RSMT's corrected joints on bandai's rig: legs from the hip down to the ankle, arms from the upper arm
+    // to the forearm; not the collars (Shoulder_*), the neck, the spine or the end effectors.
+    let pairs: Vec<String> = ik.pairs().iter().map(|&(j, c)| format!("{}>{}", names[j], names[c])).collect();
+    let mut want: Vec<String> = ["L", "R"]
+        .iter()
+        .flat_map(|s| {
+            [
+                format!("UpperArm_{s}>LowerArm_{s}"),
+                format!("LowerArm_{s}>Hand_{s}"),
+                format!("UpperLeg_{s}>LowerLeg_{s}"),
+                format!("LowerLeg_{s}>Foot_{s}"),
+                format!("Foot_{s}>Toes_{s}"),
+            ]
+        })
+        .collect();
+    let mut got = pairs.clone();
+    got.sort();
+    want.sort();
+    assert_eq!(got, want);
+
+    let facing = bridge::window_frame(&m, LAST, 10, &m.hip(LAST + LEN), LEN);
+    let gt = bridge::states(&m, LAST - 9, 10, &facing, pose);
+    let s = pose.state_dim();
+    let state = &gt[9 * s..10 * s];
+    // A ground-truth state's rotations already point every bone at its child's position: IK changes
+    // nothing beyond f32 rounding.
+    let (_, plain) = bridge::state_to_world(state, pose, &facing, None);
+    let (_, fixed) = bridge::state_to_world(state, pose, &facing, Some(&ik));
+    let worst = plain.iter().zip(&fixed).map(|(a, c)| a.angle_to(c)).fold(0.0, f64::max);
+    assert!(worst < 1e-4, "IK turned a consistent pose by {worst} rad");
+    // Turn every corrected joint's 6D rotation by 0.3 rad: FK misplaces the limbs by cm, IK puts each child
+    // back where the state says (to f32 rounding), with the bones' own lengths.
+    let mut bent = state.to_vec();
+    let r0 = pose.rot().start;
+    let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), 0.3);
+    for &(j, _) in ik.pairs() {
+        let r = &bent[r0 + 6 * j..r0 + 6 * j + 6];
+        let q = phasewise::motion::rotation::sixd_to_quat(&[r[0], r[1], r[2], r[3], r[4], r[5]].map(f64::from));
+        let sixd = phasewise::motion::rotation::quat_to_6d(&(q * turn));
+        for i in 0..6 {
+            bent[r0 + 6 * j + i] = sixd[i] as f32;
+        }
+    }
+    let fk = |root: Vector3<f64>, rots: &[UnitQuaternion<f64>]| {
+        let mut pos = vec![Vector3::zeros(); rots.len()];
+        for j in 0..rots.len() {
+            pos[j] = match pose.parents[j] {
+                Some(p) => pos[p] + rots[p] * offsets[j],
+                None => root,
+            };
+        }
+        pos
+    };
+    let target = |k: usize| {
+        let hp = &state[pose.hip_pos()];
+        facing.unpos(&Vector3::new(
+            (state[3 * k] + hp[0]) as f64,
+            (state[3 * k + 1] + hp[1]) as f64,
+            (state[3 * k + 2] + hp[2]) as f64,
+        ))
+    };
+    let miss = |root: Vector3<f64>, rots: &[UnitQuaternion<f64>]| {
+        let pos = fk(root, rots);
+        pose.pos_joints.iter().enumerate().map(|(k, &j)| (pos[j] - target(k)).norm()).fold(0.0, f64::max)
+    };
+    let (root, rots) = bridge::state_to_world(&bent, pose, &facing, None);
+    let before = miss(root, &rots);
+    let (root, rots) = bridge::state_to_world(&bent, pose, &facing, Some(&ik));
+    let after = miss(root, &rots);
+    assert!(before > 5.0, "bending the limbs moved no joint: {before} cm");
+    assert!(after < 1e-2, "IK leaves a joint {after} cm from its predicted position (was {before})");
 }

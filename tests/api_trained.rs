@@ -83,12 +83,13 @@ fn transitions_start_at_the_context_and_end_on_the_target() {
         }
     }
     eprintln!("worst: first frame {worst_first:.2} cm, target {worst_target:.2} cm, target / span {worst_frac:.3}");
-    // Bounds, against what they must tell apart. Measured (`cargo test --test api_trained -- --nocapture`,
-    // the 2000-step `small` sampler's checkpoints of steps 1000 and 1300): worst first frame 6.3 / 6.5 cm from
-    // the last context frame (a walk moves 4.3-5.1 cm a frame); worst last frame 31.2 / 25.9 cm from the
-    // target; worst walk 0.19 / 0.24 of the distance it covers (holding the last context pose scores 1.0,
-    // and a frame-convention bug, a turned or shifted window frame, puts frames tens of cm off from the
-    // first step on). The bounds leave about 1.5-2x the measured worst for another checkpoint.
+    // Bounds, against what they must tell apart. Measured (`cargo test --test api_trained -- --nocapture`)
+    // on the 2000-step `small` sampler's checkpoints of steps 1000 and 1300 (limb IK off / on at 1300):
+    // worst first frame 6.3 cm (1000), 6.5 / 4.8 cm (1300) from the last context frame, while a walk moves
+    // 4.3-5.1 cm a frame; worst last frame 31.2, 25.9 / 25.7 cm from the target; worst walk 0.19, 0.24 / 0.23
+    // of the distance it covers. Holding the last context pose scores 1.0 there, a random-weight bundle 191 cm
+    // and 1.2, and a frame-convention bug (a turned or shifted window frame) puts frames tens of cm off from
+    // the first step on. The bounds leave about 1.5-2x the measured worst for another checkpoint.
     assert!(worst_first < FIRST_MAX_CM, "a first frame jumps {worst_first:.2} cm from the context");
     assert!(worst_target < TARGET_MAX_CM, "a last frame misses the target by {worst_target:.2} cm");
     assert!(worst_frac < TARGET_FRACTION, "a walk's last frame misses by {worst_frac:.3} of the distance covered");

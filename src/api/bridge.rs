@@ -27,8 +27,8 @@
 //!
 //! # From generated states back to the world
 //! [`state_to_world`]: the hip position and every joint's 6D global rotation (Gram-Schmidt decoded) leave the
-//! window frame; the J_p positions the BPMoE also predicts are not used (positions follow from rotations and
-//! bones by FK, as the evaluation scores them). [`BoundClip::frame_from_world`] turns that into a row of the
+//! window frame; by default ([`LimbIk`], RSMT's evaluation post-process) the limb rotations are then turned
+//! toward the J_p positions the BPMoE also predicts, which place the limbs better than FK of its rotations. [`BoundClip::frame_from_world`] turns that into a row of the
 //! source skeleton: local rotations by IK against each joint's parent, the root's translation from its world
 //! position, every other translation and every static joint as in the source clip's last context frame.
 
@@ -398,20 +398,123 @@ pub fn swap_part(model: &Model, style: &mut [f32], donor: &[f32], part: usize) {
     style[rows.start * t..rows.end * t].copy_from_slice(&donor[rows.start * t..rows.end * t]);
 }
 
-/// The profile root's world position (cm) and every feature joint's world rotation of a state.
+/// The profile root's world position (cm) and every feature joint's world rotation of a state; with `ik`,
+/// the limb rotations are turned toward the state's predicted J_p positions ([`LimbIk`]).
 pub fn state_to_world(
-    state: &[f32], pose: &PoseLayout, facing: &FacingFrame,
+    state: &[f32], pose: &PoseLayout, facing: &FacingFrame, ik: Option<&LimbIk>,
 ) -> (Vector3<f64>, Vec<UnitQuaternion<f64>>) {
     let hp = &state[pose.hip_pos()];
     let root = facing.unpos(&Vector3::new(hp[0] as f64, hp[1] as f64, hp[2] as f64));
     let r0 = pose.rot().start;
-    let rots = (0..pose.joints)
+    let mut rots: Vec<UnitQuaternion<f64>> = (0..pose.joints)
         .map(|j| {
             let r = &state[r0 + 6 * j..r0 + 6 * j + 6];
             facing.unrot(&sixd_to_quat(&[r[0] as f64, r[1] as f64, r[2] as f64, r[3] as f64, r[4] as f64, r[5] as f64]))
         })
         .collect();
+    if let Some(ik) = ik {
+        ik.apply(state, pose, facing, &root, &mut rots);
+    }
     (root, rots)
+}
+
+/// Swing-only limb IK toward the BPMoE's own predicted positions: RSMT's evaluation post-process (METHOD
+/// §10.7, "rotations are recomputed from the predicted positions, except at end effectors, joints with several
+/// children, and the spine, neck and collars").
+///
+/// The BPMoE predicts the J_p joints' positions and every joint's rotation; FK of the rotations alone places
+/// the limbs worse than those positions (measured on the shipped clips, 2-part `small` sampler at step 1300,
+/// J_p joints over 20-40 generated frames: FK of the rotations 6.0-17.5 cm from the ground truth, the
+/// predicted positions 2.5-16.8 cm, vertical error about half). So, parents first, each joint `j` whose single
+/// child `c` is position-represented, and which is itself position-represented or heads a leg (a segment
+/// holding a foot joint: the hips, not the collars or the neck), gets the smallest rotation that points its
+/// bone to `c` at `c`'s predicted position: `G_j <- R(G_j o_c -> P_c - X_j) G_j`, with `X_j` FK of the
+/// already corrected parents and `o_c` the character's bone offset. The twist of each rotation stays as
+/// predicted; end effectors, the root and the spine keep their predicted rotations.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LimbIk {
+    /// (joint, its child), parents first.
+    pairs: Vec<(usize, usize)>,
+    parents: Vec<Option<usize>>,
+    root: usize,
+    /// `(J)` bone offsets (cm) of the character.
+    offsets: Vec<Vector3<f64>>,
+    /// Slot of each joint among the J_p joints.
+    slot: Vec<Option<usize>>,
+}
+
+impl LimbIk {
+    /// The corrected joints of `pose`'s skeleton, with the character's bone offsets `(J)` in cm.
+    pub fn new(pose: &PoseLayout, offsets: Vec<Vector3<f64>>) -> LimbIk {
+        let n = pose.joints;
+        let mut children: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for (j, p) in pose.parents.iter().enumerate() {
+            if let Some(p) = p {
+                children[*p].push(j);
+            }
+        }
+        let mut slot = vec![None; n];
+        for (k, &j) in pose.pos_joints.iter().enumerate() {
+            slot[j] = Some(k);
+        }
+        let heads_leg = |j: usize| {
+            let mut q = j;
+            loop {
+                if pose.feet.contains(&q) {
+                    return true;
+                }
+                match children[q].as_slice() {
+                    [c] => q = *c,
+                    _ => return false,
+                }
+            }
+        };
+        let pairs = (0..n)
+            .filter(|&j| j != pose.root && pose.parents[j].is_some() && children[j].len() == 1)
+            .map(|j| (j, children[j][0]))
+            .filter(|&(j, c)| slot[c].is_some() && (slot[j].is_some() || heads_leg(j)))
+            .collect();
+        LimbIk { pairs, parents: pose.parents.clone(), root: pose.root, offsets, slot }
+    }
+
+    /// The (joint, child) pairs corrected, parents first.
+    pub fn pairs(&self) -> &[(usize, usize)] {
+        &self.pairs
+    }
+
+    fn apply(
+        &self, state: &[f32], pose: &PoseLayout, facing: &FacingFrame, root: &Vector3<f64>,
+        rots: &mut [UnitQuaternion<f64>],
+    ) {
+        let hp = &state[pose.hip_pos()];
+        let predicted = |k: usize| {
+            let v = |i: usize| (state[3 * k + i] + hp[i]) as f64;
+            facing.unpos(&Vector3::new(v(0), v(1), v(2)))
+        };
+        let n = self.parents.len();
+        let mut pos = vec![Vector3::zeros(); n];
+        let mut next = self.pairs.iter().peekable();
+        for j in 0..n {
+            pos[j] = match self.parents[j] {
+                Some(p) => pos[p] + rots[p] * self.offsets[j],
+                None if j == self.root => *root,
+                None => self.offsets[j],
+            };
+            while let Some(&&(pj, c)) = next.peek() {
+                if pj != j {
+                    break;
+                }
+                next.next();
+                let cur = rots[j] * self.offsets[c];
+                let want = predicted(self.slot[c].expect("pairs end at J_p joints")) - pos[j];
+                if cur.norm() > 1e-6 && want.norm() > 1e-6 {
+                    if let Some(r) = UnitQuaternion::rotation_between(&cur, &want) {
+                        rots[j] = r * rots[j];
+                    }
+                }
+            }
+        }
+    }
 }
 
 /// A target known by one pose only (the evaluation's queries): its velocity entries (the J_p joints' and the

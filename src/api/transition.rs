@@ -136,6 +136,9 @@ pub struct Request {
     pub edits: Edits,
     /// Which frames the context phases read (default [`PhaseWindow::Centered`]: up to 30 after the context).
     pub phase_window: PhaseWindow,
+    /// Turn the limbs toward the model's predicted joint positions ([`LimbIk`](bridge::LimbIk), default
+    /// true); false gives FK of the predicted rotations alone.
+    pub limb_ik: bool,
 }
 
 impl Request {
@@ -154,6 +157,7 @@ impl Request {
             swaps: Vec::new(),
             edits: Edits::none(),
             phase_window: PhaseWindow::default(),
+            limb_ik: true,
         }
     }
 }
@@ -170,6 +174,8 @@ pub(crate) struct Prepared {
     /// `(parts)` edit scales.
     pub amp: Vec<f32>,
     pub freq: Vec<f32>,
+    /// The character's limb IK (None: FK of the predicted rotations).
+    pub ik: Option<bridge::LimbIk>,
 }
 
 /// The latent noise of a seed (module docs).
@@ -261,8 +267,21 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
     let phases = bridge::context_phases(model, &cm, last, ctx_n, req.phase_window);
     let target_state = bridge::states(&tm, req.target_frame, 1, &facing, pose);
     let target_positions = (0..tm.seq.joints).map(|j| tm.seq.pos(req.target_frame, j)).collect();
-    let prep =
-        Prepared { facing, states, phases, target: target_state, style, noise: noise_of(model, req.seed), amp, freq };
+    let ik = req.limb_ik.then(|| {
+        let offsets = context.frames.skeleton.offsets_cm.iter();
+        bridge::LimbIk::new(pose, offsets.map(|o| Vector3::new(o[0] as f64, o[1] as f64, o[2] as f64)).collect())
+    });
+    let prep = Prepared {
+        facing,
+        states,
+        phases,
+        target: target_state,
+        style,
+        noise: noise_of(model, req.seed),
+        amp,
+        freq,
+        ik,
+    };
     Ok((prep, Character { context, last, target_positions }))
 }
 
@@ -275,6 +294,7 @@ pub(crate) struct WorldBatch<'m> {
     model: &'m Model,
     engine: Engine<'m>,
     facings: Vec<FacingFrame>,
+    iks: Vec<Option<bridge::LimbIk>>,
     edits: PartEdits,
     len: usize,
     produced: usize,
@@ -314,6 +334,7 @@ impl<'m> WorldBatch<'m> {
             model,
             engine,
             facings: chars.iter().map(|c| c.facing).collect(),
+            iks: chars.iter().map(|c| c.ik.clone()).collect(),
             edits,
             len,
             produced: 0,
@@ -340,7 +361,7 @@ impl<'m> WorldBatch<'m> {
             self.facings
                 .iter()
                 .enumerate()
-                .map(|(b, f)| bridge::state_to_world(&self.out[b * s..(b + 1) * s], pose, f))
+                .map(|(b, f)| bridge::state_to_world(&self.out[b * s..(b + 1) * s], pose, f, self.iks[b].as_ref()))
                 .collect(),
         )
     }

@@ -203,7 +203,8 @@ const EVAL_BATCH: usize = 64;
 /// query has no frame before the target); the style input is the PAE's phases of the query's 120-frame style
 /// clip. The latent noise is zero (RSMT's test condition), so the query's seed is not used. The sampler runs
 /// L + 1 frames (its last lands on the target) and the first L are returned, as world poses from the
-/// generated hip position and global rotations.
+/// generated hip position and global rotations, the limbs turned toward the predicted joint positions
+/// (`api::bridge::LimbIk`, RSMT's evaluation post-process).
 pub struct Phasewise {
     name: &'static str,
     model: Model,
@@ -319,6 +320,7 @@ impl Phasewise {
             noise: noise_of(model, 0),
             amp: vec![1.0; parts],
             freq: vec![1.0; parts],
+            ik: Some(bridge::LimbIk::new(pose, q.body.offsets_cm.clone())),
         }
     }
 }
