@@ -47,12 +47,13 @@ use crate::motion::{Clip, Skeleton};
 
 /// Which frames of the context clip the context phases are computed from.
 ///
-/// Measured on the Bandai cache with the shipped 2-part PAE, against the training labels, at the last context
-/// frame (original sequences, every 7th; mean norm of the phase-vector error / mean norm of the phase vector):
-/// [`Online`](PhaseWindow::Online) 13.9 / 15.1 (92%, 284 frames), and still 10.2 / 15.1 (67%, 1314 frames) if
-/// a causal window's centre phase were extrapolated 30 frames with the PAE's frequency;
-/// [`Centered`](PhaseWindow::Centered) gives the labels exactly (0 on the 284 frames). The PAE's phase of a
-/// frame needs the motion around it, so the default reads it.
+/// Measured with the shipped 2-part PAE against the training labels (the PAE over the whole clip), at the last
+/// context frame, as mean norm of the phase-vector error / mean norm of the phase vector
+/// (`tests/api_phase_window.rs`: 44 frames of the shipped clips; in brackets a one-off run on the Bandai
+/// cache's original sequences, every 7th: 284 and 1314 frames): [`Online`](PhaseWindow::Online) 0.94 (0.92);
+/// extrapolating a causal window's centre phase 30 frames with the PAE's frequency 0.67 (0.67);
+/// [`Centered`](PhaseWindow::Centered) gives the labels exactly (0 difference). The PAE's phase of a frame
+/// needs the motion around it, so the default reads it.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum PhaseWindow {
     /// Only frames up to the last context frame (online-safe: nothing after the context is read). The

@@ -1,4 +1,4 @@
-//! A tiny random-weight bundle for tests of the API's mechanics (shapes, determinism, batching, errors),
+//! Tiny random-weight bundles for tests of the API's mechanics (shapes, determinism, batching, errors),
 //! which must not depend on a trained model, or on training quality.
 
 use super::bundle::{Bundle, Provenance};
@@ -20,13 +20,26 @@ pub const TINY_CHANNELS: usize = 2;
 /// weights from `seed` and tiny widths (the PAE keeps the real 61-frame window, so its labelling reads the
 /// same frames a trained one does).
 pub fn tiny_bundle(profile_name: &str, clip: &Clip, parts: usize, seed: u64) -> Result<Bundle, ApiError> {
-    tiny_bundle_with(profile_name, clip, parts, seed, StyleInput::Phase)
+    build(profile_name, clip, parts, seed, StyleInput::Phase, None)
 }
 
 /// [`tiny_bundle`] with the style encoder reading `style_input` (the motion ablation's bundle is refused by
 /// `Model::from_bundle`, so this returns that error for `StyleInput::Motion`).
 pub fn tiny_bundle_with(
     profile_name: &str, clip: &Clip, parts: usize, seed: u64, style_input: StyleInput,
+) -> Result<Bundle, ApiError> {
+    build(profile_name, clip, parts, seed, style_input, None)
+}
+
+/// A bundle around a trained PAE (as `models::pae::load` gives it) with a tiny random BPMoE and sampler:
+/// for tests of the bridge's phase inputs, which only the PAE computes.
+pub fn bundle_with_pae(pae: &Pae, pae_params: &Params, clip: &Clip, seed: u64) -> Result<Bundle, ApiError> {
+    build(&pae.config.profile, clip, pae.config.parts, seed, StyleInput::Phase, Some((pae, pae_params)))
+}
+
+fn build(
+    profile_name: &str, clip: &Clip, parts: usize, seed: u64, style_input: StyleInput,
+    trained_pae: Option<(&Pae, &Params)>,
 ) -> Result<Bundle, ApiError> {
     let prof = profile::builtin(profile_name)
         .ok_or_else(|| ApiError::Unsupported { what: format!("no built-in profile `{profile_name}`") })?;
@@ -41,28 +54,33 @@ pub fn tiny_bundle_with(
     })?;
     let mut rng = Rng::new(seed);
     let fps = settings.fps as f32;
-    let pae_cfg = PaeConfig {
-        profile: profile_name.into(),
-        parts,
-        part_names: scheme.iter().map(|p| p.name.clone()).collect(),
-        part_joints: scheme.iter().map(|p| p.joints.clone()).collect(),
-        channels: TINY_CHANNELS,
-        window: 61,
-        fps,
-        input: settings.pae_input,
+    let (pae, pae_p) = match trained_pae {
+        Some((pae, p)) => (pae.clone(), p.clone()),
+        None => {
+            let cfg = PaeConfig {
+                profile: profile_name.into(),
+                parts,
+                part_names: scheme.iter().map(|p| p.name.clone()).collect(),
+                part_joints: scheme.iter().map(|p| p.joints.clone()).collect(),
+                channels: TINY_CHANNELS,
+                window: 61,
+                fps,
+                input: settings.pae_input,
+            };
+            let mut p = Params::new();
+            (Pae::new(&mut p, cfg, &mut rng), p)
+        }
     };
-    let mut pae_p = Params::new();
-    let pae = Pae::new(&mut pae_p, pae_cfg, &mut rng);
+    let channels = pae.config.channels;
     let offsets: Vec<f32> = cf.skeleton.offsets_cm.iter().flatten().copied().collect();
     let layout = PoseLayout::new(&cf.skeleton.parents, cf.rig.root, &cf.rig.feet, &offsets)
         .map_err(|e| ApiError::Unsupported { what: e.to_string() })?;
-    let phase_dim = 2 * parts * TINY_CHANNELS;
-    let moe_cfg = MoeConfig::tiny(phase_dim);
+    let moe_cfg = MoeConfig::tiny(2 * parts * channels);
     let mut moe_p = Params::new();
     let _moe = Moe::new(&mut moe_p, &layout, &moe_cfg, &mut rng);
     let moe_ck =
         MoeCheckpointConfig { kind: CHECKPOINT_KIND.into(), config: moe_cfg.clone(), layout: layout.clone(), parts };
-    let mut scfg = SamplerConfig::tiny(layout.state_dim(), &vec![TINY_CHANNELS; parts], moe_cfg.z_dim, 1.0 / fps);
+    let mut scfg = SamplerConfig::tiny(layout.state_dim(), &vec![channels; parts], moe_cfg.z_dim, 1.0 / fps);
     if style_input == StyleInput::Motion {
         // RSMT's motion features: (joints - 1) x (3 + 3 + 6) channels (METHOD §3.7).
         scfg.style_input = style_input;
@@ -71,7 +89,8 @@ pub fn tiny_bundle_with(
     let mut sampler_p = Params::new();
     let sampler = Sampler::new(&mut sampler_p, scfg, &mut rng);
     let what = format!("random weights (seed {seed}), tiny widths: for tests only");
-    let trained = Provenance { pae: what.clone(), moe: what.clone(), sampler: what };
+    let pae_what = if trained_pae.is_some() { "a trained PAE (given)".to_string() } else { what.clone() };
+    let trained = Provenance { pae: pae_what, moe: what.clone(), sampler: what };
     Bundle::from_networks(
         &format!("tiny-{parts}part"),
         &prof,
