@@ -2,9 +2,11 @@
 //! source skeleton, determinism per seed, batches equal single runs, edits act, and every bad input gets its
 //! error.
 
+use phasewise::api::bundle::FileEntry;
 use phasewise::api::{
     testing, ApiError, BatchTransition, Bundle, Edits, Frame, Model, PhaseWindow, Request, StyleSwap, Transition,
 };
+use phasewise::models::style::StyleInput;
 use phasewise::motion::{bvh, Clip};
 use std::sync::OnceLock;
 
@@ -341,6 +343,22 @@ fn bundles_save_load_and_refuse_damage() {
     mixed.manifest.files.pae = one.manifest.files.pae.clone();
     let e = Model::from_bundle(mixed).unwrap_err();
     assert!(matches!(e, ApiError::Mismatch { .. }), "{e}");
+    // A damaged checkpoint whose digest was updated: the checkpoint's own checksum catches it.
+    let mut damaged = b.clone();
+    let n = damaged.sampler.len();
+    damaged.sampler[n - 5] ^= 4;
+    damaged.manifest.files.sampler = FileEntry::of("sampler.safetensors", &damaged.sampler);
+    let e = Model::from_bundle(damaged).unwrap_err();
+    assert!(matches!(e, ApiError::Checkpoint { .. }), "{e}");
+    // The PAE where the sampler belongs: not a sampler model.
+    let mut swapped = b.clone();
+    swapped.sampler = b.pae.clone();
+    swapped.manifest.files.sampler = FileEntry::of("sampler.safetensors", &swapped.sampler);
+    let e = Model::from_bundle(swapped).unwrap_err();
+    assert!(matches!(e, ApiError::Component { .. }), "{e}");
+    // The motion-style ablation's sampler is refused until a trainer defines its input.
+    let e = testing::tiny_bundle_with("bandai", &f.walk, 2, 11, StyleInput::Motion).unwrap_err();
+    assert!(matches!(e, ApiError::Unsupported { .. }), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -360,4 +378,25 @@ fn models_are_shared_across_threads_and_transitions_move_between_them() {
     });
     assert_eq!(frames.0, frames.1);
     let _ = &f.model;
+}
+
+#[test]
+fn the_output_clip_is_written_as_bvh_and_reads_back() {
+    let f = fx();
+    let mut t = Transition::start(&f.model, request(12)).unwrap();
+    let frames = t.run();
+    let c = t.to_clip(&frames, true).unwrap();
+    let path = std::env::temp_dir().join(format!("phasewise_api_out_{}.bvh", std::process::id()));
+    bvh::write(&c, &path).unwrap();
+    let back = bvh::load(&path).unwrap();
+    let _ = std::fs::remove_file(&path);
+    assert_eq!(back.frames(), 22);
+    assert_eq!(back.skeleton.names(), f.walk.skeleton.names());
+    assert!((back.frame_time - 1.0 / 30.0).abs() < 1e-6, "frame time {}", back.frame_time);
+    // The written root translations are the generated ones (to the file's printed precision).
+    let hips = f.walk.skeleton.index("Hips").unwrap();
+    for (k, fr) in frames.iter().enumerate() {
+        let d = (back.translation(10 + k, hips) - fr.translations[hips]).norm();
+        assert!(d < 1e-3, "frame {k}: the root moved {d} through the file");
+    }
 }
