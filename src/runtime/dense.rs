@@ -31,6 +31,7 @@ pub enum ExpertBlend {
     /// One product with all K experts' stacked weights, then `y = Σ_k ω_k u_k` (the training path's form).
     Outputs,
     /// Per output row, `W(ω) = Σ_k ω_k W_k` formed in registers and dotted with `x` (never written out).
+    /// f32 weights only (a bf16 runtime uses the output blend).
     Weights,
 }
 
