@@ -440,7 +440,7 @@ fn infer(a: ModelArgs) -> Result<()> {
     }
     let mut peak = probe_peak(&out, 4.0 * secs);
     let tokens = rb::STYLE_FRAMES - phasewise::models::style::STYLE_FRAMES_LOST;
-    // (config, batch, threads, dtype, blend) -> best seconds per frame
+    // (config, batch, threads, dtype, blend, best seconds per frame, bytes, flops, validation difference)
     let mut rows: Vec<(String, usize, usize, Precision, ExpertBlend, f64, f64, f64, f32)> = Vec::new();
     for config in &configs {
         let m = Model::new(config, 1).expect("config checked");
@@ -469,15 +469,9 @@ fn infer(a: ModelArgs) -> Result<()> {
             for _ in 0..a.repeat.max(1) {
                 best = best.min(rb::time_frames(&mut st, secs));
             }
-            let bw = match (batch, precision) {
-                (1, Precision::Bf16) => bw16,
-                (1, _) => bw32,
-                _ => bw64,
-            };
             let bytes = rt.frame_bytes(batch, tokens);
             let flops = rt.frame_flops(batch, tokens);
             rows.push((config.clone(), batch, threads, precision, blend, best, bytes, flops, diff));
-            let _ = bw;
         }
         // Probe again at the end (a busy moment early on would make every fraction look better than it is).
         let p2 = probe_peak(&Out { json: true }, 2.0 * secs);
