@@ -22,6 +22,7 @@ use phasewise::plot::edits::{edit_chart, edit_figure, Curve, Landmarks, Measures
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
 
 use super::infill::{generate, sheet_png, write_all_or_nothing, DEFAULT_BUNDLE};
+use super::inspect::print_out;
 
 /// Context frames of the interpolation baseline (the model's own count is in its bundle: 10 too).
 const CONTEXT: usize = 10;
@@ -76,6 +77,8 @@ pub struct Written {
     /// the baseline, which lands on the target exactly). Printed by the run; read here by the tests.
     #[cfg_attr(not(test), allow(dead_code))]
     pub target_error_cm: Option<(f64, f64)>,
+    /// What was made, printed before the file list.
+    pub summary: String,
 }
 
 fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Written> {
@@ -95,18 +98,20 @@ fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Wri
     }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
-    let written = if have_model {
-        with_model(args, &Model::load(model_dir)?, from, to)?
+    let (written, mut text) = if have_model {
+        (with_model(args, &Model::load(model_dir)?, from, to)?, String::new())
     } else {
-        println!(
-            "note: the shipped model {} is missing, so these frames come from the interpolation baseline",
+        let note = format!(
+            "note: the shipped model {} is missing, so these frames come from the interpolation baseline\n",
             model_dir.display()
         );
-        baseline(args, &from, &to)?
+        (baseline(args, &from, &to)?, note)
     };
+    text += &written.summary;
     for f in &written.files {
-        println!("wrote {}", f.display());
+        text += &format!("wrote {}\n", f.display());
     }
+    print_out(&text)?;
     Ok(written)
 }
 
@@ -140,14 +145,18 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Resul
         (&paths[2], &sheet),
         (&paths[3], &chart),
     ])?;
-    println!(
+    let summary = format!(
         "walk -> run: {ctx} context + {n} generated frames at {:.0} fps; last frame {:.2} cm from the target \
-         (edited: {:.2} cm), mean over joints",
+         (edited: {:.2} cm), mean over joints\n",
         plain.clip.fps(),
         plain.target_error_cm,
         edited.target_error_cm
     );
-    Ok(Written { files: paths.to_vec(), target_error_cm: Some((plain.target_error_cm, edited.target_error_cm)) })
+    Ok(Written {
+        files: paths.to_vec(),
+        target_error_cm: Some((plain.target_error_cm, edited.target_error_cm)),
+        summary,
+    })
 }
 
 fn baseline(args: &Args, from: &Clip, to: &Clip) -> anyhow::Result<Written> {
@@ -172,8 +181,12 @@ fn baseline(args: &Args, from: &Clip, to: &Clip) -> anyhow::Result<Written> {
     let paths = [args.out.join("inbetween.bvh"), args.out.join("inbetween.png")];
     let text = bvh::to_string(&out);
     write_all_or_nothing(&[(&paths[0], text.as_bytes()), (&paths[1], &sheet)])?;
-    println!("{CONTEXT} context + {} generated frames at {:.0} fps (interpolation baseline)", args.frames, out.fps());
-    Ok(Written { files: paths.to_vec(), target_error_cm: None })
+    let summary = format!(
+        "{CONTEXT} context + {} generated frames at {:.0} fps (interpolation baseline)\n",
+        args.frames,
+        out.fps()
+    );
+    Ok(Written { files: paths.to_vec(), target_error_cm: None, summary })
 }
 
 /// The context frames followed by `frames` frames that go linearly (root translation) and by slerp (local
