@@ -25,8 +25,11 @@ fn bundle_dir() -> PathBuf {
 fn model() -> Option<Model> {
     let dir = bundle_dir();
     if !dir.join("model.toml").is_file() {
-        eprintln!("SKIPPED: no trained bundle at {} (set PHASEWISE_BUNDLE to test another)", dir.display());
-        return None;
+        // The bundle is shipped in the repository; a checkout without it is broken, not exempt.
+        panic!(
+            "no trained bundle at {} (it ships in assets/models; set PHASEWISE_BUNDLE to test another)",
+            dir.display()
+        );
     }
     Some(Model::load(&dir).unwrap_or_else(|e| panic!("{}: {e}", dir.display())))
 }

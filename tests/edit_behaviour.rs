@@ -9,9 +9,8 @@
 //! so the target is reachable at a walking pace), style = the walk itself, seed 0 (no latent noise: the mean
 //! behaviour). Every test prints what it measured.
 //!
-//! Without the bundle the tests print why and pass without checking anything (the lead ships the bundle; a
-//! clone without `assets/models/phasewise-2part` cannot test a model it does not have). `PHASEWISE_BUNDLE=DIR`
-//! points them at another bundle (e.g. a candidate before it is shipped).
+//! The bundle ships in the repository, so a missing bundle fails every test (a broken checkout is not a pass).
+//! `PHASEWISE_BUNDLE=DIR` points them at another bundle (e.g. a candidate before it is shipped).
 //!
 //! Three behaviours do not hold on the shipped sampler (step 1200 of 2000): landing on the target, the arms
 //! staying put when the legs' amplitude is scaled, and the number of cycles following the frequency scale.
@@ -42,7 +41,7 @@ fn clip(name: &str) -> Clip {
     bvh::load(&repo().join("assets/clips").join(name)).expect("the shipped sample clips load")
 }
 
-/// The bundle, or `None` (printed) when it is not there.
+/// The bundle; panics when it is missing or does not load.
 fn model() -> Option<&'static Model> {
     static MODEL: OnceLock<Option<Model>> = OnceLock::new();
     MODEL
@@ -51,12 +50,10 @@ fn model() -> Option<&'static Model> {
                 .map(PathBuf::from)
                 .unwrap_or_else(|| repo().join("assets/models/phasewise-2part"));
             if !dir.join("model.toml").is_file() {
-                eprintln!(
-                    "SKIPPED: no model bundle at {} (the trained model is not shipped in this checkout), so the \
-                     behaviour of a trained model cannot be checked",
+                panic!(
+                    "no model bundle at {} (it ships in assets/models; set PHASEWISE_BUNDLE to test another)",
                     dir.display()
                 );
-                return None;
             }
             Some(Model::load(&dir).unwrap_or_else(|e| panic!("the bundle {} does not load: {e}", dir.display())))
         })

@@ -376,3 +376,26 @@ fn data_info_refuses_old_truncated_damaged_and_foreign_caches() {
     mistake(&["data", "info", &write("partial.pwdata", &c.to_bytes())], "meta", None, None);
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn eval_refuses_another_rig_and_a_missing_report_folder_before_scoring() {
+    // A 100STYLE-rig clip against the shipped bandai bundle: the model refuses the skeleton with a message
+    // (this panicked inside the model before the eval asked each method about every sample's rig).
+    let d = temp_dir("eval");
+    let data = d.join("swim");
+    std::fs::create_dir_all(&data).unwrap();
+    std::fs::copy(real("Swimming_FR_first240.bvh"), data.join("Swimming_FR_first240.bvh")).unwrap();
+    let p = |p: &Path| p.display().to_string();
+    let models = p(&repo().join("assets/models"));
+    let base = ["eval", "--profile", "100style", "--lengths", "10", "--model", &models];
+    let mut args = base.to_vec();
+    let data_s = p(&data);
+    args.extend(["--data", &data_s, "--methods", "phasewise_2part"]);
+    let line = mistake(&args, "cannot run", Some(&d), None);
+    assert!(line.contains("21 joints") && line.contains("23 joints"), "the message says what differs: {line}");
+    // A report into a folder that does not exist fails at once, not after the scoring.
+    let report = p(&d.join("nosuch/report.md"));
+    let mut args = base.to_vec();
+    args.extend(["--data", &data_s, "--methods", "interpolation", "--report", &report]);
+    mistake(&args, "does not exist", Some(&d), None);
+}

@@ -106,6 +106,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     if a.threads == 0 {
         anyhow::bail!("--threads must be at least 1");
     }
+    if let Some(dir) = a.report.as_ref().and_then(|p| p.parent()).filter(|d| !d.as_os_str().is_empty()) {
+        // Fail before minutes of scoring, not after.
+        if !dir.is_dir() {
+            anyhow::bail!("--report: the folder {} does not exist; create it first", dir.display());
+        }
+    }
     let mut lengths = a.lengths.clone();
     lengths.sort_unstable();
     lengths.dedup();
@@ -229,6 +235,16 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         );
     }
 
+    // A trained model refuses another rig: ask each method about every sample's skeleton (and its style
+    // clip's) now, so a wrong --data is a message before any scoring, not a failure in the middle of it.
+    for instances in &methods {
+        let m = &instances[0];
+        for s in sets.iter().flat_map(|s| s.samples.values()).flatten() {
+            m.check(&s.body, &ds.parts)
+                .and_then(|_| m.check(&s.style_clip.body, &ds.parts))
+                .map_err(|e| anyhow::anyhow!("`{}` cannot run on {} ({}): {e}", m.name(), a.data.display(), s.clip))?;
+        }
+    }
     let b = bar((total * (methods.len() + 1)) as u64, "scoring");
     let tick = || b.inc(1);
     let mut rows: Vec<Row> = run::evaluate(None, &sets, &ds.parts, &norm, a.seed, &tick);
