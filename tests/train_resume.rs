@@ -188,11 +188,28 @@ fn non_finite_gradient_stops_naming_step_and_slot_and_keeps_the_last_checkpoint(
 }
 
 #[test]
+fn a_finished_run_extended_with_more_steps_equals_the_longer_run() {
+    // Only `steps` differs, and the schedule (t0 = 7) is fixed in steps: 12 steps, then resumed to 20, is
+    // the 20-step run bit for bit.
+    let (a, b) = (tmp("long"), tmp("extended"));
+    let (full, full_log) = run(&a, 20, None, false, 2).unwrap();
+    let (short, _) = run(&b, 12, None, false, 2).unwrap();
+    assert_ne!(short.as_slice(), full.as_slice());
+    let (extended, extended_log) = run(&b, 20, None, true, 2).unwrap();
+    let bits = |p: &Params| p.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&extended), bits(&full), "the extended run's weights differ from the longer run's");
+    assert_eq!(extended_log, full_log);
+}
+
+#[test]
 fn resume_with_other_options_is_refused() {
     let dir = tmp("cfg");
     run(&dir, 12, Some(5), false, 2).unwrap();
-    let err = run(&dir, 13, None, true, 2).unwrap_err();
-    assert!(matches!(err, TrainError::Checkpoint(checkpoint::CheckpointError::ConfigMismatch(_))), "{err}");
+    // Another thread count, and fewer steps than the run was started with, are other runs.
+    for (steps, threads) in [(12, 1), (11, 2)] {
+        let err = run(&dir, steps, None, true, threads).unwrap_err();
+        assert!(matches!(err, TrainError::Checkpoint(checkpoint::CheckpointError::ConfigMismatch(_))), "{err}");
+    }
     let err = run(&tmp("nockpt"), 12, None, true, 2).unwrap_err();
     assert!(err.to_string().contains("does not exist"), "{err}");
 }

@@ -30,7 +30,8 @@
 //!
 //! # Resume
 //! [`train`] with `resume = true` loads `<out>/checkpoint.safetensors`, checks that its config equals this
-//! run's (model config and training config, except `steps`-independent fields such as `stop_at`), restores
+//! run's (model config and training config; `stop_at` is not part of it, and `steps` may grow, which extends a
+//! finished run), restores
 //! everything above, truncates the loss log to the saved step and continues: a run of N steps and a run stopped
 //! at any checkpoint and resumed to N end with bit-identical weights (tested in `tests/train_resume.rs`).
 
@@ -255,6 +256,21 @@ pub struct Outcome {
 /// The JSON stored as the checkpoint config: the model's own config plus the training config.
 fn run_config_json(model_config: &serde_json::Value, cfg: &TrainConfig) -> String {
     serde_json::json!({ "model": model_config, "train": cfg }).to_string()
+}
+
+/// Whether two run configs differ only in `train.steps`, the new one larger: a finished run extended. Every
+/// step-dependent setting (a cosine schedule's `t0`, a linear decay's `end`) is stored explicitly in the
+/// config, so it still has to match; a run extended this way continues exactly as one started with the larger
+/// `steps` would only when its schedule does not depend on `steps` (constant lr, or decays fixed in steps).
+fn same_run_longer(saved: &str, now: &str) -> bool {
+    let (Ok(mut a), Ok(mut b)) = (serde_json::from_str::<serde_json::Value>(saved), serde_json::from_str(now)) else {
+        return false;
+    };
+    let take_steps = |v: &mut serde_json::Value| v.get_mut("train")?.as_object_mut()?.remove("steps")?.as_u64();
+    match (take_steps(&mut a), take_steps(&mut b)) {
+        (Some(old), Some(new)) => new > old && a == b,
+        _ => false,
+    }
 }
 
 /// `n` items split into `parts` contiguous chunks whose sizes differ by at most one (the first get the extra).
@@ -483,11 +499,12 @@ pub fn train<M: Model>(
     let mut log: Vec<LogRow> = Vec::new();
     if opts.resume {
         let (_, state) = checkpoint::load(&ck_path, params, |saved| {
-            if saved == config_json {
+            if saved == config_json || same_run_longer(saved, &config_json) {
                 Ok(())
             } else {
                 Err(format!(
-                    "the checkpoint was written with {saved}, this run has {config_json}; resume with the same options"
+                    "the checkpoint was written with {saved}, this run has {config_json}; resume with the same options \
+                     (only --steps may grow)"
                 ))
             }
         })?;

@@ -29,7 +29,7 @@ pub struct Args {
     /// Output directory.
     #[arg(short = 'o', long)]
     out: PathBuf,
-    /// Continue from DIR/checkpoint.safetensors (same options).
+    /// Continue from DIR/checkpoint.safetensors with the same options; a larger --steps extends a finished run.
     #[arg(long)]
     resume: bool,
     /// Training length in epochs (one epoch = train windows / batch steps).

@@ -41,7 +41,7 @@ pub struct Args {
     /// Checkpoint every this many steps.
     #[arg(long, default_value_t = 200)]
     checkpoint_every: u64,
-    /// Continue from <output>/checkpoint.safetensors with the same options.
+    /// Continue from <output>/checkpoint.safetensors with the same options; a larger --steps extends a finished run.
     #[arg(long)]
     resume: bool,
     /// After training, label every frame of the cache with the model and save the labels into it.

@@ -48,7 +48,7 @@ pub struct Args {
     seed: u64,
     #[arg(long, default_value_t = 100)]
     checkpoint_every: u64,
-    /// Continue from <output>/checkpoint.safetensors with the same options.
+    /// Continue from <output>/checkpoint.safetensors with the same options; a larger --steps extends a finished run.
     #[arg(long)]
     resume: bool,
 }
