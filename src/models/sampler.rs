@@ -10,7 +10,7 @@
 //! h_state = e + PE_D(tta);   h_ctrl = [o + PE_E(tta), g + PE_E(tta)] + λ(tta) ε    (ε drawn once per sequence)
 //! (h, c) = LSTM([h_state, h_ctrl], h, c)
 //! out = PhaseDecoder([h, Θ_i, h_ctrl]) = [p̂ (2P), Â (P), F̂ (P), hip vel (3), hip 6D delta (6), z (Z)]
-//! edits: p̂, Â *= amp scale of the channel's part; F̂ *= freq scale      (1 in training)
+//! edits: p̂, Â *= amp scale of the channel's part; F̂ *= freq scale, p̂ advanced by 2π dt ΔF̂   (1 in training)
 //! Θ_{i+1} = update(Θ_i, p̂, Â, F̂)        (phase_update.rs; then optional per-part override: style swap)
 //! hip = [hip vel, x_i[hip_rot] + delta];  x_{i+1} = Decoder(x_i, hip, z, Θ_{i+1})
 //! ```
@@ -37,7 +37,7 @@ pub mod phase_update;
 
 use blocks::{Encoder, EncoderCache, StyleBlock, StyleFrameCache, StyleSeqCache};
 use decoder::{StepDecoder, HIP_DIM};
-use phase_update::{phase_update_backward, phase_update_forward};
+use phase_update::{advance_predicted_phase, phase_update_backward, phase_update_forward};
 
 use crate::kernels::vec as kv;
 use crate::models::style::{StyleCache, StyleEncoder, StyleInput};
@@ -594,7 +594,11 @@ impl Sampler {
                     row[head.phat().start + 2 * j] *= a;
                     row[head.phat().start + 2 * j + 1] *= a;
                     row[head.amp().start + j] *= a;
+                    let raw = row[head.freq().start + j];
                     row[head.freq().start + j] *= f;
+                    let edited = row[head.freq().start + j];
+                    let at = head.phat().start + 2 * j;
+                    advance_predicted_phase(&mut row[at..at + 2], raw, edited, cfg.dt);
                 }
             }
             reuse(&mut st.phase_next, b * 2 * pch);
@@ -837,6 +841,9 @@ impl Sampler {
                     // The edits scaled the raw head: d raw = d edited * scale.
                     for jj in 0..pch {
                         let (a, f) = (st.amp_scale[r * pch + jj], st.freq_scale[r * pch + jj]);
+                        // A frequency edit also advances p̂ (advance_predicted_phase), which has no term here:
+                        // rollouts that are differentiated never edit (rollout_forward passes no edits).
+                        debug_assert!(f == 1.0, "sampler backward through a frequency edit");
                         dh_row[head.phat().start + 2 * jj] *= a;
                         dh_row[head.phat().start + 2 * jj + 1] *= a;
                         dh_row[head.amp().start + jj] *= a;

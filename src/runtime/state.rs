@@ -9,7 +9,7 @@ use crate::kernels::par::split_aligned;
 use crate::kernels::vec as kv;
 use crate::models::moe::HIP_NEXT_DIM;
 use crate::models::sampler::blocks::{EncoderCache, StyleSeqCache};
-use crate::models::sampler::phase_update::phase_update_forward;
+use crate::models::sampler::phase_update::{advance_predicted_phase, phase_update_forward};
 use crate::models::sampler::{PartEdits, PhaseDecoderKind};
 use crate::models::style::StyleCache;
 use crate::nn::norm::{adain_forward, row_norm_forward, AdaInCache, RowNormCache};
@@ -407,7 +407,10 @@ impl<'a> InferState<'a> {
                 row[2 * j] *= a;
                 row[2 * j + 1] *= a;
                 row[2 * pch + j] *= a;
+                let raw = row[3 * pch + j];
                 row[3 * pch + j] *= f;
+                let edited = row[3 * pch + j];
+                advance_predicted_phase(&mut row[2 * j..2 * j + 2], raw, edited, cfg.dt);
             }
         }
         for r in 0..bsz {

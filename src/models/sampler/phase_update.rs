@@ -129,6 +129,24 @@ pub fn phase_update_backward(
     }
 }
 
+/// A frequency edit (paper §4.4) of one channel: the update rotates `θ` by the edited `F̂` but then blends
+/// half-way with the network's `p̂`, which was predicted for the unedited speed; alone that would advance the
+/// phase by only about `(1 + scale) / 2` of the unedited rate (measured on the shipped model: 1.87 / 1.99 /
+/// 2.03 leg cycles at ×0.5 / ×1 / ×2). So `p̂` is advanced by the extra angle as well,
+/// `ψ = 2π dt (F̂_edited - F̂_raw)`, and both halves of the blend move at the edited rate. `p = (sin a, cos a)`
+/// goes to `(sin(a + ψ), cos(a + ψ))`, amplitude kept. ψ = 0 (no edit, and every training step) is the
+/// identity, so the training backward needs no term for it.
+#[inline]
+pub fn advance_predicted_phase(p: &mut [f32], freq_raw: f32, freq_edited: f32, dt: f32) {
+    if freq_edited == freq_raw {
+        return;
+    }
+    let (s, c) = (2.0 * std::f32::consts::PI * dt * (freq_edited - freq_raw)).sin_cos();
+    let (x, y) = (p[0], p[1]);
+    p[0] = x * c + y * s;
+    p[1] = y * c - x * s;
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -145,6 +163,21 @@ mod tests {
         phase_update_forward(&[0.0, 3.0], &[0.0, 1.0], &[2.0], &[7.5], 1.0 / 30.0, &mut out);
         let want = 1.5 * std::f32::consts::FRAC_1_SQRT_2;
         assert!((out[0] - want).abs() < 1e-5 && (out[1] - want).abs() < 1e-5, "{out:?}");
+    }
+
+    /// Advancing p̂ by the extra angle of a frequency edit moves its label phase by `(F_e - F) dt`.
+    #[test]
+    fn frequency_edit_advances_the_predicted_phase() {
+        use crate::data::phase_labels::phase_vector;
+        let (dt, a, s) = (1.0 / 30.0, 0.05f32, 0.2f32);
+        let (mut p, mut want) = ([0.0f32; 2], [0.0f32; 2]);
+        phase_vector(&[a], &[s], &mut p);
+        advance_predicted_phase(&mut p, 1.5, 3.0, dt);
+        phase_vector(&[a], &[s + 1.5 * dt], &mut want);
+        assert!((p[0] - want[0]).abs() < 1e-6 && (p[1] - want[1]).abs() < 1e-6, "{p:?} vs {want:?}");
+        let before = p;
+        advance_predicted_phase(&mut p, 2.0, 2.0, dt);
+        assert_eq!(p, before, "no edit, no change");
     }
 
     /// The update agrees with the labels' convention: rotating `phase_vector(A, S)` by a frequency F over dt
