@@ -168,25 +168,35 @@ impl Parsed {
         let mut rotations = Vec::with_capacity(self.frames * nj);
         let mut translations = Vec::with_capacity(self.frames * nj);
         for f in 0..self.frames {
-            let row = &self.values[f * nc..(f + 1) * nc];
-            let mut k = 0;
-            for joint in &skel.joints {
-                let mut t = joint.offset;
-                let mut q = UnitQuaternion::identity();
-                for &ch in &joint.channels {
-                    let v = row[k];
-                    k += 1;
-                    if ch.is_rotation() {
-                        q *= axis_rotation(ch.axis(), v);
-                    } else {
-                        t[ch.axis()] = v;
-                    }
-                }
-                rotations.push(q);
-                translations.push(t);
-            }
+            row_to_pose(&skel, &self.values[f * nc..(f + 1) * nc], &mut rotations, &mut translations);
         }
         Clip { skeleton: skel, frame_time: self.frame_time, rotations, translations, name: name.to_string() }
+    }
+}
+
+/// Reads one motion row as the loader does: `row` holds one value per channel of `skel`, in file order
+/// (rotations in degrees, positions in the file's unit). Each joint's local rotation, the product of its
+/// rotation channels in the order listed, is pushed onto `rotations`; its local translation, its OFFSET with the
+/// position channels' components replaced, onto `translations`. [`RowWriter`] is the inverse.
+pub fn row_to_pose(
+    skel: &Skeleton, row: &[f64], rotations: &mut Vec<UnitQuaternion<f64>>, translations: &mut Vec<Vector3<f64>>,
+) {
+    assert_eq!(row.len(), skel.channel_count(), "row_to_pose: a row has one value per channel");
+    let mut k = 0;
+    for joint in &skel.joints {
+        let mut t = joint.offset;
+        let mut q = UnitQuaternion::identity();
+        for &ch in &joint.channels {
+            let v = row[k];
+            k += 1;
+            if ch.is_rotation() {
+                q *= axis_rotation(ch.axis(), v);
+            } else {
+                t[ch.axis()] = v;
+            }
+        }
+        rotations.push(q);
+        translations.push(t);
     }
 }
 
@@ -947,20 +957,16 @@ pub fn to_string(clip: &Clip) -> String {
     s.push_str("MOTION\n");
     let _ = writeln!(s, "Frames: {}", clip.frames());
     let _ = writeln!(s, "Frame Time: {}", clip.frame_time);
-    let mut orders: Vec<RotationWriter> = skel.joints.iter().map(RotationWriter::new).collect();
+    let nj = skel.len();
+    let mut writer = RowWriter::new(skel);
+    let mut row = vec![0.0; skel.channel_count()];
     for f in 0..clip.frames() {
-        let mut first = true;
-        for (j, joint) in skel.joints.iter().enumerate() {
-            let t = clip.translation(f, j);
-            let angles = orders[j].angles(&clip.rotation(f, j));
-            for ch in &joint.channels {
-                let v = if ch.is_rotation() { angles[ch.axis()] } else { t[ch.axis()] };
-                if !first {
-                    s.push(' ');
-                }
-                first = false;
-                let _ = write!(s, "{:.6}", clean(v));
+        writer.write(skel, &clip.rotations[f * nj..(f + 1) * nj], &clip.translations[f * nj..(f + 1) * nj], &mut row);
+        for (k, &v) in row.iter().enumerate() {
+            if k > 0 {
+                s.push(' ');
             }
+            let _ = write!(s, "{:.6}", clean(v));
         }
         s.push('\n');
     }
@@ -976,15 +982,74 @@ fn clean(v: f64) -> f64 {
     }
 }
 
+/// Writes poses as rows of channel values, the inverse of [`row_to_pose`]: each joint's rotation is decomposed
+/// in its own channel order (rotations in degrees by channel, position channels from the translation), and the
+/// angles stay continuous from row to row (see [`RowWriter::write`]). [`to_string`] writes its motion section
+/// with one; the C API writes its pose rows with one, seeded with the caller's last row.
+#[derive(Clone, Debug)]
+pub struct RowWriter {
+    joints: Vec<RotationWriter>,
+}
+
+impl RowWriter {
+    /// A writer for `skel` with no previous row: the first row written takes each joint's principal Euler
+    /// angles.
+    pub fn new(skel: &Skeleton) -> RowWriter {
+        RowWriter { joints: skel.joints.iter().map(RotationWriter::new).collect() }
+    }
+
+    /// Makes `row` (channel values of `skel`, as the caller wrote them) the previous row, so the next row
+    /// written continues its numbers (even beyond one turn).
+    pub fn seed(&mut self, skel: &Skeleton, row: &[f64]) {
+        assert_eq!(row.len(), skel.channel_count(), "RowWriter::seed: a row has one value per channel");
+        let mut k = 0;
+        for (joint, w) in skel.joints.iter().zip(&mut self.joints) {
+            let mut by_axis = [0.0; 3];
+            for &ch in &joint.channels {
+                if ch.is_rotation() {
+                    by_axis[ch.axis()] = row[k];
+                }
+                k += 1;
+            }
+            w.seed(by_axis);
+        }
+    }
+
+    /// One row of channel values for the pose (`rotations`, `translations`: one per joint) into `out`. Each
+    /// angle is moved by a multiple of 360 degrees to the one nearest the previous row's, and for a joint with
+    /// all three rotation channels the second solution `(α + 180, 180 - β, γ + 180)` (the same rotation) is
+    /// written when it is nearer. Animation tools interpolate the written numbers, so a jump from 179 to -179
+    /// would spin a joint.
+    pub fn write(
+        &mut self, skel: &Skeleton, rotations: &[UnitQuaternion<f64>], translations: &[Vector3<f64>], out: &mut [f64],
+    ) {
+        assert!(
+            rotations.len() == skel.len() && translations.len() == skel.len(),
+            "RowWriter::write: one pose per joint"
+        );
+        assert_eq!(out.len(), skel.channel_count(), "RowWriter::write: a row has one value per channel");
+        let mut k = 0;
+        for (j, (joint, w)) in skel.joints.iter().zip(&mut self.joints).enumerate() {
+            let angles = w.angles(&rotations[j]);
+            let t = translations[j];
+            for ch in &joint.channels {
+                out[k] = if ch.is_rotation() { angles[ch.axis()] } else { t[ch.axis()] };
+                k += 1;
+            }
+        }
+    }
+}
+
 /// Converts a rotation back to one joint's rotation channels (angles indexed by axis).
+#[derive(Clone, Debug)]
 struct RotationWriter {
     /// The full Euler order used for the decomposition: the joint's own order, or, for joints with fewer than
     /// three rotation channels, its listed axes followed by the missing ones (exact when the rotation only
-    /// turns about the listed axes, which is all such a joint can express).
+    /// turns about the listed axes, which is all such a joint can express). `None`: no rotation channels.
     order: Option<EulerOrder>,
     /// All three rotation axes are channels, so the second Euler solution may be written.
     full: bool,
-    /// The previous frame's angles (decomposition order), to keep the written curves continuous.
+    /// The previous row's angles (decomposition order), to keep the written curves continuous.
     prev: Option<[f64; 3]>,
 }
 
@@ -1003,10 +1068,7 @@ impl RotationWriter {
         RotationWriter { order: EulerOrder::from_axes([axes[0], axes[1], axes[2]]), full, prev: None }
     }
 
-    /// Angles by axis (X, Y, Z) for `q`, continuous with the previous call: each angle is moved by a multiple
-    /// of 360 degrees to the one nearest the previous frame's, and for a joint with all three rotation
-    /// channels the second solution `(α + 180, 180 - β, γ + 180)` (the same rotation) is written when it is
-    /// nearer. Animation tools interpolate the written numbers, so a jump from 179 to -179 would spin a joint.
+    /// Angles by axis (X, Y, Z) for `q`, continuous with the previous call (see [`RowWriter::write`]).
     fn angles(&mut self, q: &UnitQuaternion<f64>) -> [f64; 3] {
         let Some(order) = self.order else {
             return [0.0; 3];
@@ -1038,6 +1100,13 @@ impl RotationWriter {
             by_axis[a] = e[k];
         }
         by_axis
+    }
+
+    /// Takes the angles of a row the caller wrote (by axis) as the previous row.
+    fn seed(&mut self, by_axis: [f64; 3]) {
+        if let Some(order) = self.order {
+            self.prev = Some(order.axes().map(|a| by_axis[a]));
+        }
     }
 }
 

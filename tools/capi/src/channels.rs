@@ -2,41 +2,17 @@
 //! degrees, positions in the file's unit), and the conversion to and from the library's local rotations and
 //! translations.
 //!
-//! Reading a row is exactly what the BVH loader does with a motion line (`motion::bvh`): a joint's local
-//! rotation is the product of its rotation channels in the order listed, its local translation is its OFFSET
-//! with the position channels' components replaced. Writing a row is what the BVH writer does
-//! (`motion::bvh::to_string`): each joint's rotation is decomposed in its own channel order, and each angle is
-//! moved by whole turns (and, for three-channel joints, to the equivalent second solution) to stay nearest the
-//! previous row, so an engine interpolating the numbers never spins a joint. The "previous row" of the first
-//! generated frame is the caller's own last context row, so generated curves continue the caller's numbers.
+//! Both directions are the BVH code's own (`motion::bvh`), not a copy of it. Reading a row is
+//! [`row_to_pose`], what the BVH loader does with a motion line: a joint's local rotation is the product of its
+//! rotation channels in the order listed, its local translation is its OFFSET with the position channels'
+//! components replaced. Writing a row is [`RowWriter`], what the BVH writer (`motion::bvh::to_string`) writes
+//! with: each joint's rotation is decomposed in its own channel order, and each angle is moved by whole turns
+//! (and, for three-channel joints, to the equivalent second solution) to stay nearest the previous row, so an
+//! engine interpolating the numbers never spins a joint. The "previous row" of the first generated frame is the
+//! caller's own last context row ([`RowWriter::seed`]), so generated curves continue the caller's numbers.
 
-use nalgebra::{UnitQuaternion, Vector3};
-
-use phasewise::motion::rotation::{axis_rotation, quat_to_euler, EulerOrder};
-use phasewise::motion::{Clip, Joint, Skeleton};
-
-/// Local rotations and translations of every joint, from one row of channel values.
-pub fn row_to_pose(
-    skel: &Skeleton, row: &[f64], rotations: &mut Vec<UnitQuaternion<f64>>, translations: &mut Vec<Vector3<f64>>,
-) {
-    assert_eq!(row.len(), skel.channel_count(), "row_to_pose: a row has one value per channel");
-    let mut k = 0;
-    for joint in &skel.joints {
-        let mut t = joint.offset;
-        let mut q = UnitQuaternion::identity();
-        for &ch in &joint.channels {
-            let v = row[k];
-            k += 1;
-            if ch.is_rotation() {
-                q *= axis_rotation(ch.axis(), v);
-            } else {
-                t[ch.axis()] = v;
-            }
-        }
-        rotations.push(q);
-        translations.push(t);
-    }
-}
+pub use phasewise::motion::bvh::{row_to_pose, RowWriter};
+use phasewise::motion::{Clip, Skeleton};
 
 /// A clip of `values.len() / channels` frames on `skel`, from rows of channel values.
 pub fn rows_to_clip(skel: &Skeleton, values: &[f64], frame_time: f64, name: &str) -> Clip {
@@ -49,123 +25,6 @@ pub fn rows_to_clip(skel: &Skeleton, values: &[f64], frame_time: f64, name: &str
         row_to_pose(skel, row, &mut rotations, &mut translations);
     }
     Clip { skeleton: skel.clone(), frame_time, rotations, translations, name: name.to_string() }
-}
-
-/// One joint's rotation writer: the Euler order it decomposes in and the previous row's angles.
-#[derive(Clone, Debug)]
-struct JointWriter {
-    /// The joint's own order, or for joints with fewer than three rotation channels, its listed axes followed
-    /// by the missing ones (exact for any rotation such a joint can express). `None`: no rotation channels.
-    order: Option<EulerOrder>,
-    /// All three rotation axes are channels, so the second Euler solution may be written.
-    full: bool,
-    /// The previous row's angles in decomposition order.
-    prev: Option<[f64; 3]>,
-}
-
-impl JointWriter {
-    fn new(joint: &Joint) -> JointWriter {
-        let mut axes: Vec<usize> = joint.channels.iter().filter(|c| c.is_rotation()).map(|c| c.axis()).collect();
-        let full = axes.len() == 3;
-        if axes.is_empty() {
-            return JointWriter { order: None, full, prev: None };
-        }
-        for a in 0..3 {
-            if !axes.contains(&a) {
-                axes.push(a);
-            }
-        }
-        JointWriter { order: EulerOrder::from_axes([axes[0], axes[1], axes[2]]), full, prev: None }
-    }
-
-    /// Angles by axis (X, Y, Z) for `q`, continuous with the previous row.
-    fn angles(&mut self, q: &UnitQuaternion<f64>) -> [f64; 3] {
-        let Some(order) = self.order else {
-            return [0.0; 3];
-        };
-        let e = quat_to_euler(order, q);
-        let e = match self.prev {
-            None => e,
-            Some(prev) => {
-                let near = |c: [f64; 3]| -> [f64; 3] {
-                    std::array::from_fn(|k| c[k] - 360.0 * ((c[k] - prev[k]) / 360.0).round())
-                };
-                let dist = |c: &[f64; 3]| (0..3).map(|k| (c[k] - prev[k]).abs()).sum::<f64>();
-                let a = near(e);
-                if self.full {
-                    let b = near([e[0] + 180.0, 180.0 - e[1], e[2] + 180.0]);
-                    if dist(&b) < dist(&a) {
-                        b
-                    } else {
-                        a
-                    }
-                } else {
-                    a
-                }
-            }
-        };
-        self.prev = Some(e);
-        let mut by_axis = [0.0; 3];
-        for (k, a) in order.axes().into_iter().enumerate() {
-            by_axis[a] = e[k];
-        }
-        by_axis
-    }
-
-    /// Takes the angles of a row the caller wrote (by axis) as the previous row.
-    fn seed(&mut self, by_axis: [f64; 3]) {
-        if let Some(order) = self.order {
-            self.prev = Some(order.axes().map(|a| by_axis[a]));
-        }
-    }
-}
-
-/// Writes poses as rows of channel values, keeping each joint's angles continuous from row to row.
-#[derive(Clone, Debug)]
-pub struct RowWriter {
-    joints: Vec<JointWriter>,
-}
-
-impl RowWriter {
-    pub fn new(skel: &Skeleton) -> RowWriter {
-        RowWriter { joints: skel.joints.iter().map(JointWriter::new).collect() }
-    }
-
-    /// Makes `row` (channel values of `skel`, as the caller wrote them) the previous row.
-    pub fn seed(&mut self, skel: &Skeleton, row: &[f64]) {
-        assert_eq!(row.len(), skel.channel_count(), "RowWriter::seed: a row has one value per channel");
-        let mut k = 0;
-        for (joint, w) in skel.joints.iter().zip(&mut self.joints) {
-            let mut by_axis = [0.0; 3];
-            for &ch in &joint.channels {
-                if ch.is_rotation() {
-                    by_axis[ch.axis()] = row[k];
-                }
-                k += 1;
-            }
-            w.seed(by_axis);
-        }
-    }
-
-    /// One row of channel values for the pose (`rotations`, `translations`: one per joint) into `out`.
-    pub fn write(
-        &mut self, skel: &Skeleton, rotations: &[UnitQuaternion<f64>], translations: &[Vector3<f64>], out: &mut [f64],
-    ) {
-        assert!(
-            rotations.len() == skel.len() && translations.len() == skel.len(),
-            "RowWriter::write: one pose per joint"
-        );
-        assert_eq!(out.len(), skel.channel_count(), "RowWriter::write: a row has one value per channel");
-        let mut k = 0;
-        for (j, (joint, w)) in skel.joints.iter().zip(&mut self.joints).enumerate() {
-            let angles = w.angles(&rotations[j]);
-            let t = translations[j];
-            for ch in &joint.channels {
-                out[k] = if ch.is_rotation() { angles[ch.axis()] } else { t[ch.axis()] };
-                k += 1;
-            }
-        }
-    }
 }
 
 #[cfg(test)]
