@@ -7,71 +7,17 @@
 //! file is left in its folder. `--help` and `--version` exit 0. Unwritable outputs are paths under a regular
 //! FILE (`file/x.bvh`) or in `/proc`, because CI runs as root and root writes into read-only folders.
 
-use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 use std::sync::OnceLock;
 
+#[path = "support/cli.rs"]
+mod cli;
+use cli::{mistake, repo, run, temp_dir, text};
 use phasewise::data::cache::{CacheFile, Dtype};
 use phasewise::motion::{bvh, kinematics};
 
-const BIN: &str = env!("CARGO_BIN_EXE_phasewise");
-
-fn repo() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 fn real(name: &str) -> PathBuf {
     repo().join("tests/fixtures/bvh/real").join(name)
-}
-
-fn run(args: &[&str]) -> Output {
-    Command::new(BIN).args(args).env("NO_COLOR", "1").output().expect("the phasewise binary runs")
-}
-
-fn text(b: &[u8]) -> String {
-    String::from_utf8_lossy(b).into_owned()
-}
-
-/// A fresh folder under the target dir, one per test (the shared `built` one is left for the next run to replace).
-fn temp_dir(tag: &str) -> PathBuf {
-    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!("cli-errors-{tag}"));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
-
-/// Names in a folder (to see that a failed command left no output or temporary file).
-fn listing(dir: &Path) -> BTreeSet<String> {
-    std::fs::read_dir(dir).map_or_else(
-        |_| BTreeSet::new(),
-        |rd| rd.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect(),
-    )
-}
-
-/// Runs a mistake and checks the contract: non-zero exit, one `error: ` line on stderr containing `expect`
-/// (case-insensitive), no panic, nothing new in `watch` (the output's folder), and `output` unchanged.
-fn mistake(args: &[&str], expect: &str, watch: Option<&Path>, output: Option<&Path>) -> String {
-    let before_dir = watch.map(listing);
-    let before_out = output.and_then(|p| std::fs::read(p).ok());
-    let o = run(args);
-    let (stdout, stderr) = (text(&o.stdout), text(&o.stderr));
-    let shown =
-        format!("`phasewise {}`\nexit {:?}\nstdout: {stdout}\nstderr: {stderr}", args.join(" "), o.status.code());
-    assert!(!o.status.success(), "a mistake exited 0: {shown}");
-    assert!(o.status.code().is_some(), "killed by a signal (abort?): {shown}");
-    assert!(!stderr.contains("panicked at") && !stdout.contains("panicked at"), "panic: {shown}");
-    let lines: Vec<&str> = stderr.lines().collect();
-    assert_eq!(lines.len(), 1, "exactly one stderr line: {shown}");
-    assert!(lines[0].starts_with("error: "), "the line starts `error: `: {shown}");
-    assert!(lines[0].to_lowercase().contains(&expect.to_lowercase()), "the message should mention {expect:?}: {shown}");
-    if let (Some(dir), Some(before)) = (watch, before_dir) {
-        assert_eq!(listing(dir), before, "a failed command left files behind: {shown}");
-    }
-    if let Some(p) = output {
-        assert_eq!(std::fs::read(p).ok(), before_out, "a failed command changed {}: {shown}", p.display());
-    }
-    lines[0].to_string()
 }
 
 #[test]
