@@ -3,25 +3,21 @@
 //! where the clip stands and faces, the per-group z-score, and the training path end to end at tiny size:
 //! the motion clips reach the style CNN, its weights get gradient, and the loss falls on a fixed batch.
 
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
+mod sampler_support;
 use approx::assert_relative_eq;
 use nalgebra::{UnitQuaternion, Vector3};
-use phasewise::data::build::{self, BuildOptions};
 use phasewise::data::features::{Rig, SeqFrames};
-use phasewise::data::phase_labels::{wrap_half, PhaseLabels, PhaseLabelsMeta};
-use phasewise::data::{Dataset, Settings};
-use phasewise::models::moe::{Moe, MoeConfig, PoseLayout};
+use phasewise::models::moe::PoseLayout;
 use phasewise::models::sampler::{Sampler, SamplerConfig};
 use phasewise::models::style::{motion_channels, motion_features, MotionStyleNorm, StyleInput, MOTION_PER_JOINT};
-use phasewise::motion::profile::builtin;
-use phasewise::motion::{bvh, kinematics};
 use phasewise::optim::{Adam, AdamConfig};
 use phasewise::params::Params;
 use phasewise::rng::Rng;
 use phasewise::train::common::{Model, StepInfo};
 use phasewise::train::sampler::{with_style_input, SamplerData, SamplerWorker};
+use sampler_support::{stand_in_labels, tiny_moe, walk_dataset};
 
 /// A 3-joint body (root 0, left hip 1, right hip 2) whose root walks `speed` cm/frame along +X at 90 cm, the
 /// hips 10 cm to either side along Z, every rotation `rot`; then the whole clip turned by `yaw` about +Y and
@@ -108,58 +104,11 @@ fn the_norm_is_a_mean_per_channel_and_one_std_per_group() {
     assert_eq!(MotionStyleNorm::fit(&flat, 12).std, [1.0; 3]);
 }
 
-fn folder(root: &Path) -> PathBuf {
-    let d = root.join("dataset-1");
-    std::fs::create_dir_all(&d).unwrap();
-    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bvh/real/dataset-1_walk_normal_002.bvh");
-    let clip = bvh::load(&src).unwrap();
-    for take in 1..=6u32 {
-        let slow = 4.0 + 0.2 * take as f64; // 130..161 frames: each holds a 120-frame style clip
-        let mut c = kinematics::resample(&clip, 30.0 * slow);
-        c.frame_time = 1.0 / 30.0;
-        bvh::write(&c, &d.join(format!("dataset-1_walk_normal_{take:03}.bvh"))).unwrap();
-    }
-    d
-}
-
-/// Exactly periodic stand-in phase labels (as tests/sampler_train.rs): channel c at 1 + c/4 Hz.
-fn stand_in_labels(ds: &Dataset, parts: usize, channels: usize) -> PhaseLabels {
-    let n: usize = ds.sequences.iter().map(|s| s.frames).sum();
-    let w = parts * channels;
-    let fps = ds.settings.fps as f32;
-    let (mut amp, mut shift, mut dshift) = (vec![0.0; n * w], vec![0.0; n * w], vec![0.0; n * w]);
-    for seq in &ds.sequences {
-        for t in 0..seq.frames {
-            for c in 0..w {
-                let f = 1.0 + 0.25 * c as f32;
-                let i = (seq.offset + t) * w + c;
-                amp[i] = 1.0 + 0.1 * c as f32;
-                shift[i] = wrap_half(f * t as f32 / fps + 0.1 * c as f32);
-                dshift[i] = f;
-            }
-        }
-    }
-    let meta = PhaseLabelsMeta {
-        parts,
-        part_names: (0..parts).map(|i| format!("p{i}")).collect(),
-        channels,
-        fps,
-        frames: n,
-        model: "stand-in".into(),
-    };
-    PhaseLabels { meta, freq: dshift.clone(), offset: vec![0.0; n * w], amp, shift, dshift }
-}
-
 #[test]
 fn the_motion_style_path_trains() {
     let root = std::env::temp_dir().join(format!("phasewise-motion-style-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
-    let opts = BuildOptions {
-        folders: vec![folder(&root)],
-        profile: builtin("bandai").unwrap(),
-        settings: Settings::default(),
-    };
-    let ds = build::build(&opts, &|_| {}).unwrap_or_else(|e| panic!("{e}"));
+    let ds = walk_dataset(&root);
     let _ = std::fs::remove_dir_all(&root);
     let pose = PoseLayout::from_dataset(&ds).unwrap();
     let (parts, channels) = (2, 2);
@@ -189,10 +138,8 @@ fn the_motion_style_path_trains() {
     assert!(phase.style_clips.iter().flatten().all(|c| c.len() == 2 * parts * channels * phase.style_frames));
 
     // The model: a tiny sampler whose style CNN reads the motion channels, through a frozen random BPMoE.
-    let mcfg = MoeConfig::tiny(2 * parts * channels);
     let mut rng = Rng::new(5);
-    let mut pd = Params::new();
-    let moe = Moe::new(&mut pd, &pose, &mcfg, &mut rng);
+    let (mcfg, pd, moe) = tiny_moe(&pose, parts, channels, &mut rng);
     let base = SamplerConfig::tiny(pose.state_dim(), &[channels; 2], mcfg.z_dim, 1.0 / 30.0);
     let cfg = with_style_input(base.clone(), StyleInput::Motion, ds.joints());
     assert_eq!((cfg.style_input, cfg.style_channels), (StyleInput::Motion, c_motion));

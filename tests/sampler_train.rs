@@ -4,82 +4,30 @@
 //! the shared training loop. Checks that it runs, writes its checkpoint, stays finite, and leaves the BPMoE
 //! untouched.
 
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use phasewise::data::build::{self, BuildOptions};
-use phasewise::data::phase_labels::{wrap_half, PhaseLabels, PhaseLabelsMeta};
-use phasewise::data::{Dataset, Settings};
-use phasewise::models::moe::{Moe, MoeConfig, PoseLayout};
+mod sampler_support;
+use phasewise::models::moe::PoseLayout;
 use phasewise::models::sampler::{Sampler, SamplerConfig};
-use phasewise::motion::profile::builtin;
-use phasewise::motion::{bvh, kinematics};
 use phasewise::params::Params;
 use phasewise::rng::Rng;
 use phasewise::train::common::{self, RunOptions};
 use phasewise::train::sampler::{default_train_config, SamplerData, SamplerWorker, MAX_LEN};
-
-fn folder(root: &Path) -> PathBuf {
-    let d = root.join("dataset-1");
-    std::fs::create_dir_all(&d).unwrap();
-    let src = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bvh/real/dataset-1_walk_normal_002.bvh");
-    let clip = bvh::load(&src).unwrap();
-    for take in 1..=6u32 {
-        let slow = 4.0 + 0.2 * take as f64; // 31 frames x 4.2..5.2: 130..161 frames, each holds a 120-frame style clip
-        let mut c = kinematics::resample(&clip, 30.0 * slow);
-        c.frame_time = 1.0 / 30.0;
-        bvh::write(&c, &d.join(format!("dataset-1_walk_normal_{take:03}.bvh"))).unwrap();
-    }
-    d
-}
-
-fn stand_in_labels(ds: &Dataset, parts: usize, channels: usize) -> PhaseLabels {
-    let n: usize = ds.sequences.iter().map(|s| s.frames).sum();
-    let w = parts * channels;
-    let fps = ds.settings.fps as f32;
-    let (mut amp, mut shift, mut dshift) = (vec![0.0; n * w], vec![0.0; n * w], vec![0.0; n * w]);
-    for seq in &ds.sequences {
-        for t in 0..seq.frames {
-            for c in 0..w {
-                let f = 1.0 + 0.25 * c as f32; // Hz
-                let i = (seq.offset + t) * w + c;
-                amp[i] = 1.0 + 0.1 * c as f32;
-                shift[i] = wrap_half(f * t as f32 / fps + 0.1 * c as f32);
-                dshift[i] = f;
-            }
-        }
-    }
-    let meta = PhaseLabelsMeta {
-        parts,
-        part_names: (0..parts).map(|i| format!("p{i}")).collect(),
-        channels,
-        fps,
-        frames: n,
-        model: "stand-in".into(),
-    };
-    PhaseLabels { meta, freq: dshift.clone(), offset: vec![0.0; n * w], amp, shift, dshift }
-}
+use sampler_support::{stand_in_labels, tiny_moe, walk_dataset};
 
 #[test]
 fn a_few_recipe_steps_run_finite_and_keep_the_moe_frozen() {
     let root = std::env::temp_dir().join(format!("phasewise-sampler-train-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
-    let opts = BuildOptions {
-        folders: vec![folder(&root)],
-        profile: builtin("bandai").unwrap(),
-        settings: Settings::default(),
-    };
-    let ds = build::build(&opts, &|_| {}).unwrap_or_else(|e| panic!("{e}"));
+    let ds = walk_dataset(&root);
     let pose = PoseLayout::from_dataset(&ds).unwrap();
     let (parts, channels) = (2, 2);
     let labels = stand_in_labels(&ds, parts, channels);
     let data = SamplerData::build(&ds, &pose, &labels, 2, 7).unwrap();
     assert!(data.train_chunks.len() >= 2, "{} chunks", data.train_chunks.len());
     assert!(data.windows.iter().all(|w| w.frames >= 10 + MAX_LEN));
-    let mcfg = MoeConfig::tiny(2 * parts * channels);
     let mut rng = Rng::new(5);
-    let mut pd = Params::new();
-    let moe = Moe::new(&mut pd, &pose, &mcfg, &mut rng);
+    let (mcfg, pd, moe) = tiny_moe(&pose, parts, channels, &mut rng);
     let moe_before = pd.as_slice().to_vec();
     let cfg = SamplerConfig::tiny(pose.state_dim(), &[channels; 2], mcfg.z_dim, 1.0 / 30.0);
     let mut p = Params::new();
