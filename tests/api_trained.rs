@@ -1,6 +1,6 @@
 //! The shipped 2-part bundle (`assets/models/phasewise-2part`, or the bundle named by PHASEWISE_BUNDLE) on
-//! the shipped clips: a transition starts from the context and ends on the target. Skipped, with a printed
-//! reason, only when the bundle is absent.
+//! the shipped clips: a transition starts from the context and ends on the target. A missing bundle fails
+//! (it ships in the repository).
 //!
 //! The transitions are cut from inside one clip (context ending at frame 60, target = frame 60 + N of the
 //! same clip, so the target is reachable and the ground truth lies between), N in the training range 20-40,
@@ -92,12 +92,14 @@ fn transitions_start_at_the_context_and_end_on_the_target() {
     // 4.3-5.1 cm a frame; worst last frame 31.2, 25.9 / 25.7 cm from the target; worst walk 0.19, 0.24 / 0.23
     // of the distance it covers. Holding the last context pose scores 1.0 there, a random-weight bundle 191 cm
     // and 1.2, and a frame-convention bug (a turned or shifted window frame) puts frames tens of cm off from
-    // the first step on. The bounds leave about 1.5-2x the measured worst for another checkpoint.
+    // the first step on. The shipped final checkpoint (step 5000 of 5000, limb IK on): worst first frame
+    // 7.4 cm, last frame 13.0 cm, 0.078 of a walk's distance. The bounds are about 1.5-2x the measured worst
+    // of that shipped model (a retrained bundle that lands worse than this fails).
     assert!(worst_first < FIRST_MAX_CM, "a first frame jumps {worst_first:.2} cm from the context");
     assert!(worst_target < TARGET_MAX_CM, "a last frame misses the target by {worst_target:.2} cm");
     assert!(worst_frac < TARGET_FRACTION, "a walk's last frame misses by {worst_frac:.3} of the distance covered");
 }
 
 const FIRST_MAX_CM: f64 = 12.0;
-const TARGET_MAX_CM: f64 = 45.0;
-const TARGET_FRACTION: f64 = 0.5;
+const TARGET_MAX_CM: f64 = 25.0;
+const TARGET_FRACTION: f64 = 0.15;

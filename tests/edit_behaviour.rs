@@ -12,9 +12,9 @@
 //! The bundle ships in the repository, so a missing bundle fails every test (a broken checkout is not a pass).
 //! `PHASEWISE_BUNDLE=DIR` points them at another bundle (e.g. a candidate before it is shipped).
 //!
-//! Three behaviours do not hold on the shipped sampler (step 1200 of 2000): landing on the target, the arms
-//! staying put when the legs' amplitude is scaled, and the number of cycles following the frequency scale.
-//! Their tests are `#[ignore]`d with the measured numbers as the reason and their assertions unchanged;
+//! Two behaviours do not hold on the shipped sampler (step 5000, the end of its run): the arms staying put
+//! when the legs' amplitude is scaled, and the foot's cycles following the frequency scale. Their tests are
+//! `#[ignore]`d with the measured numbers as the reason and their assertions unchanged;
 //! `cargo test --release --test edit_behaviour -- --ignored --nocapture` runs them (and prints what they
 //! measure). `cargo test --release --test edit_behaviour -- --ignored write_edit_figures` writes the edit
 //! pictures into `docs/figures/edits/` (the paper's Fig. 4-5 (g-i) on this model).
@@ -134,16 +134,14 @@ fn the_output_starts_at_the_context_and_continues_from_it() {
 /// Bound on the mean per-joint distance (cm) of the last generated frame to the target keyframe. Where it
 /// comes from: the sampler's own held-out last-frame position loss (`val_last_pos` in
 /// `assets/models/phasewise-2part/sampler-loss.csv`, an L1 over root-relative joint coordinates divided by
-/// 21) is 0.156 at step 1200, i.e. 3.3 cm mean absolute error per coordinate, up to 5.7 cm per joint
-/// (x sqrt 3). 15 cm allows that pose error, about as much again for the root's position (which that loss
+/// 21) was 0.156 at step 1200 (3.3 cm mean absolute error per coordinate, up to 5.7 cm per joint, x sqrt 3)
+/// and is 0.094 at step 5000, the shipped one. 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
 /// does not see), and margin; it is 12% of the 122 cm the actor covers in these 30 frames, where holding
 /// the last context pose would be 122 cm off. The run is deterministic (seed 0), so no margin is needed for
 /// noise.
 const TARGET_BOUND_CM: f64 = 15.0;
 
 #[test]
-#[ignore = "fails on the shipped sampler (step 1200 of 2000): the last frame is 24.45 cm from the target \
-            (root 14.1 cm, root-relative pose 21.7 cm), bound 15 cm; issue 6 stays open until it passes"]
 fn the_output_ends_at_the_target_keyframe() {
     let Some(model) = model() else { return };
     let ctx = model.context_frames();
@@ -238,9 +236,9 @@ fn relative_change(v: &[f64]) -> f64 {
 }
 
 #[test]
-#[ignore = "fails on the shipped sampler (step 1200 of 2000): the knee-height range is monotonic (12.89 < \
-            13.66 < 16.14 cm) but the arm joints' rotation range changes too (18.0, 22.1, 37.4 deg: relative \
-            change 0.88 against the knees' 0.24); issue 6 stays open until it passes"]
+#[ignore = "fails on the shipped sampler (step 5000): the knee-height range is monotonic (8.23 < 8.52 < \
+            16.30 cm) but the arm joints' rotation range changes about as much (31.1, 34.1, 61.2 deg: relative \
+            change 0.89 against the knees' 0.95); issue 6 stays open until it passes"]
 fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() {
     let Some(model) = model() else { return };
     let lm = landmarks(model, &clip(WALK));
@@ -311,9 +309,9 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 }
 
 #[test]
-#[ignore = "fails on the shipped sampler (step 1200 of 2000): the leg part's phase turns 1.87, 1.99, 2.03 \
-            cycles at x0.5, x1, x2, and the left ankle crosses its mean 4, 3, 3 times; issue 6 stays open until it \
-            passes"]
+#[ignore = "fails on the shipped sampler (step 5000): the leg part's phase turns 1.61, 1.97, 3.25 cycles at \
+            x0.5, x1, x2, but the left ankle crosses its mean 2, 3, 3 times (the BPMoE's legs do not follow the \
+            faster phase); issue 6 stays open until it passes"]
 fn frequency_scale_changes_the_number_of_cycles() {
     let Some(model) = model() else { return };
     let ctx = model.context_frames();

@@ -27,10 +27,12 @@ use super::inspect::print_out;
 /// Context frames of the interpolation baseline (the model's own count is in its bundle: 10 too).
 const CONTEXT: usize = 10;
 /// The shipped clips the demo reads, and the frames it joins: the context ends at frame 100 of the walk, the
-/// target is frame 48 of the run (its hips 1.2 m ahead of the walk's at frame 100: a walker covers that in
-/// the 30 frames, so the target is reachable); the walk is also the style clip.
+/// target is frame 60 of the run, its hips 2.8 m ahead of the walk's at frame 100. Over the 30 frames that is
+/// 9.3 cm a frame on average, what speeding up from the walk's 4.3 to the run's 13 cm a frame covers, so the
+/// target is consistent with its own running velocity (frame 48, 1.2 m ahead, asks for a run pose and speed
+/// at a walker's distance; the shipped model overshoots it by 1 m). The walk is also the style clip.
 const FROM: (&str, usize) = ("dataset-2_walk_normal_013.bvh", 100);
-const TO: (&str, usize) = ("dataset-2_run_normal_001.bvh", 48);
+const TO: (&str, usize) = ("dataset-2_run_normal_001.bvh", 60);
 /// The demo's edit: the arms' phase amplitude x2.5 (the paper's Flapping example, Fig. 4 (f)).
 pub const EDIT_PART: &str = "arms";
 pub const EDIT_AMP: f32 = 2.5;
