@@ -311,7 +311,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         plots: Vec::new(),
         notes,
     };
-    meta.notes.push("Scored frames: the L frames strictly between the last context frame (9) and the target (10 + L), as Harvey et al.; positions and rotations faced at frame 9. Skating uses each foot joint's own floor height (docs/EVAL.md); the raw-|y| variant is RSMT's.".into());
+    meta.notes.push("Scored frames: the L frames strictly between the last context frame (9) and the target (10 + L), as Harvey et al.; positions and rotations faced at frame 9. Skating measures every foot joint against one ground plane per sample, the lowest foot joint's floor (docs/EVAL.md); the raw-|y| variant is RSMT's.".into());
     meta.notes.extend(timing_lines.iter().map(|l| format!("Timing (the machine's load is in the header): {l}")));
     meta.notes.push("Style-blind methods (zero_velocity, interpolation) score the same on the part-modified sets as on `seen`: only the style clip changes there.".into());
     match &a.report {
