@@ -259,9 +259,9 @@ fn run_config_json(model_config: &serde_json::Value, cfg: &TrainConfig) -> Strin
 }
 
 /// Whether two run configs differ only in `train.steps`, the new one larger: a finished run extended. Every
-/// step-dependent setting (a cosine schedule's `t0`, a linear decay's `end`) is stored explicitly in the
-/// config, so it still has to match; a run extended this way continues exactly as one started with the larger
-/// `steps` would only when its schedule does not depend on `steps` (constant lr, or decays fixed in steps).
+/// step-dependent setting (a cosine schedule's `t0`, a linear decay's `end`) is stored in the config as a
+/// number and must still match, so an accepted extension continues exactly as a run started with the larger
+/// `steps` and those settings (tested in `tests/train_resume.rs`).
 fn same_run_longer(saved: &str, now: &str) -> bool {
     let (Ok(mut a), Ok(mut b)) = (serde_json::from_str::<serde_json::Value>(saved), serde_json::from_str(now)) else {
         return false;
