@@ -190,6 +190,7 @@ unsafe fn rows_scalar(rows: usize, cols: usize, w: *const u16, ldw: usize, x: *c
 #[cfg(target_arch = "x86_64")]
 mod x86 {
     use super::bf16_to_f32;
+    use crate::simd::{Avx2, Avx512, Simd};
     use std::arch::x86_64::*;
 
     /// The scalar sum of one row's tail `p0..cols` (the vector loops leave fewer than one vector).
@@ -202,142 +203,174 @@ mod x86 {
         acc
     }
 
-    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
-    pub unsafe fn rows_dpbf16(rows: usize, cols: usize, w: *const u16, ldw: usize, x: *const u16, y: *mut f32) {
-        // 32 bf16 per vector; the tail is a masked, zero-filled load (zero pairs add nothing).
-        let full = cols / 32 * 32;
-        let rest = cols - full;
-        let mask: __mmask32 = if rest == 0 { 0 } else { (1u32 << rest) - 1 };
-        macro_rules! ld {
-            ($p:expr) => {
-                std::mem::transmute::<__m512i, __m512bh>(_mm512_loadu_si512($p as *const _))
-            };
+    /// One vector width of the row kernels: `N` bf16 of a row loaded as an operand, two operands multiplied
+    /// into an f32 accumulator, an accumulator summed. Every method inlines into the `#[target_feature]` entry
+    /// points below, so each path compiles to its own straight-line loops.
+    trait Lanes: Copy {
+        /// bf16 per step.
+        const N: usize;
+        /// A loaded operand.
+        type X: Copy;
+        /// An accumulator of f32 lanes.
+        type Acc: Copy;
+        unsafe fn zero() -> Self::Acc;
+        unsafe fn load(p: *const u16) -> Self::X;
+        /// `acc + w x`, lane-wise.
+        unsafe fn madd(acc: Self::Acc, w: Self::X, x: Self::X) -> Self::Acc;
+        unsafe fn sum(acc: Self::Acc) -> f32;
+
+        /// `y[q]` from row `q`'s accumulator after the full steps (`p < full`): by default its sum plus the
+        /// scalar sum of the row's tail.
+        #[inline(always)]
+        unsafe fn finish<const R: usize>(
+            self, acc: [Self::Acc; R], wr: [*const u16; R], x: *const u16, full: usize, cols: usize, y: *mut f32,
+        ) {
+            for q in 0..R {
+                *y.add(q) = Self::sum(acc[q]) + tail(wr[q], x, full, cols);
+            }
         }
-        macro_rules! ldm {
-            ($p:expr) => {
-                std::mem::transmute::<__m512i, __m512bh>(_mm512_maskz_loadu_epi16(mask, $p as *const _))
-            };
+    }
+
+    /// `R` rows `wr` dotted with `x` into `y[..R]`; the rows share each load of `x`.
+    #[inline(always)]
+    unsafe fn block<L: Lanes, const R: usize>(l: L, cols: usize, wr: [*const u16; R], x: *const u16, y: *mut f32) {
+        let full = cols / L::N * L::N;
+        let mut acc = [L::zero(); R];
+        let mut p = 0;
+        while p < full {
+            let xv = L::load(x.add(p));
+            for q in 0..R {
+                acc[q] = L::madd(acc[q], L::load(wr[q].add(p)), xv);
+            }
+            p += L::N;
         }
+        l.finish(acc, wr, x, full, cols, y);
+    }
+
+    /// Every row, four at a time, then one at a time.
+    #[inline(always)]
+    unsafe fn rows_of<L: Lanes>(l: L, rows: usize, cols: usize, w: *const u16, ldw: usize, x: *const u16, y: *mut f32) {
         let mut r = 0;
         while r + 4 <= rows {
             let wr = [w.add(r * ldw), w.add((r + 1) * ldw), w.add((r + 2) * ldw), w.add((r + 3) * ldw)];
-            let mut acc = [_mm512_setzero_ps(); 4];
-            let mut p = 0;
-            while p < full {
-                let xv = ld!(x.add(p));
-                for q in 0..4 {
-                    acc[q] = _mm512_dpbf16_ps(acc[q], ld!(wr[q].add(p)), xv);
-                }
-                p += 32;
-            }
-            if rest > 0 {
-                let xv = ldm!(x.add(p));
-                for q in 0..4 {
-                    acc[q] = _mm512_dpbf16_ps(acc[q], ldm!(wr[q].add(p)), xv);
-                }
-            }
-            for q in 0..4 {
-                *y.add(r + q) = _mm512_reduce_add_ps(acc[q]);
-            }
+            block(l, cols, wr, x, y.add(r));
             r += 4;
         }
         while r < rows {
-            let wr = w.add(r * ldw);
-            let mut acc = _mm512_setzero_ps();
-            let mut p = 0;
-            while p < full {
-                acc = _mm512_dpbf16_ps(acc, ld!(wr.add(p)), ld!(x.add(p)));
-                p += 32;
-            }
-            if rest > 0 {
-                acc = _mm512_dpbf16_ps(acc, ldm!(wr.add(p)), ldm!(x.add(p)));
-            }
-            *y.add(r) = _mm512_reduce_add_ps(acc);
+            block(l, cols, [w.add(r * ldw)], x, y.add(r));
             r += 1;
         }
     }
 
-    #[inline(always)]
-    unsafe fn widen16(p: *const u16) -> __m512 {
-        _mm512_castsi512_ps(_mm512_slli_epi32::<16>(_mm512_cvtepu16_epi32(_mm256_loadu_si256(p as *const __m256i))))
+    /// `vdpbf16ps`: 32 bf16 per step; the tail is a masked, zero-filled step (zero pairs add nothing).
+    #[derive(Clone, Copy)]
+    struct Dpbf16 {
+        /// The tail's lanes (`cols % 32` low bits).
+        mask: __mmask32,
+    }
+
+    impl Dpbf16 {
+        #[inline(always)]
+        unsafe fn load_masked(self, p: *const u16) -> __m512bh {
+            std::mem::transmute::<__m512i, __m512bh>(_mm512_maskz_loadu_epi16(self.mask, p as *const _))
+        }
+    }
+
+    impl Lanes for Dpbf16 {
+        const N: usize = 32;
+        type X = __m512bh;
+        type Acc = __m512;
+        #[inline(always)]
+        unsafe fn zero() -> __m512 {
+            _mm512_setzero_ps()
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const u16) -> __m512bh {
+            std::mem::transmute::<__m512i, __m512bh>(_mm512_loadu_si512(p as *const _))
+        }
+        #[inline(always)]
+        unsafe fn madd(acc: __m512, w: __m512bh, x: __m512bh) -> __m512 {
+            _mm512_dpbf16_ps(acc, w, x)
+        }
+        #[inline(always)]
+        unsafe fn sum(acc: __m512) -> f32 {
+            _mm512_reduce_add_ps(acc)
+        }
+        #[inline(always)]
+        unsafe fn finish<const R: usize>(
+            self, mut acc: [__m512; R], wr: [*const u16; R], x: *const u16, full: usize, cols: usize, y: *mut f32,
+        ) {
+            if full < cols {
+                let xv = self.load_masked(x.add(full));
+                for q in 0..R {
+                    acc[q] = _mm512_dpbf16_ps(acc[q], self.load_masked(wr[q].add(full)), xv);
+                }
+            }
+            for (q, a) in acc.into_iter().enumerate() {
+                *y.add(q) = _mm512_reduce_add_ps(a);
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx512f,avx512bw,avx512bf16")]
+    pub unsafe fn rows_dpbf16(rows: usize, cols: usize, w: *const u16, ldw: usize, x: *const u16, y: *mut f32) {
+        let rest = cols % 32;
+        let mask: __mmask32 = if rest == 0 { 0 } else { (1u32 << rest) - 1 };
+        rows_of(Dpbf16 { mask }, rows, cols, w, ldw, x, y)
+    }
+
+    /// The widening paths: `S::LANES` bf16 widened to f32 by a shift, then FMA (CPUs without AVX512_BF16).
+    #[derive(Clone, Copy)]
+    struct Widen<S>(S);
+
+    /// How one ISA of [`Simd`] widens `LANES` bf16 to f32.
+    trait WidenBf16: Simd {
+        unsafe fn widen(p: *const u16) -> Self::V;
+    }
+
+    impl WidenBf16 for Avx512 {
+        #[inline(always)]
+        unsafe fn widen(p: *const u16) -> __m512 {
+            _mm512_castsi512_ps(_mm512_slli_epi32::<16>(_mm512_cvtepu16_epi32(_mm256_loadu_si256(p as *const __m256i))))
+        }
+    }
+
+    impl WidenBf16 for Avx2 {
+        #[inline(always)]
+        unsafe fn widen(p: *const u16) -> __m256 {
+            _mm256_castsi256_ps(_mm256_slli_epi32::<16>(_mm256_cvtepu16_epi32(_mm_loadu_si128(p as *const __m128i))))
+        }
+    }
+
+    impl<S: WidenBf16> Lanes for Widen<S> {
+        const N: usize = S::LANES;
+        type X = S::V;
+        type Acc = S::V;
+        #[inline(always)]
+        unsafe fn zero() -> S::V {
+            S::zero()
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const u16) -> S::V {
+            S::widen(p)
+        }
+        #[inline(always)]
+        unsafe fn madd(acc: S::V, w: S::V, x: S::V) -> S::V {
+            S::fma(w, x, acc)
+        }
+        #[inline(always)]
+        unsafe fn sum(acc: S::V) -> f32 {
+            S::reduce_sum(acc)
+        }
     }
 
     #[target_feature(enable = "avx512f")]
     pub unsafe fn rows_avx512(rows: usize, cols: usize, w: *const u16, ldw: usize, x: *const u16, y: *mut f32) {
-        let full = cols / 16 * 16;
-        let mut r = 0;
-        while r + 4 <= rows {
-            let wr = [w.add(r * ldw), w.add((r + 1) * ldw), w.add((r + 2) * ldw), w.add((r + 3) * ldw)];
-            let mut acc = [_mm512_setzero_ps(); 4];
-            let mut p = 0;
-            while p < full {
-                let xv = widen16(x.add(p));
-                for q in 0..4 {
-                    acc[q] = _mm512_fmadd_ps(widen16(wr[q].add(p)), xv, acc[q]);
-                }
-                p += 16;
-            }
-            for q in 0..4 {
-                *y.add(r + q) = _mm512_reduce_add_ps(acc[q]) + tail(wr[q], x, full, cols);
-            }
-            r += 4;
-        }
-        while r < rows {
-            let wr = w.add(r * ldw);
-            let mut acc = _mm512_setzero_ps();
-            let mut p = 0;
-            while p < full {
-                acc = _mm512_fmadd_ps(widen16(wr.add(p)), widen16(x.add(p)), acc);
-                p += 16;
-            }
-            *y.add(r) = _mm512_reduce_add_ps(acc) + tail(wr, x, full, cols);
-            r += 1;
-        }
-    }
-
-    #[inline(always)]
-    unsafe fn widen8(p: *const u16) -> __m256 {
-        _mm256_castsi256_ps(_mm256_slli_epi32::<16>(_mm256_cvtepu16_epi32(_mm_loadu_si128(p as *const __m128i))))
-    }
-
-    #[inline(always)]
-    unsafe fn hsum256(v: __m256) -> f32 {
-        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
-        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
-        let s = _mm_add_ss(s, _mm_shuffle_ps::<0b01>(s, s));
-        _mm_cvtss_f32(s)
+        rows_of(Widen(Avx512), rows, cols, w, ldw, x, y)
     }
 
     #[target_feature(enable = "avx2,fma")]
     pub unsafe fn rows_avx2(rows: usize, cols: usize, w: *const u16, ldw: usize, x: *const u16, y: *mut f32) {
-        let full = cols / 8 * 8;
-        let mut r = 0;
-        while r + 4 <= rows {
-            let wr = [w.add(r * ldw), w.add((r + 1) * ldw), w.add((r + 2) * ldw), w.add((r + 3) * ldw)];
-            let mut acc = [_mm256_setzero_ps(); 4];
-            let mut p = 0;
-            while p < full {
-                let xv = widen8(x.add(p));
-                for q in 0..4 {
-                    acc[q] = _mm256_fmadd_ps(widen8(wr[q].add(p)), xv, acc[q]);
-                }
-                p += 8;
-            }
-            for q in 0..4 {
-                *y.add(r + q) = hsum256(acc[q]) + tail(wr[q], x, full, cols);
-            }
-            r += 4;
-        }
-        while r < rows {
-            let wr = w.add(r * ldw);
-            let mut acc = _mm256_setzero_ps();
-            let mut p = 0;
-            while p < full {
-                acc = _mm256_fmadd_ps(widen8(wr.add(p)), widen8(x.add(p)), acc);
-                p += 8;
-            }
-            *y.add(r) = hsum256(acc) + tail(wr, x, full, cols);
-            r += 1;
-        }
+        rows_of(Widen(Avx2), rows, cols, w, ldw, x, y)
     }
 }
