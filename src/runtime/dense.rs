@@ -18,6 +18,7 @@ use crate::kernels::{Par, Trans};
 use crate::nn::expert_linear::ExpertLinear;
 use crate::nn::linear::Linear;
 use crate::params::Params;
+use std::ops::Range;
 
 /// Batch 1: layers with fewer weight bytes than this run on one thread (a join is ~2-5 us; 256 KiB streams in
 /// ~10 us).
@@ -46,6 +47,52 @@ pub struct Scratch {
     pub bias: Vec<f32>,
 }
 
+/// The bf16 copy of `w` when `bf16`, else an empty vector.
+fn bf16_copy(w: &[f32], bf16: bool) -> Vec<u16> {
+    let mut w16 = Vec::new();
+    if bf16 {
+        w16 = vec![0u16; w.len()];
+        to_bf16(w, &mut w16);
+    }
+    w16
+}
+
+/// Batch 1: the bf16 copy of `x` in `buf` when `bf16`, else an empty slice.
+fn narrow<'s>(x: &[f32], bf16: bool, buf: &'s mut [u16]) -> &'s [u16] {
+    let n = if bf16 { x.len() } else { 0 };
+    if bf16 {
+        to_bf16(x, &mut buf[..n]);
+    }
+    &buf[..n]
+}
+
+/// Batch 1: `y = W[r] x` for the rows `r` of `W (.., i)`, from the bf16 copy (`w16`, `x16`) when there is one.
+fn gemv_rows(w: &[f32], w16: &[u16], r: Range<usize>, i: usize, x: &[f32], x16: &[u16], y: &mut [f32]) {
+    if !w16.is_empty() {
+        gemv_bf16(Par::Seq, r.len(), i, &w16[r.start * i..], i, x16, y);
+    } else {
+        sgemm(Par::Seq, Trans::N, Trans::T, 1, r.len(), i, 1.0, x, i, &w[r.start * i..], i, 0.0, y, r.len());
+    }
+}
+
+/// One parallel section over the `n` rows (of `stride` floats) of `y`: part `t` of `parts` runs `f(rows, y_rows)`
+/// on its block of rows (starts aligned to `align`), the blocks disjoint.
+fn run_rows<F>(pair: &Pair, parts: usize, n: usize, align: usize, stride: usize, y: &mut [f32], f: F)
+where
+    F: Fn(Range<usize>, &mut [f32]) + Sync,
+{
+    let yp = SendPtr::new(y);
+    pair.run(parts, &|t| {
+        let r = split_aligned(n, parts, align, t);
+        if r.is_empty() {
+            return;
+        }
+        // Disjoint row blocks of y.
+        let yh = unsafe { yp.slice(r.start * stride, r.len() * stride) };
+        f(r, yh);
+    });
+}
+
 /// `y = act(x Wᵀ + b)` with `W (out, in)`.
 #[derive(Clone, Debug)]
 pub struct Dense<'a> {
@@ -62,11 +109,7 @@ impl<'a> Dense<'a> {
     pub fn new(l: &Linear, p: &'a Params, bf16: bool) -> Self {
         let w = p.value(l.w);
         let b = l.b.map_or_else(|| vec![0.0; l.out_dim], |b| p.value(b).to_vec());
-        let mut w16 = Vec::new();
-        if bf16 {
-            w16 = vec![0u16; w.len()];
-            to_bf16(w, &mut w16);
-        }
+        let w16 = bf16_copy(w, bf16);
         Dense { out: l.out_dim, inp: l.in_dim, w, b, w16 }
     }
 
@@ -80,53 +123,16 @@ impl<'a> Dense<'a> {
         let (o, i) = (self.out, self.inp);
         assert!(x.len() == batch * i && y.len() == batch * o, "runtime dense: x/y are not (B={batch}, {i}/{o})");
         if batch == 1 {
-            let bf16 = !self.w16.is_empty();
-            if bf16 {
-                to_bf16(x, &mut sc.x16[..i]);
-            }
-            let x16 = &sc.x16[..if bf16 { i } else { 0 }];
+            let x16 = narrow(x, !self.w16.is_empty(), &mut sc.x16);
             let parts = if o * i * 4 >= PAR_MIN_BYTES { pair.threads() } else { 1 };
-            let yp = SendPtr::new(y);
-            pair.run(parts, &|t| {
-                let r = split_aligned(o, parts, 16, t);
-                if r.is_empty() {
-                    return;
-                }
-                // Disjoint halves of y.
-                let yh = unsafe { yp.slice(r.start, r.len()) };
-                if bf16 {
-                    gemv_bf16(Par::Seq, r.len(), i, &self.w16[r.start * i..], i, x16, yh);
-                } else {
-                    sgemm(
-                        Par::Seq,
-                        Trans::N,
-                        Trans::T,
-                        1,
-                        r.len(),
-                        i,
-                        1.0,
-                        x,
-                        i,
-                        &self.w[r.start * i..],
-                        i,
-                        0.0,
-                        yh,
-                        r.len(),
-                    );
-                }
+            run_rows(pair, parts, o, 16, 1, y, |r, yh| {
+                gemv_rows(self.w, &self.w16, r.clone(), i, x, x16, yh);
                 bias_act_rows(yh, &self.b[r], act);
             });
         } else {
             let flops = 2.0 * (batch * o * i) as f64;
             let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
-            let yp = SendPtr::new(y);
-            pair.run(parts, &|t| {
-                let r = split_aligned(batch, parts, 1, t);
-                if r.is_empty() {
-                    return;
-                }
-                // Disjoint row blocks of y.
-                let yh = unsafe { yp.slice(r.start * o, r.len() * o) };
+            run_rows(pair, parts, batch, 1, o, y, |r, yh| {
                 let xh = &x[r.start * i..r.end * i];
                 sgemm(Par::Seq, Trans::N, Trans::T, r.len(), o, i, 1.0, xh, i, self.w, i, 0.0, yh, o);
                 bias_act_rows(yh, &self.b, act);
@@ -150,11 +156,7 @@ pub struct Experts<'a> {
 impl<'a> Experts<'a> {
     pub fn new(l: &ExpertLinear, p: &'a Params, bf16: bool, blend: ExpertBlend) -> Self {
         let w = p.value(l.w);
-        let mut w16 = Vec::new();
-        if bf16 {
-            w16 = vec![0u16; w.len()];
-            to_bf16(w, &mut w16);
-        }
+        let w16 = bf16_copy(w, bf16);
         Experts { k: l.experts, out: l.output, inp: l.input, w, b: p.value(l.b), w16, blend }
     }
 
@@ -180,13 +182,7 @@ impl<'a> Experts<'a> {
                 crate::kernels::vec::axpy(omega[e], &self.b[e * o..(e + 1) * o], bb);
             }
             let bb = &sc.bias[..o];
-            let yp = SendPtr::new(y);
-            pair.run(parts1, &|t| {
-                let r = split_aligned(o, parts1, 16, t);
-                if r.is_empty() {
-                    return;
-                }
-                let yh = unsafe { yp.slice(r.start, r.len()) };
+            run_rows(pair, parts1, o, 16, 1, y, |r, yh| {
                 blended_gemv(omega, &self.w[r.start * i..], o * i, r.len(), i, x, yh);
                 bias_act_rows(yh, &bb[r], act);
             });
@@ -194,50 +190,16 @@ impl<'a> Experts<'a> {
         }
         let u = &mut sc.u[..batch * ko];
         if batch == 1 {
-            let bf16 = !self.w16.is_empty();
-            if bf16 {
-                to_bf16(x, &mut sc.x16[..i]);
-            }
-            let x16 = &sc.x16[..if bf16 { i } else { 0 }];
-            let up = SendPtr::new(u);
-            pair.run(parts1, &|t| {
-                let r = split_aligned(ko, parts1, 16, t);
-                if r.is_empty() {
-                    return;
-                }
-                let uh = unsafe { up.slice(r.start, r.len()) };
-                if bf16 {
-                    gemv_bf16(Par::Seq, r.len(), i, &self.w16[r.start * i..], i, x16, uh);
-                } else {
-                    sgemm(
-                        Par::Seq,
-                        Trans::N,
-                        Trans::T,
-                        1,
-                        r.len(),
-                        i,
-                        1.0,
-                        x,
-                        i,
-                        &self.w[r.start * i..],
-                        i,
-                        0.0,
-                        uh,
-                        r.len(),
-                    );
-                }
-            });
+            let x16 = narrow(x, !self.w16.is_empty(), &mut sc.x16);
+            run_rows(pair, parts1, ko, 16, 1, u, |r, uh| gemv_rows(self.w, &self.w16, r, i, x, x16, uh));
             expert_blend_rows(&sc.u[..ko], self.b, omega, k, y, act);
         } else {
             let flops = 2.0 * (batch * ko * i) as f64;
             let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
-            let (up, yp) = (SendPtr::new(u), SendPtr::new(y));
-            pair.run(parts, &|t| {
-                let r = split_aligned(batch, parts, 1, t);
-                if r.is_empty() {
-                    return;
-                }
-                let (uh, yh) = unsafe { (up.slice(r.start * ko, r.len() * ko), yp.slice(r.start * o, r.len() * o)) };
+            let up = SendPtr::new(u);
+            run_rows(pair, parts, batch, 1, o, y, |r, yh| {
+                // u's rows r, disjoint like y's.
+                let uh = unsafe { up.slice(r.start * ko, r.len() * ko) };
                 sgemm(
                     Par::Seq,
                     Trans::N,
@@ -277,13 +239,6 @@ pub struct LstmLayer<'a> {
 impl<'a> LstmLayer<'a> {
     pub fn new(l: &crate::nn::lstm::LstmCell, p: &'a Params, bf16: bool) -> Self {
         let (w_ih, w_hh) = (p.value(l.w_ih), p.value(l.w_hh));
-        let conv = |w: &[f32]| {
-            let mut v = vec![0u16; if bf16 { w.len() } else { 0 }];
-            if bf16 {
-                to_bf16(w, &mut v);
-            }
-            v
-        };
         LstmLayer {
             input: l.input,
             hidden: l.hidden,
@@ -291,8 +246,8 @@ impl<'a> LstmLayer<'a> {
             w_hh,
             b_ih: p.value(l.b_ih),
             b_hh: p.value(l.b_hh),
-            w_ih16: conv(w_ih),
-            w_hh16: conv(w_hh),
+            w_ih16: bf16_copy(w_ih, bf16),
+            w_hh16: bf16_copy(w_hh, bf16),
         }
     }
 
@@ -315,28 +270,19 @@ impl<'a> LstmLayer<'a> {
         );
         if batch == 1 {
             let bf16 = !self.w_ih16.is_empty();
-            if bf16 {
-                to_bf16(x, &mut sc.x16[..i]);
-                to_bf16(h, &mut h16[..hd]);
-            }
-            let (x16, hh16) = (&sc.x16[..if bf16 { i } else { 0 }], &h16[..if bf16 { hd } else { 0 }]);
+            let (x16, hh16) = (narrow(x, bf16, &mut sc.x16), narrow(h, bf16, h16));
             let parts = if h4 * (i + hd) * 4 >= PAR_MIN_BYTES { pair.threads() } else { 1 };
-            let (gp, tp) = (SendPtr::new(gates), SendPtr::new(tmp));
+            let tp = SendPtr::new(tmp);
             let hr: &[f32] = h;
-            pair.run(parts, &|t| {
-                let r = split_aligned(h4, parts, 16, t);
-                if r.is_empty() {
-                    return;
-                }
-                let gh = unsafe { gp.slice(r.start, r.len()) };
+            run_rows(pair, parts, h4, 16, 1, gates, |r, gh| {
+                gemv_rows(self.w_ih, &self.w_ih16, r.clone(), i, x, x16, gh);
                 if bf16 {
+                    // tmp's rows r, disjoint like gates'.
                     let th = unsafe { tp.slice(r.start, r.len()) };
-                    gemv_bf16(Par::Seq, r.len(), i, &self.w_ih16[r.start * i..], i, x16, gh);
                     gemv_bf16(Par::Seq, r.len(), hd, &self.w_hh16[r.start * hd..], hd, hh16, th);
                     crate::kernels::vec::axpy(1.0, th, gh);
                 } else {
                     let n = r.len();
-                    sgemm(Par::Seq, Trans::N, Trans::T, 1, n, i, 1.0, x, i, &self.w_ih[r.start * i..], i, 0.0, gh, n);
                     sgemm(
                         Par::Seq,
                         Trans::N,
@@ -359,17 +305,11 @@ impl<'a> LstmLayer<'a> {
         } else {
             let flops = 2.0 * (batch * h4 * (i + hd)) as f64;
             let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
-            let (gp, hp, cp) = (SendPtr::new(gates), SendPtr::new(h), SendPtr::new(c));
-            pair.run(parts, &|t| {
-                let r = split_aligned(batch, parts, 1, t);
-                if r.is_empty() {
-                    return;
-                }
+            let (hp, cp) = (SendPtr::new(h), SendPtr::new(c));
+            run_rows(pair, parts, batch, 1, h4, gates, |r, gh| {
                 let n = r.len();
                 // Each part reads and then rewrites only its own rows of h and c.
-                let (gh, hh, ch) = unsafe {
-                    (gp.slice(r.start * h4, n * h4), hp.slice(r.start * hd, n * hd), cp.slice(r.start * hd, n * hd))
-                };
+                let (hh, ch) = unsafe { (hp.slice(r.start * hd, n * hd), cp.slice(r.start * hd, n * hd)) };
                 sgemm(
                     Par::Seq,
                     Trans::N,
