@@ -376,6 +376,7 @@ fn sweep(out: &Out, isa: Isa, secs: f64) -> Result<()> {
 
 // ------------------------------------------------------------------ bench infer / bench train
 
+use phasewise::params::Params;
 use phasewise::runtime::bench::{self as rb, InferInputs, Model, MoeTrainStep, SamplerTrainStep};
 use phasewise::runtime::{ExpertBlend, Precision, RuntimeOptions};
 
@@ -511,6 +512,52 @@ fn infer(a: ModelArgs) -> Result<()> {
     Ok(())
 }
 
+/// The training step of a `bench train` stage.
+enum Step {
+    Moe(MoeTrainStep),
+    Sampler(SamplerTrainStep),
+}
+
+impl Step {
+    /// `stage`: "bpmoe" or "sampler".
+    fn new(stage: &str, m: &Model, batch: usize, frames: usize, threads: usize) -> Step {
+        if stage == "bpmoe" {
+            Step::Moe(MoeTrainStep::new(m, batch, frames, threads, 3))
+        } else {
+            Step::Sampler(SamplerTrainStep::new(m, batch, frames, threads, 3))
+        }
+    }
+
+    /// The parameters it trains.
+    fn params<'m>(&self, m: &'m Model) -> &'m Params {
+        match self {
+            Step::Moe(_) => &m.moe_params,
+            Step::Sampler(_) => &m.params,
+        }
+    }
+
+    fn run(&mut self, m: &Model, params: &mut Params, update: bool) -> f64 {
+        match self {
+            Step::Moe(s) => s.run(m, params, update),
+            Step::Sampler(s) => s.run(m, params, update),
+        }
+    }
+
+    fn grad_norm(&self) -> f64 {
+        match self {
+            Step::Moe(s) => s.grad_norm(),
+            Step::Sampler(s) => s.grad_norm(),
+        }
+    }
+
+    fn flops(&self, m: &Model) -> f64 {
+        match self {
+            Step::Moe(s) => s.flops(m),
+            Step::Sampler(s) => s.flops(m),
+        }
+    }
+}
+
 fn train(a: ModelArgs) -> Result<()> {
     let out = Out { json: a.json };
     let secs = if a.quick { 0.0 } else { 1.0 };
@@ -531,43 +578,23 @@ fn train(a: ModelArgs) -> Result<()> {
                 };
                 for threads in [1usize, 2] {
                     let what = format!("{stage} {config} batch {b} threads {threads}");
-                    let ((best, cpu), flops) = if stage == "bpmoe" {
-                        let mut one = MoeTrainStep::new(&m, b, frames, 1, 3);
-                        let mut split = MoeTrainStep::new(&m, b, frames, threads, 3);
-                        let l1 = one.run(&m, &mut p1, false);
-                        let l2 = split.run(&m, &mut p2, false);
-                        rb::validate_train(&what, (l1, one.grad_norm()), (l2, split.grad_norm()))
-                            .map_err(anyhow::Error::msg)
-                            .context("validation failed before timing")?;
-                        let mut pt = m.moe_params.clone();
-                        let mut best = (f64::INFINITY, None);
-                        for _ in 0..a.repeat.max(1) {
-                            let r = rb::time_steps_cpu(2, secs, || split.run(&m, &mut pt, true))
-                                .map_err(anyhow::Error::msg)?;
-                            if r.0 < best.0 {
-                                best = r;
-                            }
+                    let mut one = Step::new(stage, &m, b, frames, 1);
+                    let mut split = Step::new(stage, &m, b, frames, threads);
+                    let l1 = one.run(&m, &mut p1, false);
+                    let l2 = split.run(&m, &mut p2, false);
+                    rb::validate_train(&what, (l1, one.grad_norm()), (l2, split.grad_norm()))
+                        .map_err(anyhow::Error::msg)
+                        .context("validation failed before timing")?;
+                    let mut pt = split.params(&m).clone();
+                    let (mut best, mut cpu) = (f64::INFINITY, None);
+                    for _ in 0..a.repeat.max(1) {
+                        let r =
+                            rb::time_steps_cpu(2, secs, || split.run(&m, &mut pt, true)).map_err(anyhow::Error::msg)?;
+                        if r.0 < best {
+                            (best, cpu) = r;
                         }
-                        (best, split.flops(&m))
-                    } else {
-                        let mut one = SamplerTrainStep::new(&m, b, frames, 1, 3);
-                        let mut split = SamplerTrainStep::new(&m, b, frames, threads, 3);
-                        let l1 = one.run(&m, &mut p1, false);
-                        let l2 = split.run(&m, &mut p2, false);
-                        rb::validate_train(&what, (l1, one.grad_norm()), (l2, split.grad_norm()))
-                            .map_err(anyhow::Error::msg)
-                            .context("validation failed before timing")?;
-                        let mut pt = m.params.clone();
-                        let mut best = (f64::INFINITY, None);
-                        for _ in 0..a.repeat.max(1) {
-                            let r = rb::time_steps_cpu(2, secs, || split.run(&m, &mut pt, true))
-                                .map_err(anyhow::Error::msg)?;
-                            if r.0 < best.0 {
-                                best = r;
-                            }
-                        }
-                        (best, split.flops(&m))
-                    };
+                    }
+                    let flops = split.flops(&m);
                     rows.push((config.clone(), stage, b, threads, frames, best, cpu, flops));
                     if !out.json {
                         eprintln!("  measured {what}: {best:.3} s");
