@@ -283,54 +283,31 @@ impl SamplerTrainStep {
         let cfg = &m.sampler.config;
         let (b, len) = (self.batch, self.len);
         let p_ref: &Params = params;
-        let losses: Vec<f64> = std::thread::scope(|sc| {
-            let handles: Vec<_> = self
-                .workers
-                .iter_mut()
-                .map(|w| {
-                    sc.spawn(move || {
-                        let tr = Transition {
-                            batch: w.rows,
-                            len,
-                            states: &w.states,
-                            phases: &w.phases,
-                            style: &w.style,
-                            style_frames: STYLE_FRAMES,
-                            noise: &w.noise,
-                        };
-                        let dec = MoeStep::new(&m.moe.decoder, &m.pose);
-                        m.sampler.rollout_forward(p_ref, &dec, &m.moe_params, &tr, &mut w.seq);
-                        let gt = PhaseTargets { amps: &w.amps, freqs: &w.freqs };
-                        let lp = rollout_loss(cfg, &dec.layout, &LossWeights::default(), &tr, &gt, &w.seq, &mut w.dout);
-                        let scale = w.rows as f32 / b as f32;
-                        for d in w.dout.iter_mut() {
-                            for v in [&mut d.state_next, &mut d.phase_next, &mut d.head] {
-                                v.iter_mut().for_each(|x| *x *= scale);
-                            }
-                        }
-                        w.grads.zero();
-                        m.sampler.rollout_backward(
-                            p_ref,
-                            &mut w.grads,
-                            &dec,
-                            &m.moe_params,
-                            &mut w.moe_grads,
-                            &mut w.seq,
-                            &w.dout,
-                        );
-                        lp.total() * scale as f64
-                    })
-                })
-                .collect();
-            handles.into_iter().map(|h| h.join().expect("a benchmark worker panicked")).collect()
+        let losses = on_threads(self.workers.iter_mut(), |w| {
+            let tr = Transition {
+                batch: w.rows,
+                len,
+                states: &w.states,
+                phases: &w.phases,
+                style: &w.style,
+                style_frames: STYLE_FRAMES,
+                noise: &w.noise,
+            };
+            let dec = MoeStep::new(&m.moe.decoder, &m.pose);
+            m.sampler.rollout_forward(p_ref, &dec, &m.moe_params, &tr, &mut w.seq);
+            let gt = PhaseTargets { amps: &w.amps, freqs: &w.freqs };
+            let lp = rollout_loss(cfg, &dec.layout, &LossWeights::default(), &tr, &gt, &w.seq, &mut w.dout);
+            let scale = w.rows as f32 / b as f32;
+            for d in w.dout.iter_mut() {
+                for v in [&mut d.state_next, &mut d.phase_next, &mut d.head] {
+                    v.iter_mut().for_each(|x| *x *= scale);
+                }
+            }
+            w.grads.zero();
+            m.sampler.rollout_backward(p_ref, &mut w.grads, &dec, &m.moe_params, &mut w.moe_grads, &mut w.seq, &w.dout);
+            lp.total() * scale as f64
         });
-        self.total.zero();
-        for w in &self.workers {
-            crate::kernels::vec::axpy(1.0, w.grads.as_slice(), self.total.as_mut_slice());
-        }
-        if update {
-            self.adam.step(params, &self.total, 1e-4);
-        }
+        reduce_and_update(&mut self.total, self.workers.iter().map(|w| &w.grads), &mut self.adam, params, update);
         losses.iter().sum()
     }
 
@@ -351,6 +328,29 @@ impl SamplerTrainStep {
         let (_, once) = crate::models::sampler::macs(&m.sampler.config, STYLE_FRAMES);
         let sampler_fwd = wu * c.recurrent + l * (c.recurrent + c.decoder) + 2.0 * once as f64 * self.batch as f64;
         3.0 * sampler_fwd + 2.0 * l * c.moe
+    }
+}
+
+/// `f` of each worker on a thread of its own; the results in worker order.
+fn on_threads<W: Send>(workers: impl Iterator<Item = W>, f: impl Fn(W) -> f64 + Sync) -> Vec<f64> {
+    let f = &f;
+    std::thread::scope(|sc| {
+        let handles: Vec<_> = workers.map(|w| sc.spawn(move || f(w))).collect();
+        handles.into_iter().map(|h| h.join().expect("a benchmark worker panicked")).collect()
+    })
+}
+
+/// The end of a split step: `total` = the workers' gradients added in worker order, then (if `update`) one
+/// AMSGrad update of `params`.
+fn reduce_and_update<'g>(
+    total: &mut Grads, workers: impl Iterator<Item = &'g Grads>, adam: &mut Adam, params: &mut Params, update: bool,
+) {
+    total.zero();
+    for g in workers {
+        crate::kernels::vec::axpy(1.0, g.as_slice(), total.as_mut_slice());
+    }
+    if update {
+        adam.step(params, total, 1e-4);
     }
 }
 
@@ -423,27 +423,11 @@ impl MoeTrainStep {
     pub fn run(&mut self, m: &Model, params: &mut Params, update: bool) -> f64 {
         let (data, ls) = (&self.data, self.settings);
         let p_ref: &Params = params;
-        let losses: Vec<f64> = std::thread::scope(|sc| {
-            let hs: Vec<_> = self
-                .workers
-                .iter_mut()
-                .zip(data)
-                .map(|((roll, g), d)| {
-                    sc.spawn(move || {
-                        g.zero();
-                        roll.forward_backward(&m.moe, p_ref, g, &m.pose, &m.moe_cfg, d, &ls, None).exact
-                    })
-                })
-                .collect();
-            hs.into_iter().map(|h| h.join().expect("a benchmark worker panicked")).collect()
+        let losses = on_threads(self.workers.iter_mut().zip(data), |((roll, g), d)| {
+            g.zero();
+            roll.forward_backward(&m.moe, p_ref, g, &m.pose, &m.moe_cfg, d, &ls, None).exact
         });
-        self.total.zero();
-        for (_, g) in &self.workers {
-            crate::kernels::vec::axpy(1.0, g.as_slice(), self.total.as_mut_slice());
-        }
-        if update {
-            self.adam.step(params, &self.total, 1e-4);
-        }
+        reduce_and_update(&mut self.total, self.workers.iter().map(|(_, g)| g), &mut self.adam, params, update);
         losses.iter().sum()
     }
 
