@@ -1,6 +1,8 @@
 //! `phasewise bench infer` end to end on the `small` config (`--quick`): every JSON line parses and each
-//! measurement carries the fields issue 8 asks for, with a positive figure and a roofline fraction in (0, 2]
-//! (above 1 would mean the roofline's measured bandwidth or peak is wrong, far above it a broken figure).
+//! measurement carries the fields issue 8 asks for, with a positive, finite figure and roofline fraction. The
+//! fraction is a ratio of two timings taken moments apart (the frame and the bandwidth/FMA probes), so it has
+//! no upper bound here: on a loaded machine the probe can read a fifth of the idle bandwidth and the fraction
+//! exceed 4 (measured in a CI run beside a training), and no test asserts a timing.
 //! And a wrong `--config` is one `error:` line. (`bench train` runs for tens of seconds even with `--quick`; it
 //! shares this output code and is exercised by hand, see BENCHMARKS.md.)
 
@@ -30,7 +32,7 @@ fn bench_infer_json_has_the_issue_fields() {
         let f = v[figure].as_f64().unwrap_or_else(|| panic!("{figure} missing in {line}"));
         assert!(f > 0.0 && f.is_finite(), "{line}");
         let r = v["roofline_fraction"].as_f64().unwrap();
-        assert!(r > 0.0 && r <= 2.0, "roofline fraction {r} in {line}");
+        assert!(r > 0.0 && r.is_finite(), "roofline fraction {r} in {line}");
         seen.insert((batch, v["threads"].as_u64().unwrap(), v["dtype"].as_str().unwrap().to_string()));
     }
     for want in [(1, 1, "f32"), (1, 2, "f32"), (1, 1, "bf16"), (1, 2, "bf16"), (64, 1, "f32"), (64, 2, "f32")] {
