@@ -356,9 +356,6 @@ fn bundles_save_load_and_refuse_damage() {
     swapped.manifest.files.sampler = FileEntry::of("sampler.safetensors", &swapped.sampler);
     let e = Model::from_bundle(swapped).unwrap_err();
     assert!(matches!(e, ApiError::Component { .. }), "{e}");
-    // The motion-style ablation's sampler is refused until a trainer defines its input.
-    let e = testing::tiny_bundle_with("bandai", &f.walk, 2, 11, StyleInput::Motion).unwrap_err();
-    assert!(matches!(e, ApiError::Unsupported { .. }), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -399,4 +396,92 @@ fn the_output_clip_is_written_as_bvh_and_reads_back() {
         let d = (back.translation(10 + k, hips) - fr.translations[hips]).norm();
         assert!(d < 1e-3, "frame {k}: the root moved {d} through the file");
     }
+}
+
+/// The sampler checkpoint of `b` rewritten with its config's `"model"` object changed by `edit` (the weights
+/// kept), and the manifest's digest updated so only the config differs.
+fn with_sampler_config(b: &Bundle, edit: impl Fn(&mut serde_json::Value)) -> Bundle {
+    use phasewise::io::checkpoint::{to_bytes, Checkpoint};
+    let ck = Checkpoint::from_bytes(b.sampler.clone()).unwrap();
+    let mut cfg: serde_json::Value = serde_json::from_str(ck.config()).unwrap();
+    let sc: phasewise::models::sampler::SamplerConfig = serde_json::from_value(cfg["model"]["config"].clone()).unwrap();
+    let mut p = phasewise::params::Params::new();
+    let _ = phasewise::models::sampler::Sampler::new(&mut p, sc, &mut phasewise::rng::Rng::new(0));
+    ck.load_into(&mut p, |_| Ok(())).unwrap();
+    edit(&mut cfg["model"]);
+    let mut out = b.clone();
+    out.sampler = to_bytes(&p, &cfg.to_string(), None).unwrap();
+    out.manifest.files.sampler = FileEntry::of("sampler.safetensors", &out.sampler);
+    out
+}
+
+#[test]
+fn the_motion_style_ablation_reads_its_normalised_features_and_needs_the_norm() {
+    let f = fx();
+    let b = testing::tiny_bundle_with("bandai", &f.walk, 2, 11, StyleInput::Motion).expect("motion bundle");
+    let model = Model::from_bundle(b.clone()).expect("the motion-style bundle loads");
+    assert_eq!(model.manifest().style_input, StyleInput::Motion);
+    let go = |r: Request| Transition::start(&model, r).expect("start").run();
+    let plain = go(request(6));
+    assert_eq!(plain.len(), 6);
+    assert!(plain.iter().all(|fr| fr.translations.iter().all(|v| v.iter().all(|x| x.is_finite()))));
+    assert_eq!(max_diff(&go(request(6)), &plain), 0.0, "same request, same frames");
+    // The style clip is read: another clip changes the frames.
+    let mut r = request(6);
+    r.style = f.walk.clone();
+    assert!(max_diff(&go(r), &plain) > 1e-6, "another style clip changed nothing");
+    // A swap copies the part's joints' feature rows: from the style clip itself at the same start it is a
+    // no-op; from another clip it changes the frames.
+    let mut r = request(6);
+    r.swaps = vec![StyleSwap { part: "arms".into(), clip: f.wave.clone(), start: 0 }];
+    assert_eq!(max_diff(&go(r), &plain), 0.0, "swapping in the style clip's own arms changed the frames");
+    let mut r = request(6);
+    r.swaps = vec![StyleSwap { part: "arms".into(), clip: f.walk.clone(), start: 0 }];
+    assert!(max_diff(&go(r), &plain) > 1e-6, "a swap from another clip changed nothing");
+
+    // Row by row: the swap replaces exactly the 12 feature rows of each non-root joint of the part.
+    use phasewise::api::bridge;
+    let (style_c, donor_c) = (
+        bridge::bind(&model, f.wave.clone(), "style").unwrap(),
+        bridge::bind(&model, f.walk.clone(), "donor").unwrap(),
+    );
+    let sf = model.style_frames();
+    let mut style = bridge::style_input(&model, &style_c.motion(), 0, sf);
+    let donor = bridge::style_input(&model, &donor_c.motion(), 0, sf);
+    let orig = style.clone();
+    let arms = model.part_names().iter().position(|p| p == "arms").unwrap();
+    bridge::swap_part(&model, &mut style, &donor, arms);
+    let (t, joints) = (sf - 1, model.pose_layout().joints);
+    let root = model.pose_layout().root;
+    let scheme = model.profile().parts(2).unwrap();
+    let arm_joints = &scheme[arms].joints;
+    assert_eq!(style.len(), 12 * (joints - 1) * t);
+    for j in (0..joints).filter(|&j| j != root) {
+        let k = if j > root { j - 1 } else { j };
+        for c in 0..12 {
+            let r = (c * (joints - 1) + k) * t..(c * (joints - 1) + k + 1) * t;
+            let want = if arm_joints.contains(&style_c.frames.skeleton.joints[j]) {
+                &donor[r.clone()]
+            } else {
+                &orig[r.clone()]
+            };
+            assert_eq!(&style[r], want, "joint {j} component {c}");
+        }
+    }
+    assert_ne!(style, orig, "the arms' rows differ between the clips");
+
+    // Without the trainer's norm, or with one of the wrong size or non-finite, the bundle is refused.
+    let rebuilt = with_sampler_config(&b, |_| {});
+    assert!(Model::from_bundle(rebuilt).is_ok(), "rewriting the config unchanged keeps it loadable");
+    let no_norm = with_sampler_config(&b, |m| {
+        m.as_object_mut().unwrap().remove("style_norm");
+    });
+    let e = Model::from_bundle(no_norm).unwrap_err();
+    assert!(matches!(e, ApiError::Component { .. }) && e.to_string().contains("style_norm"), "{e}");
+    let short = with_sampler_config(&b, |m| {
+        m["style_norm"]["mean"].as_array_mut().unwrap().pop();
+    });
+    assert!(matches!(Model::from_bundle(short).unwrap_err(), ApiError::Component { .. }));
+    let zero_std = with_sampler_config(&b, |m| m["style_norm"]["std"][1] = serde_json::json!(0.0));
+    assert!(matches!(Model::from_bundle(zero_std).unwrap_err(), ApiError::Component { .. }));
 }

@@ -373,9 +373,17 @@ pub fn context_phases(model: &Model, m: &Motion, last: usize, context: usize, wi
     phase_rows(&labels, model.pae.config.channels, 0..context)
 }
 
-/// The style encoder's input `(2P, frames - 1)`, channel-major, of frames `start+1 .. start+frames` of `m`
-/// (module docs). The caller checks that the motion has them.
+/// The style encoder's input, channel-major `(C, frames - 1)`, of frames `start+1 .. start+frames` of `m`
+/// (module docs): the phase vectors (C = 2P) for the paper's phase style encoder; for the motion-feature
+/// ablation (`StyleInput::Motion`), RSMT's motion features z-scored with the trainer's fitted norm, exactly as
+/// `train::sampler` builds its style clips. The caller checks that the motion has the frames.
 pub fn style_input(model: &Model, m: &Motion, start: usize, frames: usize) -> Vec<f32> {
+    if let Some(norm) = &model.style_norm {
+        let facings = features::frame_facings(&m.seq, m.rig);
+        let mut x = crate::models::style::motion_features_with(&m.seq, m.rig, &facings, start, frames);
+        norm.apply(&mut x);
+        return x;
+    }
     let half = model.pae.config.window / 2;
     let end = (start + frames + half).min(m.seq.frames);
     let lo = start.saturating_sub(half);
@@ -391,12 +399,30 @@ pub fn style_input(model: &Model, m: &Motion, start: usize, frames: usize) -> Ve
     out
 }
 
-/// Replaces part `part`'s channels of a style input `(2P, T)` by those of `donor` (the same layout).
+/// Replaces part `part`'s channels of a style input ([`style_input`]'s layout) by those of `donor` (the same
+/// layout): the part's phase channels, or for the motion-feature input the 12 feature channels of each of the
+/// part's joints (the root has none: its motion is removed from the features).
 pub fn swap_part(model: &Model, style: &mut [f32], donor: &[f32], part: usize) {
-    let m = model.pae.config.channels;
-    let t = style.len() / (2 * m * model.pae.config.parts);
-    let rows = 2 * m * part..2 * m * (part + 1);
-    style[rows.start * t..rows.end * t].copy_from_slice(&donor[rows.start * t..rows.end * t]);
+    assert_eq!(style.len(), donor.len(), "swap_part: the style inputs differ in size");
+    let channels = if model.style_norm.is_some() {
+        model.sampler.config.style_channels
+    } else {
+        2 * model.pae.config.channels * model.pae.config.parts
+    };
+    let t = style.len() / channels;
+    let rows: Vec<usize> = if model.style_norm.is_some() {
+        let root = model.pose_layout().root;
+        let per = channels / crate::models::style::MOTION_PER_JOINT;
+        let joints = model.pae.config.part_joints[part].iter().filter(|&&j| j != root);
+        let ks: Vec<usize> = joints.map(|&j| if j > root { j - 1 } else { j }).collect();
+        (0..crate::models::style::MOTION_PER_JOINT).flat_map(|c| ks.iter().map(move |k| c * per + k)).collect()
+    } else {
+        let m = model.pae.config.channels;
+        (2 * m * part..2 * m * (part + 1)).collect()
+    };
+    for r in rows {
+        style[r * t..(r + 1) * t].copy_from_slice(&donor[r * t..(r + 1) * t]);
+    }
 }
 
 /// The profile root's world position (cm) and every feature joint's world rotation of a state; with `ik`,

@@ -33,7 +33,7 @@ use crate::io::checkpoint::{self, Checkpoint};
 use crate::models::moe::{self, Moe, MoeCheckpointConfig};
 use crate::models::pae::{Pae, PaeConfig};
 use crate::models::sampler::{Sampler, SamplerConfig};
-use crate::models::style::StyleInput;
+use crate::models::style::{motion_channels, MotionStyleNorm, StyleInput};
 use crate::motion::profile::Profile;
 use crate::params::Params;
 use crate::rng::Rng;
@@ -228,12 +228,13 @@ impl Bundle {
     }
 
     /// A bundle from built networks (the tiny test bundle, and [`Bundle::from_training`] after loading).
-    /// `trained` describes where each came from. The checkpoints are written weights-only.
+    /// `trained` describes where each came from. The checkpoints are written weights-only. `style_norm`: the
+    /// motion style input's normalisation (a sampler with `StyleInput::Motion` needs it; `None` otherwise).
     #[allow(clippy::too_many_arguments)]
     pub fn from_networks(
         name: &str, profile: &Profile, pae: &Pae, pae_params: &Params, moe_cfg: &MoeCheckpointConfig,
-        moe_params: &Params, sampler: &Sampler, sampler_params: &Params, sampler_size: &str, trained: Provenance,
-        notes: Option<String>,
+        moe_params: &Params, sampler: &Sampler, sampler_params: &Params, style_norm: Option<&MotionStyleNorm>,
+        sampler_size: &str, trained: Provenance, notes: Option<String>,
     ) -> Result<Bundle, ApiError> {
         let ck = |file: &str, p: &Params, cfg: serde_json::Value| {
             checkpoint::to_bytes(p, &cfg.to_string(), None)
@@ -247,6 +248,7 @@ impl Bundle {
             size: sampler_size.into(),
             parts: moe_cfg.parts,
             moe: MOE_FILE.into(),
+            style_norm: style_norm.cloned(),
         };
         let sampler_bytes = ck(SAMPLER_FILE, sampler_params, serde_json::json!({ "model": sampler_cfg }))?;
         let profile_toml = toml::to_string(profile)
@@ -348,6 +350,7 @@ impl Bundle {
             &moe_params,
             &sampler,
             &sampler_params,
+            sampler_cfg.style_norm.as_ref(),
             &sampler_cfg.size,
             trained,
             notes,
@@ -397,6 +400,10 @@ pub struct SamplerCheckpointConfig {
     pub parts: usize,
     /// The BPMoE it was trained through (a directory when written by training, `moe.safetensors` in a bundle).
     pub moe: String,
+    /// The motion-feature style input's normalisation, fitted by the trainer on its training style clips
+    /// (only for `StyleInput::Motion`, the Table 3 ablation; inference must z-score with the same values).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub style_norm: Option<MotionStyleNorm>,
 }
 
 /// The `"model"` field of a checkpoint config, or the config itself.
@@ -454,6 +461,8 @@ pub struct Model {
     pub(crate) moe_params: Params,
     pub(crate) sampler: Sampler,
     pub(crate) sampler_params: Params,
+    /// The motion style input's normalisation (`Some` exactly when the sampler reads motion features).
+    pub(crate) style_norm: Option<MotionStyleNorm>,
 }
 
 impl std::fmt::Debug for Model {
@@ -572,18 +581,42 @@ impl Model {
                 )))
             }
             StyleInput::Motion => {
-                return Err(ApiError::Unsupported {
-                    what: "this bundle's sampler has the motion-feature style encoder (the Table 3 ablation), whose \
-                           input no trainer defines yet; use a bundle with the phase style encoder"
-                        .into(),
-                })
+                let want = motion_channels(mc.layout.joints);
+                if sc.config.style_channels != want {
+                    return Err(mismatch(format!(
+                        "the motion style encoder reads {} channels, the BPMoE's {} joints give {want}",
+                        sc.config.style_channels, mc.layout.joints
+                    )));
+                }
+                match &sc.style_norm {
+                    Some(n) if n.mean.len() == want && n.is_finite_and_positive() => {}
+                    Some(_) => {
+                        return Err(ApiError::Component {
+                            file: SAMPLER_FILE.into(),
+                            what: format!(
+                                "the motion style input's normalisation is not {want} finite means with positive \
+                                 stds; retrain with `phasewise train sampler --style-input motion`"
+                            ),
+                        })
+                    }
+                    None => {
+                        return Err(ApiError::Component {
+                            file: SAMPLER_FILE.into(),
+                            what: "the sampler reads motion features but its config has no `style_norm` (the \
+                                   trainer's fitted normalisation); retrain with `phasewise train sampler \
+                                   --style-input motion`"
+                                .into(),
+                        })
+                    }
+                }
             }
         }
         if man.style_frames < crate::models::style::STYLE_FRAMES_LOST + 2 {
             return Err(mismatch(format!("a style clip of {} frames is shorter than the style CNN", man.style_frames)));
         }
         let decoder = MoeDecoderStep::new(moe.decoder, mc.layout);
-        Ok(Model { manifest: man, profile, pae, pae_params, decoder, moe_params, sampler, sampler_params })
+        let style_norm = sc.style_norm;
+        Ok(Model { manifest: man, profile, pae, pae_params, decoder, moe_params, sampler, sampler_params, style_norm })
     }
 
     pub fn manifest(&self) -> &Manifest {

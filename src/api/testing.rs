@@ -23,8 +23,8 @@ pub fn tiny_bundle(profile_name: &str, clip: &Clip, parts: usize, seed: u64) -> 
     build(profile_name, clip, parts, seed, StyleInput::Phase, None)
 }
 
-/// [`tiny_bundle`] with the style encoder reading `style_input` (the motion ablation's bundle is refused by
-/// `Model::from_bundle`, so this returns that error for `StyleInput::Motion`).
+/// [`tiny_bundle`] with the style encoder reading `style_input` (for `StyleInput::Motion`, the motion features'
+/// normalisation is fitted on `clip`'s first 120 frames, as the trainer fits it on its style clips).
 pub fn tiny_bundle_with(
     profile_name: &str, clip: &Clip, parts: usize, seed: u64, style_input: StyleInput,
 ) -> Result<Bundle, ApiError> {
@@ -86,6 +86,13 @@ fn build(
         scfg.style_input = style_input;
         scfg.style_channels = 12 * (layout.joints - 1);
     }
+    let style_norm = (style_input == StyleInput::Motion).then(|| {
+        let seq = cf.view();
+        let facings = crate::data::features::frame_facings(&seq, &cf.rig);
+        let frames = cf.frames.min(crate::api::bundle::STYLE_CLIP_FRAMES);
+        let x = crate::models::style::motion_features_with(&seq, &cf.rig, &facings, 0, frames);
+        crate::models::style::MotionStyleNorm::fit(&[x], scfg.style_channels)
+    });
     let mut sampler_p = Params::new();
     let sampler = Sampler::new(&mut sampler_p, scfg, &mut rng);
     let what = format!("random weights (seed {seed}), tiny widths: for tests only");
@@ -100,6 +107,7 @@ fn build(
         &moe_p,
         &sampler,
         &sampler_p,
+        style_norm.as_ref(),
         "tiny",
         trained,
         None,

@@ -259,6 +259,11 @@ impl MotionStyleNorm {
         MotionStyleNorm { mean: mean.iter().map(|&v| v as f32).collect(), std }
     }
 
+    /// Whether every mean is finite and every std finite and positive (what a loaded norm must be).
+    pub fn is_finite_and_positive(&self) -> bool {
+        self.mean.iter().all(|m| m.is_finite()) && self.std.iter().all(|s| s.is_finite() && *s > 0.0)
+    }
+
     /// Normalises a `(C, T)` input in place.
     pub fn apply(&self, x: &mut [f32]) {
         let channels = self.mean.len();
