@@ -103,3 +103,60 @@ fn transitions_start_at_the_context_and_end_on_the_target() {
 const FIRST_MAX_CM: f64 = 12.0;
 const TARGET_MAX_CM: f64 = 25.0;
 const TARGET_FRACTION: f64 = 0.15;
+
+/// Σ over generated frames of each foot joint's horizontal move (cm) while it is within 2.5 cm of the lowest
+/// that joint reaches in the context (the skating the foot lock addresses), and the frames' count of such
+/// entries.
+fn low_foot_slide(b: &BoundClip, last: usize, frames: &[Frame]) -> (f64, usize) {
+    let feet = &b.frames.rig.feet;
+    let ctx: Vec<Vec<nalgebra::Vector3<f64>>> =
+        (last - 9..=last).map(|f| b.feature_positions(&Frame::of_clip(&b.clip, f))).collect();
+    let ground: Vec<f64> = feet.iter().map(|&j| ctx.iter().map(|p| p[j].y).fold(f64::INFINITY, f64::min)).collect();
+    let mut prev = ctx.last().unwrap().clone();
+    let (mut slide, mut n) = (0.0, 0);
+    for fr in frames {
+        let p = b.feature_positions(fr);
+        for (&j, g) in feet.iter().zip(&ground) {
+            if p[j].y - g < 2.5 {
+                slide += ((p[j].x - prev[j].x).powi(2) + (p[j].z - prev[j].z).powi(2)).sqrt();
+                n += 1;
+            }
+        }
+        prev = p;
+    }
+    (slide, n)
+}
+
+#[test]
+fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
+    let Some(model) = model() else { return };
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let walk1 = clip("dataset-1_walk_normal_001.bvh");
+    let last = 60;
+    let (mut plain_sum, mut locked_sum) = (0.0, 0.0);
+    for (c, style) in [(&walk, &walk1), (&walk1, &walk)] {
+        let b = bridge::bind(&model, c.clone(), "gt").unwrap();
+        for n in [20usize, 40] {
+            let mut req = Request::new(c.clone(), last, c.clone(), last + n, n, style.clone());
+            let plain = Transition::start(&model, req.clone()).unwrap().run();
+            req.foot_lock = true;
+            let locked = Transition::start(&model, req).unwrap().run();
+            let (p, q) = (low_foot_slide(&b, last, &plain), low_foot_slide(&b, last, &locked));
+            eprintln!(
+                "N={n}: low-foot slide {:.1} cm over {} entries plain, {:.1} cm over {} locked",
+                p.0, p.1, q.0, q.1
+            );
+            plain_sum += p.0;
+            locked_sum += q.0;
+            let (a, z) = (plain.last().unwrap(), locked.last().unwrap());
+            let d = dist(&b, a, z);
+            assert!(d < 1e-9, "N={n}: the foot lock moved the last frame by {d} cm");
+        }
+    }
+    eprintln!("low-foot slide: {plain_sum:.1} cm plain, {locked_sum:.1} cm locked");
+    // Measured on the shipped bundle: 642.4 cm plain, 581.3 locked (0.90). The lock zeroes the slide only on
+    // the frames it holds; most of what is left is the network moving low feet faster than the contact speed
+    // (a dragged swing, which no lock should pin) and feet the legs cannot reach once the hip has moved on.
+    // The bound is what the lock must at least do on these clips: remove 5%.
+    assert!(locked_sum < 0.95 * plain_sum, "the foot lock left {locked_sum:.1} of {plain_sum:.1} cm of sliding");
+}

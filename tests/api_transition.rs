@@ -485,3 +485,21 @@ fn the_motion_style_ablation_reads_its_normalised_features_and_needs_the_norm() 
     let zero_std = with_sampler_config(&b, |m| m["style_norm"]["std"][1] = serde_json::json!(0.0));
     assert!(matches!(Model::from_bundle(zero_std).unwrap_err(), ApiError::Component { .. }));
 }
+
+#[test]
+fn the_foot_lock_leaves_the_last_frame_and_the_skeleton_alone() {
+    let f = fx();
+    let plain = run(request(12));
+    let mut r = request(12);
+    r.foot_lock = true;
+    let locked = run(r);
+    assert_eq!(locked.len(), plain.len());
+    assert!(locked.iter().all(|fr| fr.rotations.len() == f.walk.joints()
+        && fr.translations.iter().all(|v| v.iter().all(|x| x.is_finite()))
+        && fr.rotations.iter().all(|q| q.coords.iter().all(|x| x.is_finite()))));
+    assert_eq!(max_diff(&locked[11..], &plain[11..]), 0.0, "the foot lock moved the last frame");
+    // It changes only rotations: every translation (the root's motion and the bones) is the network's.
+    for (a, b) in locked.iter().zip(&plain) {
+        assert_eq!(a.translations, b.translations);
+    }
+}

@@ -25,6 +25,7 @@
 pub mod bridge;
 pub mod bundle;
 mod engine;
+pub mod footlock;
 pub mod testing;
 pub mod transition;
 

@@ -23,6 +23,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 use super::bridge::{self, BoundClip, Frame, PhaseWindow};
 use super::bundle::Model;
 use super::engine::{Engine, EngineInputs};
+use super::footlock::FootLock;
 use super::{ApiError, MAX_LENGTH};
 use crate::data::features::FacingFrame;
 use crate::models::sampler::PartEdits;
@@ -139,6 +140,9 @@ pub struct Request {
     /// Turn the limbs toward the model's predicted joint positions ([`LimbIk`](bridge::LimbIk), default
     /// true); false gives FK of the predicted rotations alone.
     pub limb_ik: bool,
+    /// Pin feet where they touch the ground ([`FootLock`](super::footlock::FootLock), a post-process after
+    /// the limb IK; the last frame stays the network's, on the target).
+    pub foot_lock: bool,
 }
 
 impl Request {
@@ -158,9 +162,13 @@ impl Request {
             edits: Edits::none(),
             phase_window: PhaseWindow::default(),
             limb_ik: true,
+            foot_lock: FOOT_LOCK_DEFAULT,
         }
     }
 }
+
+/// Whether a [`Request`] locks the feet unless told otherwise.
+pub const FOOT_LOCK_DEFAULT: bool = false;
 
 /// One character's state-space inputs, ready for the engine.
 pub(crate) struct Prepared {
@@ -176,6 +184,8 @@ pub(crate) struct Prepared {
     pub freq: Vec<f32>,
     /// The character's limb IK (None: FK of the predicted rotations).
     pub ik: Option<bridge::LimbIk>,
+    /// The character's foot lock (None: the feet as the network places them).
+    pub foot_lock: Option<FootLock>,
 }
 
 /// The latent noise of a seed (module docs).
@@ -266,11 +276,24 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
     let states = bridge::states(&cm, last + 1 - ctx_n, ctx_n, &facing, pose);
     let phases = bridge::context_phases(model, &cm, last, ctx_n, req.phase_window);
     let target_state = bridge::states(&tm, req.target_frame, 1, &facing, pose);
-    let target_positions = (0..tm.seq.joints).map(|j| tm.seq.pos(req.target_frame, j)).collect();
-    let ik = req.limb_ik.then(|| {
-        let offsets = context.frames.skeleton.offsets_cm.iter();
-        bridge::LimbIk::new(pose, offsets.map(|o| Vector3::new(o[0] as f64, o[1] as f64, o[2] as f64)).collect())
-    });
+    let target_positions: Vec<Vector3<f64>> = (0..tm.seq.joints).map(|j| tm.seq.pos(req.target_frame, j)).collect();
+    let offsets: Vec<Vector3<f64>> = context
+        .frames
+        .skeleton
+        .offsets_cm
+        .iter()
+        .map(|o| Vector3::new(o[0] as f64, o[1] as f64, o[2] as f64))
+        .collect();
+    let ik = req.limb_ik.then(|| bridge::LimbIk::new(pose, offsets.clone()));
+    let foot_lock = if req.foot_lock {
+        let ctx_pos: Vec<Vector3<f64>> = (last + 1 - ctx_n..=last)
+            .flat_map(|t| (0..cm.seq.joints).map(move |j| (t, j)))
+            .map(|(t, j)| cm.seq.pos(t, j))
+            .collect();
+        FootLock::new(pose, offsets, &ctx_pos, &target_positions, req.length)
+    } else {
+        None
+    };
     let prep = Prepared {
         facing,
         states,
@@ -281,6 +304,7 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         amp,
         freq,
         ik,
+        foot_lock,
     };
     Ok((prep, Character { context, last, target_positions }))
 }
@@ -295,6 +319,7 @@ pub(crate) struct WorldBatch<'m> {
     engine: Engine<'m>,
     facings: Vec<FacingFrame>,
     iks: Vec<Option<bridge::LimbIk>>,
+    locks: Vec<Option<FootLock>>,
     edits: PartEdits,
     len: usize,
     produced: usize,
@@ -335,6 +360,7 @@ impl<'m> WorldBatch<'m> {
             engine,
             facings: chars.iter().map(|c| c.facing).collect(),
             iks: chars.iter().map(|c| c.ik.clone()).collect(),
+            locks: chars.iter().map(|c| c.foot_lock.clone()).collect(),
             edits,
             len,
             produced: 0,
@@ -357,13 +383,18 @@ impl<'m> WorldBatch<'m> {
         self.produced += 1;
         let pose = &self.model.decoder.pose;
         let s = pose.state_dim();
-        Some(
-            self.facings
-                .iter()
-                .enumerate()
-                .map(|(b, f)| bridge::state_to_world(&self.out[b * s..(b + 1) * s], pose, f, self.iks[b].as_ref()))
-                .collect(),
-        )
+        let mut world: Vec<WorldPose> = self
+            .facings
+            .iter()
+            .enumerate()
+            .map(|(b, f)| bridge::state_to_world(&self.out[b * s..(b + 1) * s], pose, f, self.iks[b].as_ref()))
+            .collect();
+        for ((root, rots), lock) in world.iter_mut().zip(&mut self.locks) {
+            if let Some(lock) = lock {
+                lock.apply(root, rots);
+            }
+        }
+        Some(world)
     }
 }
 

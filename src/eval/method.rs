@@ -14,9 +14,11 @@
 
 use super::pose::{slerp, Body, Pose};
 use crate::api::bridge::{self, Motion, PhaseWindow};
+use crate::api::footlock::FootLock;
 use crate::api::transition::{noise_of, Prepared, WorldBatch};
 use crate::api::Model;
 use crate::data::PartInfo;
+use nalgebra::Vector3;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -112,22 +114,32 @@ impl Inbetweener for Interpolation {
     }
 }
 
-/// Every method name the evaluation knows, in report order.
-pub const METHODS: [&str; 6] = [
+/// Every method name the evaluation knows, in report order. A `_footlock` method is its bundle's with the
+/// API's foot lock after the limb IK (`api::footlock`, a post-process; the plain name is the network's output,
+/// what the paper's tables score).
+pub const METHODS: [&str; 9] = [
     "zero_velocity",
     "interpolation",
     "phasewise_1part",
     "phasewise_2part",
     "phasewise_5part",
     "phasewise_motion_style",
+    "phasewise_1part_footlock",
+    "phasewise_2part_footlock",
+    "phasewise_5part_footlock",
 ];
+
+/// The suffix of a method whose feet are locked.
+const FOOT_LOCK_SUFFIX: &str = "_footlock";
 
 /// The shipped bundles, resolved against this source tree at compile time.
 const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models");
 
-/// The bundle directory name of a phasewise method (`phasewise_2part` -> `phasewise-2part`).
+/// The bundle directory name of a phasewise method (`phasewise_2part` and `phasewise_2part_footlock` ->
+/// `phasewise-2part`).
 fn bundle_name(method: &str) -> Option<String> {
-    method.starts_with("phasewise_").then(|| method.replace('_', "-"))
+    let base = method.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(method);
+    base.starts_with("phasewise_").then(|| base.replace('_', "-"))
 }
 
 /// Where method `name` reads its bundle: `<model>/<bundle name>/`, or `model` itself when it is a bundle
@@ -184,7 +196,7 @@ pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + 
             }
             let m = Model::load(&dir).map_err(|error| MethodError::Load { name: n.into(), error })?;
             let name = METHODS.iter().copied().find(|m| *m == n).expect("listed");
-            Ok(Box::new(Phasewise::new(name, m)))
+            Ok(Box::new(Phasewise::new(name, m, name.ends_with(FOOT_LOCK_SUFFIX))))
         }
         n => Err(MethodError::Unknown { name: n.into(), available: list() }),
     }
@@ -211,6 +223,8 @@ pub struct Phasewise {
     /// Style inputs by a digest of the style clip's body and poses: every length of a test set pairs a
     /// window with the same style clip, and labelling 120 frames with the PAE is most of a query's setup.
     style_cache: std::collections::HashMap<u64, Vec<f32>>,
+    /// Lock the feet after the limb IK (`api::footlock`).
+    foot_lock: bool,
 }
 
 /// Style inputs kept at most (each `2P x 119` floats, ~10 KB at P = 10).
@@ -238,8 +252,8 @@ fn style_digest(style: &StyleClip, frames: usize) -> u64 {
 }
 
 impl Phasewise {
-    pub fn new(name: &'static str, model: Model) -> Self {
-        Phasewise { name, model, style_cache: std::collections::HashMap::new() }
+    pub fn new(name: &'static str, model: Model, foot_lock: bool) -> Self {
+        Phasewise { name, model, style_cache: std::collections::HashMap::new(), foot_lock }
     }
 
     pub fn model(&self) -> &Model {
@@ -321,6 +335,17 @@ impl Phasewise {
             amp: vec![1.0; parts],
             freq: vec![1.0; parts],
             ik: Some(bridge::LimbIk::new(pose, q.body.offsets_cm.clone())),
+            foot_lock: self
+                .foot_lock
+                .then(|| {
+                    let v = |x: &[f32]| {
+                        x.chunks_exact(3)
+                            .map(|p| Vector3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                            .collect::<Vec<_>>()
+                    };
+                    FootLock::new(pose, q.body.offsets_cm.clone(), &v(&pos), &v(&tp), len)
+                })
+                .flatten(),
         }
     }
 }

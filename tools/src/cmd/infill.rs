@@ -79,6 +79,10 @@ pub struct RawArgs {
     /// Model bundle directory; default: the shipped assets/models/phasewise-2part.
     #[arg(long, value_name = "DIR")]
     pub model: Option<PathBuf>,
+    /// Pin the feet where they touch the ground (a post-process: two-bone leg IK toward each planted foot's
+    /// lock; the last frame stays the network's, on the target). Off by default: the frames are the network's.
+    #[arg(long)]
+    pub foot_lock: bool,
 }
 
 /// `phasewise infill`'s arguments: clap's parse plus the flags in command-line order, so each `--amp` and
@@ -162,6 +166,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut request = Request::new(context, from.frame, target, to.frame, frames, style);
     request.style_start = style_start;
     request.seed = seed;
+    request.foot_lock = r.foot_lock;
     request.edits = to_edits(&edits);
     for sw in &swaps {
         let clip = load(&sw.path)?;
@@ -213,6 +218,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "fps": done.clip.fps(),
             "target_error_cm": done.target_error_cm,
             "seed": seed,
+            "foot_lock": r.foot_lock,
             "model": model.manifest().name,
             "edits": edits.iter().map(|e| json!({
                 "part": e.part, "amp": e.amp.unwrap_or(1.0), "freq": e.freq.unwrap_or(1.0)
