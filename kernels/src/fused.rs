@@ -14,7 +14,8 @@
 //! activation of `vec`; blend terms added in expert order with an FMA), so fused and unfused agree to the
 //! rounding of the activation's polynomial (identical on one path).
 
-use crate::simd::{exp_nonpos, expm1_nonpos, isa_fns, Simd};
+use crate::simd::{isa_fns, Simd};
+use crate::vec::{elu, ld, plu, row_count, sigmoid, st, tanh};
 
 /// The activation applied by a fused epilogue (the formulas of [`crate::vec`]'s forward kernels).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -30,63 +31,12 @@ pub enum Act {
 }
 
 #[inline(always)]
-unsafe fn ld<S: Simd>(p: *const f32, cnt: usize) -> S::V {
-    if cnt == S::LANES {
-        S::load(p)
-    } else {
-        S::load_partial(p, cnt, 0.0)
-    }
-}
-
-#[inline(always)]
-unsafe fn st<S: Simd>(p: *mut f32, cnt: usize, v: S::V) {
-    if cnt == S::LANES {
-        S::store(p, v)
-    } else {
-        S::store_partial(p, cnt, v)
-    }
-}
-
-#[inline(always)]
 unsafe fn apply<S: Simd>(act: Act, v: S::V) -> S::V {
     match act {
         Act::Identity => v,
-        Act::Elu => {
-            let neg = expm1_nonpos::<S>(S::min(S::zero(), v));
-            S::select(S::gt(v, S::zero()), v, neg)
-        }
-        Act::Plu { alpha, c } => {
-            let (va, vc) = (S::splat(alpha), S::splat(c));
-            let lo = S::sub(S::mul(va, S::add(v, vc)), vc);
-            let hi = S::add(S::mul(va, S::sub(v, vc)), vc);
-            S::max(lo, S::min(hi, v))
-        }
+        Act::Elu => elu::<S>(v),
+        Act::Plu { alpha, c } => plu::<S>(S::splat(alpha), S::splat(c), v),
     }
-}
-
-#[inline(always)]
-unsafe fn sigmoid<S: Simd>(v: S::V) -> S::V {
-    let one = S::splat(1.0);
-    let e = exp_nonpos::<S>(S::sub(S::zero(), S::abs(v)));
-    let num = S::select(S::lt(v, S::zero()), e, one);
-    S::div(num, S::add(one, e))
-}
-
-#[inline(always)]
-unsafe fn tanh<S: Simd>(v: S::V) -> S::V {
-    let e = expm1_nonpos::<S>(S::mul(S::splat(-2.0), S::abs(v)));
-    let t = S::div(S::sub(S::zero(), e), S::add(e, S::splat(2.0)));
-    let t = S::select(S::lt(v, S::zero()), S::sub(S::zero(), t), t);
-    S::select(S::is_nan(v), v, t)
-}
-
-fn rows_of(what: &str, len: usize, cols: usize) -> usize {
-    assert!(cols > 0 || len == 0, "{what}: zero columns for a non-empty matrix");
-    if cols == 0 {
-        return 0;
-    }
-    assert!(len.is_multiple_of(cols), "{what}: {len} elements are not rows of {cols}");
-    len / cols
 }
 
 /// `y[r, :] = act(y[r, :] + bias)` for `y (R, C)`, `bias (C)`.
@@ -100,7 +50,7 @@ isa_fns!(
 #[inline(always)]
 unsafe fn bias_act_rows_g<S: Simd>(y: &mut [f32], bias: &[f32], act: Act) {
     let cols = bias.len();
-    let rows = rows_of("bias_act_rows", y.len(), cols);
+    let rows = row_count("bias_act_rows", y.len(), cols);
     for r in 0..rows {
         let (yp, bp) = (y.as_mut_ptr().add(r * cols), bias.as_ptr());
         let mut j = 0;
@@ -128,7 +78,7 @@ unsafe fn expert_blend_rows_g<S: Simd>(u: &[f32], bias: &[f32], w: &[f32], exper
     let ko = bias.len();
     assert!(experts > 0 && ko.is_multiple_of(experts), "expert_blend_rows: bias of {ko} is not K={experts} experts");
     let o = ko / experts;
-    let rows = rows_of("expert_blend_rows", u.len(), ko);
+    let rows = row_count("expert_blend_rows", u.len(), ko);
     assert_eq!(w.len(), rows * experts, "expert_blend_rows: w is not (R={rows}, K={experts})");
     assert_eq!(y.len(), rows * o, "expert_blend_rows: y is not (R={rows}, O={o})");
     for r in 0..rows {
@@ -163,7 +113,7 @@ unsafe fn lstm_cell_rows_g<S: Simd>(a: &[f32], b_ih: &[f32], b_hh: &[f32], c: &m
     let h4 = b_ih.len();
     assert!(h4.is_multiple_of(4) && b_hh.len() == h4, "lstm_cell_rows: biases are not (4H)");
     let hd = h4 / 4;
-    let rows = rows_of("lstm_cell_rows", a.len(), h4);
+    let rows = row_count("lstm_cell_rows", a.len(), h4);
     assert!(c.len() == rows * hd && h.len() == rows * hd, "lstm_cell_rows: c/h are not (R={rows}, H={hd})");
     let (bi, bh) = (b_ih.as_ptr(), b_hh.as_ptr());
     for r in 0..rows {

@@ -16,7 +16,7 @@ use crate::Isa;
 
 /// Load `cnt <= LANES` floats (masked when short), zero-filled.
 #[inline(always)]
-unsafe fn ld<S: Simd>(p: *const f32, cnt: usize) -> S::V {
+pub(crate) unsafe fn ld<S: Simd>(p: *const f32, cnt: usize) -> S::V {
     if cnt == S::LANES {
         S::load(p)
     } else {
@@ -26,7 +26,7 @@ unsafe fn ld<S: Simd>(p: *const f32, cnt: usize) -> S::V {
 
 /// Store `cnt <= LANES` floats (masked when short).
 #[inline(always)]
-unsafe fn st<S: Simd>(p: *mut f32, cnt: usize, v: S::V) {
+pub(crate) unsafe fn st<S: Simd>(p: *mut f32, cnt: usize, v: S::V) {
     if cnt == S::LANES {
         S::store(p, v)
     } else {
@@ -49,6 +49,48 @@ macro_rules! chunks {
 
 fn same_len(what: &str, a: usize, b: usize) {
     assert_eq!(a, b, "{what}: slices of different lengths ({a} vs {b})");
+}
+
+/// `dx[0..cnt] += dy[0..cnt] * d` (one FMA): the chain-rule store of every elementwise backward.
+#[inline(always)]
+unsafe fn add_scaled<S: Simd>(dx: *mut f32, dy: *const f32, cnt: usize, d: S::V) {
+    st::<S>(dx, cnt, S::fma(ld::<S>(dy, cnt), d, ld::<S>(dx, cnt)));
+}
+
+// The activations of one vector, shared by the slice kernels below and the fused epilogues of `crate::fused`.
+
+/// ELU (alpha = 1): `v` for v > 0, `expm1(v)` otherwise.
+#[inline(always)]
+pub(crate) unsafe fn elu<S: Simd>(v: S::V) -> S::V {
+    // min(0, v) keeps a NaN v (x86 min returns its second operand on NaN).
+    let neg = expm1_nonpos::<S>(S::min(S::zero(), v));
+    S::select(S::gt(v, S::zero()), v, neg)
+}
+
+/// tanh, as `-e / (e + 2)` with `e = expm1(-2|v|)`, sign restored; NaN stays NaN.
+#[inline(always)]
+pub(crate) unsafe fn tanh<S: Simd>(v: S::V) -> S::V {
+    let e = expm1_nonpos::<S>(S::mul(S::splat(-2.0), S::abs(v)));
+    let t = S::div(S::sub(S::zero(), e), S::add(e, S::splat(2.0)));
+    let t = S::select(S::lt(v, S::zero()), S::sub(S::zero(), t), t);
+    S::select(S::is_nan(v), v, t)
+}
+
+/// Logistic sigmoid, as `1/(1+e)` for v >= 0 and `e/(1+e)` for v < 0 with `e = exp(-|v|)`.
+#[inline(always)]
+pub(crate) unsafe fn sigmoid<S: Simd>(v: S::V) -> S::V {
+    let one = S::splat(1.0);
+    let e = exp_nonpos::<S>(S::sub(S::zero(), S::abs(v)));
+    let num = S::select(S::lt(v, S::zero()), e, one);
+    S::div(num, S::add(one, e))
+}
+
+/// PLU with `va = splat(alpha)`, `vc = splat(c)`: `max(alpha (v + c) - c, min(alpha (v - c) + c, v))`.
+#[inline(always)]
+pub(crate) unsafe fn plu<S: Simd>(va: S::V, vc: S::V, v: S::V) -> S::V {
+    let lo = S::sub(S::mul(va, S::add(v, vc)), vc);
+    let hi = S::add(S::mul(va, S::sub(v, vc)), vc);
+    S::max(lo, S::min(hi, v))
 }
 
 macro_rules! public {
@@ -143,7 +185,7 @@ unsafe fn add_bias_rows_g<S: Simd>(y: &mut [f32], bias: &[f32]) {
 }
 
 /// Rows of a matrix of `len` elements with `cols` columns (asserting it is one).
-fn row_count(what: &str, len: usize, cols: usize) -> usize {
+pub(crate) fn row_count(what: &str, len: usize, cols: usize) -> usize {
     if cols == 0 {
         assert!(len == 0, "{what}: zero columns for a non-empty matrix");
         return 0;
@@ -181,10 +223,7 @@ unsafe fn elu_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
     same_len("elu_fwd", x.len(), y.len());
     let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
     chunks!(S, y.len(), |i, c| {
-        let v = ld::<S>(xp.add(i), c);
-        // min(0, v) keeps a NaN v (x86 min returns its second operand on NaN).
-        let neg = expm1_nonpos::<S>(S::min(S::zero(), v));
-        st::<S>(yp.add(i), c, S::select(S::gt(v, S::zero()), v, neg));
+        st::<S>(yp.add(i), c, elu::<S>(ld::<S>(xp.add(i), c)));
     });
 }
 
@@ -202,7 +241,7 @@ unsafe fn elu_bwd_g<S: Simd>(x: &[f32], y: &[f32], dy: &[f32], dx: &mut [f32]) {
     chunks!(S, n, |i, c| {
         let v = ld::<S>(xp.add(i), c);
         let d = S::select(S::gt(v, S::zero()), one, S::add(ld::<S>(yp.add(i), c), one));
-        st::<S>(dp.add(i), c, S::fma(ld::<S>(gp.add(i), c), d, ld::<S>(dp.add(i), c)));
+        add_scaled::<S>(dp.add(i), gp.add(i), c, d);
     });
 }
 
@@ -215,11 +254,7 @@ unsafe fn tanh_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
     same_len("tanh_fwd", x.len(), y.len());
     let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
     chunks!(S, y.len(), |i, c| {
-        let v = ld::<S>(xp.add(i), c);
-        let e = expm1_nonpos::<S>(S::mul(S::splat(-2.0), S::abs(v)));
-        let t = S::div(S::sub(S::zero(), e), S::add(e, S::splat(2.0)));
-        let t = S::select(S::lt(v, S::zero()), S::sub(S::zero(), t), t);
-        st::<S>(yp.add(i), c, S::select(S::is_nan(v), v, t));
+        st::<S>(yp.add(i), c, tanh::<S>(ld::<S>(xp.add(i), c)));
     });
 }
 
@@ -235,8 +270,7 @@ unsafe fn tanh_bwd_g<S: Simd>(y: &[f32], dy: &[f32], dx: &mut [f32]) {
     let (yp, gp, dp) = (y.as_ptr(), dy.as_ptr(), dx.as_mut_ptr());
     chunks!(S, n, |i, c| {
         let v = ld::<S>(yp.add(i), c);
-        let d = S::fma(S::sub(S::zero(), v), v, S::splat(1.0));
-        st::<S>(dp.add(i), c, S::fma(ld::<S>(gp.add(i), c), d, ld::<S>(dp.add(i), c)));
+        add_scaled::<S>(dp.add(i), gp.add(i), c, S::fma(S::sub(S::zero(), v), v, S::splat(1.0)));
     });
 }
 
@@ -248,12 +282,9 @@ public!(
 #[inline(always)]
 unsafe fn sigmoid_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
     same_len("sigmoid_fwd", x.len(), y.len());
-    let (xp, yp, one) = (x.as_ptr(), y.as_mut_ptr(), S::splat(1.0));
+    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
     chunks!(S, y.len(), |i, c| {
-        let v = ld::<S>(xp.add(i), c);
-        let e = exp_nonpos::<S>(S::sub(S::zero(), S::abs(v)));
-        let num = S::select(S::lt(v, S::zero()), e, one);
-        st::<S>(yp.add(i), c, S::div(num, S::add(one, e)));
+        st::<S>(yp.add(i), c, sigmoid::<S>(ld::<S>(xp.add(i), c)));
     });
 }
 
@@ -269,8 +300,7 @@ unsafe fn sigmoid_bwd_g<S: Simd>(y: &[f32], dy: &[f32], dx: &mut [f32]) {
     let (yp, gp, dp) = (y.as_ptr(), dy.as_ptr(), dx.as_mut_ptr());
     chunks!(S, n, |i, c| {
         let v = ld::<S>(yp.add(i), c);
-        let d = S::mul(v, S::sub(S::splat(1.0), v));
-        st::<S>(dp.add(i), c, S::fma(ld::<S>(gp.add(i), c), d, ld::<S>(dp.add(i), c)));
+        add_scaled::<S>(dp.add(i), gp.add(i), c, S::mul(v, S::sub(S::splat(1.0), v)));
     });
 }
 
@@ -312,10 +342,7 @@ unsafe fn plu_fwd_g<S: Simd>(alpha: f32, c: f32, x: &[f32], y: &mut [f32]) {
     same_len("plu_fwd", x.len(), y.len());
     let (xp, yp, va, vc) = (x.as_ptr(), y.as_mut_ptr(), S::splat(alpha), S::splat(c));
     chunks!(S, y.len(), |i, cnt| {
-        let v = ld::<S>(xp.add(i), cnt);
-        let lo = S::sub(S::mul(va, S::add(v, vc)), vc);
-        let hi = S::add(S::mul(va, S::sub(v, vc)), vc);
-        st::<S>(yp.add(i), cnt, S::max(lo, S::min(hi, v)));
+        st::<S>(yp.add(i), cnt, plu::<S>(va, vc, ld::<S>(xp.add(i), cnt)));
     });
 }
 
