@@ -56,28 +56,12 @@ pub(crate) unsafe fn pack_a<const MR: usize>(
                     p_done += 16;
                 }
             }
-            for i in 0..h {
-                let src = a.at(i0 + ib + i, p0);
-                for p in p_done..kc {
-                    *dst.add(p * MR + i) = *src.add(p);
-                }
-            }
+            copy_strided(dst.add(p_done * MR), (1, MR), a.at(i0 + ib, p0 + p_done), (a.rs, 1), h, kc - p_done);
         } else {
             // op(A) columns are contiguous in i (A stored transposed): copy runs of h.
-            for p in 0..kc {
-                let src = a.at(i0 + ib, p0 + p);
-                for i in 0..h {
-                    *dst.add(p * MR + i) = *src.add(i * a.rs);
-                }
-            }
+            copy_strided(dst, (MR, 1), a.at(i0 + ib, p0), (a.cs, a.rs), kc, h);
         }
-        if h < MR {
-            for p in 0..kc {
-                for i in h..MR {
-                    *dst.add(p * MR + i) = 0.0;
-                }
-            }
-        }
+        zero_columns(dst, MR, h, kc);
         dst = dst.add(MR * kc);
         ib += MR;
     }
@@ -114,31 +98,43 @@ pub(crate) unsafe fn pack_b(
                         transpose_block(b.at(p0 + p, j0 + jb + j), b.cs, dst.add(p * nr + j), nr);
                         p += tb;
                     }
-                    for jj in j..j + tb {
-                        let src = b.at(p0, j0 + jb + jj);
-                        for pp in p..kc {
-                            *dst.add(pp * nr + jj) = *src.add(pp * b.rs);
-                        }
-                    }
+                    copy_strided(dst.add(p * nr + j), (1, nr), b.at(p0 + p, j0 + jb + j), (b.cs, b.rs), tb, kc - p);
                     j += tb;
                 }
             }
-            for jj in j..w {
-                let src = b.at(p0, j0 + jb + jj);
-                for p in 0..kc {
-                    *dst.add(p * nr + jj) = *src.add(p * b.rs);
-                }
-            }
-            if w < nr {
-                for p in 0..kc {
-                    for jj in w..nr {
-                        *dst.add(p * nr + jj) = 0.0;
-                    }
-                }
-            }
+            copy_strided(dst.add(j), (1, nr), b.at(p0, j0 + jb + j), (b.cs, b.rs), w - j, kc);
+            zero_columns(dst, nr, w, kc);
         }
         dst = dst.add(nr * kc);
         jb += nr;
+    }
+}
+
+/// `dst[o*dso + q*dsq] = src[o*sso + q*ssq]` for `o < outer`, `q < inner`: the strided block copy of every
+/// packing loop that is not a register transpose or a contiguous copy (callers put the source's contiguous
+/// direction, where it has one, in `q`, the inner loop).
+#[inline(always)]
+unsafe fn copy_strided(
+    dst: *mut f32, (dso, dsq): (usize, usize), src: *const f32, (sso, ssq): (usize, usize), outer: usize, inner: usize,
+) {
+    for o in 0..outer {
+        let (d, s) = (dst.add(o * dso), src.add(o * sso));
+        for q in 0..inner {
+            *d.add(q * dsq) = *s.add(q * ssq);
+        }
+    }
+}
+
+/// Zero-fills columns `from..width` of the `kc` rows of a packed panel `dst[p*width + x]` (the rows or columns
+/// past the matrix edge in an edge panel).
+#[inline(always)]
+unsafe fn zero_columns(dst: *mut f32, width: usize, from: usize, kc: usize) {
+    if from < width {
+        for p in 0..kc {
+            for x in from..width {
+                *dst.add(p * width + x) = 0.0;
+            }
+        }
     }
 }
 
