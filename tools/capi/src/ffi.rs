@@ -27,17 +27,7 @@ pub unsafe fn slice<'a, T>(ptr: *const T, len: usize, what: &str) -> Result<&'a 
     if len == 0 {
         return Ok(&[]);
     }
-    if ptr.is_null() {
-        return Err(Failure::null(what));
-    }
-    if len > MAX_INPUT_LEN / std::mem::size_of::<T>().max(1) {
-        return Err(Failure::invalid(format!(
-            "{what}: a length of {len} is not a plausible size (uninitialised or negative?); pass the real length"
-        )));
-    }
-    if ptr.align_offset(std::mem::align_of::<T>()) != 0 {
-        return Err(Failure::invalid(format!("{what} is not aligned for its type; pass a properly aligned array")));
-    }
+    check_buffer(ptr, len, what)?;
     // SAFETY: non-NULL, aligned, and the caller promises `len` readable values; the length is bounded above so
     // the byte size fits in isize.
     Ok(unsafe { std::slice::from_raw_parts(ptr, len) })
@@ -51,6 +41,14 @@ pub unsafe fn slice_mut<'a, T>(ptr: *mut T, len: usize, what: &str) -> Result<&'
     if len == 0 {
         return Ok(&mut []);
     }
+    check_buffer(ptr.cast_const(), len, what)?;
+    // SAFETY: as in `slice`, for writable memory.
+    Ok(unsafe { std::slice::from_raw_parts_mut(ptr, len) })
+}
+
+/// The checks of a non-empty buffer of `len` values at `ptr` that `slice` and `slice_mut` share: not NULL,
+/// a plausible length (its byte size fits in isize), aligned for `T`.
+fn check_buffer<T>(ptr: *const T, len: usize, what: &str) -> Result<(), Failure> {
     if ptr.is_null() {
         return Err(Failure::null(what));
     }
@@ -62,8 +60,7 @@ pub unsafe fn slice_mut<'a, T>(ptr: *mut T, len: usize, what: &str) -> Result<&'
     if ptr.align_offset(std::mem::align_of::<T>()) != 0 {
         return Err(Failure::invalid(format!("{what} is not aligned for its type; pass a properly aligned array")));
     }
-    // SAFETY: as in `slice`, for writable memory.
-    Ok(unsafe { std::slice::from_raw_parts_mut(ptr, len) })
+    Ok(())
 }
 
 /// A NUL-terminated UTF-8 string.
@@ -103,4 +100,15 @@ pub unsafe fn put<T>(ptr: *mut T, value: T, what: &str) -> Result<(), Failure> {
     // SAFETY: non-NULL and aligned; the caller promises it is writable.
     unsafe { ptr.write(value) };
     Ok(())
+}
+
+/// Clears `*out` (when `out` is usable) so a failed call never leaves a stale handle behind.
+///
+/// # Safety
+/// `out`, when not NULL, must be writable.
+pub(crate) unsafe fn clear_out<T>(out: *mut *mut T) {
+    if !out.is_null() && out.align_offset(std::mem::align_of::<*mut T>()) == 0 {
+        // SAFETY: non-NULL, aligned, writable by the caller's promise.
+        unsafe { out.write(std::ptr::null_mut()) };
+    }
 }

@@ -208,6 +208,17 @@ impl Inbetweener {
         Ok(PwStatus::Ok)
     }
 
+    /// The target from frame `frame` (`PW_LAST_FRAME`: the last) of the BVH clip `read` gives (bytes or a
+    /// file), read once the character is known to exist.
+    fn set_target_bvh(
+        &mut self, character: usize, read: impl FnOnce() -> Result<Clip, Failure>, frame: usize,
+    ) -> Result<PwStatus, Failure> {
+        self.setup(character)?;
+        let clip = self.same_skeleton(character, "target", read()?)?;
+        let f = Self::frame_index(character, "the target", frame, &clip)?;
+        self.set_target(character, clip, f)
+    }
+
     fn set_style(&mut self, character: usize, clip: Clip, start: usize) -> Result<PwStatus, Failure> {
         let need = self.model.style_frames();
         let n = clip.frames();
@@ -222,9 +233,21 @@ impl Inbetweener {
         Ok(PwStatus::Ok)
     }
 
-    fn set_swap(&mut self, character: usize, part: &str, clip: Clip, start: usize) -> Result<PwStatus, Failure> {
+    /// The style from the BVH clip `read` gives (bytes or a file), read once the character is known to exist.
+    fn set_style_bvh(
+        &mut self, character: usize, read: impl FnOnce() -> Result<Clip, Failure>, start: usize,
+    ) -> Result<PwStatus, Failure> {
+        self.setup(character)?;
+        let clip = self.same_skeleton(character, "style", read()?)?;
+        self.set_style(character, clip, start)
+    }
+
+    /// A style swap of `part` from the BVH clip `read` gives (bytes or a file), read once the part is known.
+    fn set_swap(
+        &mut self, character: usize, part: &str, read: impl FnOnce() -> Result<Clip, Failure>, start: usize,
+    ) -> Result<PwStatus, Failure> {
         self.part_known(character, part)?;
-        let clip = self.same_skeleton(character, "style swap", clip)?;
+        let clip = self.same_skeleton(character, "style swap", read()?)?;
         let setup = self.setup(character)?;
         setup.swaps.retain(|s| s.part != part);
         setup.swaps.push(StyleSwap { part: part.to_string(), clip, start });
@@ -459,15 +482,6 @@ unsafe fn create(
     Ok(PwStatus::Ok)
 }
 
-/// # Safety
-/// `out`, when not NULL, must be writable.
-unsafe fn clear(out: *mut *mut PwInbetweener) {
-    if !out.is_null() && out.align_offset(std::mem::align_of::<*mut PwInbetweener>()) == 0 {
-        // SAFETY: non-NULL, aligned, writable by the caller's promise.
-        unsafe { out.write(std::ptr::null_mut()) };
-    }
-}
-
 /// Creates an in-betweener of `characters` characters (1 to `PW_MAX_CHARACTERS`) of the skeleton in the BVH
 /// bytes `skeleton_bvh` (a whole BVH file of the rig: its hierarchy is used, its motion ignored, one frame is
 /// enough), into `*out_inbetweener`. It holds its own reference to `model`.
@@ -490,7 +504,7 @@ pub unsafe extern "C" fn pw_inbetweener_new(
 ) -> PwStatus {
     // SAFETY: the caller's pointers, as documented; each is checked before use.
     unsafe {
-        clear(out_inbetweener);
+        ffi::clear_out(out_inbetweener);
         run_with_buffer(err, err_cap, || {
             create(model, characters, out_inbetweener, || bvh_bytes(skeleton_bvh, skeleton_bvh_len, "skeleton_bvh"))
         })
@@ -509,7 +523,7 @@ pub unsafe extern "C" fn pw_inbetweener_new_file(
 ) -> PwStatus {
     // SAFETY: the caller's pointers, as documented; each is checked before use.
     unsafe {
-        clear(out_inbetweener);
+        ffi::clear_out(out_inbetweener);
         run_with_buffer(err, err_cap, || {
             create(model, characters, out_inbetweener, || bvh_file(skeleton_bvh_path, "skeleton_bvh_path"))
         })
@@ -674,14 +688,7 @@ pub unsafe extern "C" fn pw_inbetweener_set_target_bvh(
     inbetweener: *mut PwInbetweener, character: usize, bvh: *const u8, bvh_len: usize, frame: usize,
 ) -> PwStatus {
     // SAFETY: forwarded.
-    unsafe {
-        call(inbetweener, |ib| {
-            ib.setup(character)?;
-            let clip = ib.same_skeleton(character, "target", bvh_bytes(bvh, bvh_len, "target bvh")?)?;
-            let f = Inbetweener::frame_index(character, "the target", frame, &clip)?;
-            ib.set_target(character, clip, f)
-        })
-    }
+    unsafe { call(inbetweener, |ib| ib.set_target_bvh(character, || bvh_bytes(bvh, bvh_len, "target bvh"), frame)) }
 }
 
 /// `pw_inbetweener_set_target_bvh` from the BVH file at `path` (UTF-8).
@@ -693,14 +700,7 @@ pub unsafe extern "C" fn pw_inbetweener_set_target_bvh_file(
     inbetweener: *mut PwInbetweener, character: usize, path: *const c_char, frame: usize,
 ) -> PwStatus {
     // SAFETY: forwarded.
-    unsafe {
-        call(inbetweener, |ib| {
-            ib.setup(character)?;
-            let clip = ib.same_skeleton(character, "target", bvh_file(path, "target path")?)?;
-            let f = Inbetweener::frame_index(character, "the target", frame, &clip)?;
-            ib.set_target(character, clip, f)
-        })
-    }
+    unsafe { call(inbetweener, |ib| ib.set_target_bvh(character, || bvh_file(path, "target path"), frame)) }
 }
 
 /// The style of `character`: `pw_model_style_frames` poses from row `start` of `frames` rows (as in
@@ -738,13 +738,7 @@ pub unsafe extern "C" fn pw_inbetweener_set_style_bvh(
     inbetweener: *mut PwInbetweener, character: usize, bvh: *const u8, bvh_len: usize, start: usize,
 ) -> PwStatus {
     // SAFETY: forwarded.
-    unsafe {
-        call(inbetweener, |ib| {
-            ib.setup(character)?;
-            let clip = ib.same_skeleton(character, "style", bvh_bytes(bvh, bvh_len, "style bvh")?)?;
-            ib.set_style(character, clip, start)
-        })
-    }
+    unsafe { call(inbetweener, |ib| ib.set_style_bvh(character, || bvh_bytes(bvh, bvh_len, "style bvh"), start)) }
 }
 
 /// `pw_inbetweener_set_style_bvh` from the BVH file at `path` (UTF-8).
@@ -756,13 +750,7 @@ pub unsafe extern "C" fn pw_inbetweener_set_style_bvh_file(
     inbetweener: *mut PwInbetweener, character: usize, path: *const c_char, start: usize,
 ) -> PwStatus {
     // SAFETY: forwarded.
-    unsafe {
-        call(inbetweener, |ib| {
-            ib.setup(character)?;
-            let clip = ib.same_skeleton(character, "style", bvh_file(path, "style path")?)?;
-            ib.set_style(character, clip, start)
-        })
-    }
+    unsafe { call(inbetweener, |ib| ib.set_style_bvh(character, || bvh_file(path, "style path"), start)) }
 }
 
 /// Style swap of `character`: body part `part` (a name from `pw_model_part_name`) takes its style from
@@ -784,8 +772,7 @@ pub unsafe extern "C" fn pw_inbetweener_set_style_swap_bvh(
         call(inbetweener, |ib| {
             ib.setup(character)?;
             let part = ffi::text(part, "part")?;
-            ib.part_known(character, part)?;
-            ib.set_swap(character, part, bvh_bytes(bvh, bvh_len, "style swap bvh")?, start)
+            ib.set_swap(character, part, || bvh_bytes(bvh, bvh_len, "style swap bvh"), start)
         })
     }
 }
@@ -803,8 +790,7 @@ pub unsafe extern "C" fn pw_inbetweener_set_style_swap_bvh_file(
         call(inbetweener, |ib| {
             ib.setup(character)?;
             let part = ffi::text(part, "part")?;
-            ib.part_known(character, part)?;
-            ib.set_swap(character, part, bvh_file(path, "style swap path")?, start)
+            ib.set_swap(character, part, || bvh_file(path, "style swap path"), start)
         })
     }
 }

@@ -100,14 +100,24 @@ unsafe fn hand_out(out: *mut *mut PwModel, model: Model) -> Result<PwStatus, Fai
     Ok(PwStatus::Ok)
 }
 
-/// Clears `*out` (when `out` is usable) so a failed call never leaves a stale handle behind.
+/// The shell of the two loaders: clears `*out_model`, runs `load` with its message in `err`, and boxes the
+/// model into `*out_model`.
 ///
 /// # Safety
-/// `out`, when not NULL, must be writable.
-unsafe fn clear<T>(out: *mut *mut T) {
-    if !out.is_null() && out.align_offset(std::mem::align_of::<*mut T>()) == 0 {
-        // SAFETY: non-NULL, aligned, writable by the caller's promise.
-        unsafe { out.write(std::ptr::null_mut()) };
+/// `out_model`, when not NULL, must be writable; `err`, when not NULL, `err_cap` writable bytes; `load` as the
+/// loader's own pointers require.
+unsafe fn load_into(
+    out_model: *mut *mut PwModel, err: *mut c_char, err_cap: usize, load: impl FnOnce() -> Result<Model, Failure>,
+) -> PwStatus {
+    // SAFETY: forwarded; `out_model` is checked for NULL before `hand_out` writes it.
+    unsafe {
+        ffi::clear_out(out_model);
+        run_with_buffer(err, err_cap, || {
+            if out_model.is_null() {
+                return Err(Failure::null("out_model"));
+            }
+            hand_out(out_model, load()?)
+        })
     }
 }
 
@@ -126,14 +136,9 @@ pub unsafe extern "C" fn pw_model_load(
 ) -> PwStatus {
     // SAFETY: the caller's pointers, as documented; each is checked before use.
     unsafe {
-        clear(out_model);
-        run_with_buffer(err, err_cap, || {
-            if out_model.is_null() {
-                return Err(Failure::null("out_model"));
-            }
+        load_into(out_model, err, err_cap, || {
             let dir = ffi::text(dir, "dir")?;
-            let model = Model::load(Path::new(dir))?;
-            hand_out(out_model, model)
+            Ok(Model::load(Path::new(dir))?)
         })
     }
 }
@@ -152,11 +157,7 @@ pub unsafe extern "C" fn pw_model_load_memory(
 ) -> PwStatus {
     // SAFETY: the caller's pointers, as documented; each is checked before use.
     unsafe {
-        clear(out_model);
-        run_with_buffer(err, err_cap, || {
-            if out_model.is_null() {
-                return Err(Failure::null("out_model"));
-            }
+        load_into(out_model, err, err_cap, || {
             if bytes.is_null() {
                 return Err(Failure::null("bytes"));
             }
@@ -167,7 +168,7 @@ pub unsafe extern "C" fn pw_model_load_memory(
             let moe = ffi::bytes(b.moe, b.moe_len, "bytes->moe")?;
             let sampler = ffi::bytes(b.sampler, b.sampler_len, "bytes->sampler")?;
             let bundle = Bundle::from_bytes(model_toml, profile_toml, pae.to_vec(), moe.to_vec(), sampler.to_vec())?;
-            hand_out(out_model, Model::from_bundle(bundle)?)
+            Ok(Model::from_bundle(bundle)?)
         })
     }
 }
