@@ -415,6 +415,68 @@ fn zeroed(v: &mut Vec<f32>, n: usize) {
     v.fill(0.0);
 }
 
+/// One sample's decoder condition (step item 2), shared by [`MoeDecoder::forward_step`] and the inference
+/// runtime: `x (C + Z)` is `[rel_pos, vel, hip_vel_next, rot, hip_rot_next]` z-scored by the state statistics
+/// `(mean, std)` (indexed like the state), then `z (Z)`; from the state `st (S)` and the hip input `hn (9)`.
+pub(crate) fn condition_row(
+    layout: &PoseLayout, (mean, std): (&[f32], &[f32]), st: &[f32], hn: &[f32], z: &[f32], x: &mut [f32],
+) {
+    let (rp, rr, hv, hr) = (layout.rel_pos(), layout.rot(), layout.hip_vel(), layout.hip_rot());
+    let mut w = 0;
+    for i in rp.start..layout.vel().end {
+        x[w] = (st[i] - mean[i]) / std[i];
+        w += 1;
+    }
+    for (k, i) in hv.enumerate() {
+        x[w] = (hn[k] - mean[i]) / std[i];
+        w += 1;
+    }
+    for i in rr {
+        x[w] = (st[i] - mean[i]) / std[i];
+        w += 1;
+    }
+    for (k, i) in hr.enumerate() {
+        x[w] = (hn[3 + k] - mean[i]) / std[i];
+        w += 1;
+    }
+    x[layout.cond_dim()..].copy_from_slice(z);
+}
+
+/// One sample's residual update (step item 4), shared by [`MoeDecoder::forward_step`] and the inference
+/// runtime: the next state `nx (S)` from the state `st (S)`, the hip input `hn (9)` and the experts' output
+/// `ob (O)` scaled by `out_std (O)`. The root's relative position is 0 and its velocity and rotation are the hip
+/// input's.
+pub(crate) fn residual_update_row(
+    layout: &PoseLayout, out_std: &[f32], st: &[f32], hn: &[f32], ob: &[f32], nx: &mut [f32],
+) {
+    let (jp, jn, rr, hv, hr) = (layout.jp(), layout.joints, layout.rot(), layout.hip_vel(), layout.hip_rot());
+    for i in 0..3 {
+        nx[layout.hip_pos().start + i] = st[layout.hip_pos().start + i] + hn[i];
+        nx[hv.start + i] = hn[i];
+    }
+    nx[hr].copy_from_slice(&hn[3..]);
+    let vs = layout.vel().start;
+    for (k, &j) in layout.pos_joints.iter().enumerate() {
+        for i in 0..3 {
+            let (rel, vel) = if j == layout.root {
+                (0.0, hn[i])
+            } else {
+                let v = ob[3 * k + i] * out_std[3 * k + i];
+                (st[3 * k + i] + v - hn[i], v)
+            };
+            nx[3 * k + i] = rel;
+            nx[vs + 3 * k + i] = vel;
+        }
+    }
+    for j in 0..jn {
+        for i in 0..6 {
+            let a = rr.start + 6 * j + i;
+            nx[a] =
+                if j == layout.root { hn[3 + i] } else { st[a] + ob[3 * jp + 6 * j + i] * out_std[3 * jp + 6 * j + i] };
+        }
+    }
+}
+
 impl MoeDecoder {
     pub fn new(p: &mut Params, name: &str, layout: &PoseLayout, cfg: &MoeConfig, rng: &mut Rng) -> Self {
         let (k, h, z, gh) = (cfg.experts, cfg.hidden, cfg.z_dim, cfg.gate_hidden);
@@ -442,7 +504,7 @@ impl MoeDecoder {
         offsets: &[f32], batch: usize, cache: &mut MoeStepCache, state_next: &mut [f32],
     ) {
         let (s, zd, pd, kx, h) = (layout.state_dim(), self.z_dim, self.phase_dim, self.experts, self.hidden);
-        let (jp, jn, c, o) = (layout.jp(), layout.joints, layout.cond_dim(), layout.out_dim());
+        let (jn, c, o, rr) = (layout.joints, layout.cond_dim(), layout.out_dim(), layout.rot());
         assert!(
             state_t.len() == batch * s && state_next.len() == batch * s,
             "moe step: states are not (B={batch}, S={s})"
@@ -465,29 +527,15 @@ impl MoeDecoder {
         // 2. condition, and z appended
         let (mean, std) = (p.value(self.norm.mean), p.value(self.norm.std));
         reuse(&mut cache.x1, batch * (c + zd));
-        let (rp, rr, hv, hr) = (layout.rel_pos(), layout.rot(), layout.hip_vel(), layout.hip_rot());
         for b in 0..batch {
-            let st = &state_t[b * s..(b + 1) * s];
-            let hn = &hip_next[b * HIP_NEXT_DIM..(b + 1) * HIP_NEXT_DIM];
-            let x = &mut cache.x1[b * (c + zd)..(b + 1) * (c + zd)];
-            let mut w = 0;
-            for i in rp.start..layout.vel().end {
-                x[w] = (st[i] - mean[i]) / std[i];
-                w += 1;
-            }
-            for (k, i) in hv.clone().enumerate() {
-                x[w] = (hn[k] - mean[i]) / std[i];
-                w += 1;
-            }
-            for i in rr.clone() {
-                x[w] = (st[i] - mean[i]) / std[i];
-                w += 1;
-            }
-            for (k, i) in hr.clone().enumerate() {
-                x[w] = (hn[3 + k] - mean[i]) / std[i];
-                w += 1;
-            }
-            x[c..].copy_from_slice(&z[b * zd..(b + 1) * zd]);
+            condition_row(
+                layout,
+                (mean, std),
+                &state_t[b * s..(b + 1) * s],
+                &hip_next[b * HIP_NEXT_DIM..(b + 1) * HIP_NEXT_DIM],
+                &z[b * zd..(b + 1) * zd],
+                &mut cache.x1[b * (c + zd)..(b + 1) * (c + zd)],
+            );
         }
         // 3. experts
         let (mut pre, mut h1, mut out) =
@@ -512,39 +560,22 @@ impl MoeDecoder {
         cache.base.fill(0.0);
         reuse(&mut cache.rot, batch * jn * 6);
         for b in 0..batch {
-            let st = &state_t[b * s..(b + 1) * s];
-            let hn = &hip_next[b * HIP_NEXT_DIM..(b + 1) * HIP_NEXT_DIM];
-            let ob = &out[b * o..(b + 1) * o];
             let nx = &mut state_next[b * s..(b + 1) * s];
-            for i in 0..3 {
-                nx[layout.hip_pos().start + i] = st[layout.hip_pos().start + i] + hn[i];
-                nx[hv.start + i] = hn[i];
-            }
-            nx[hr.clone()].copy_from_slice(&hn[3..]);
-            let vs = layout.vel().start;
+            residual_update_row(
+                layout,
+                out_std,
+                &state_t[b * s..(b + 1) * s],
+                &hip_next[b * HIP_NEXT_DIM..(b + 1) * HIP_NEXT_DIM],
+                &out[b * o..(b + 1) * o],
+                nx,
+            );
+            // FK's inputs: the hip-relative positions of J_p (zero elsewhere) and every joint's rotation.
             for (k, &j) in layout.pos_joints.iter().enumerate() {
-                for i in 0..3 {
-                    let (rel, vel) = if j == layout.root {
-                        (0.0, hn[i])
-                    } else {
-                        let v = ob[3 * k + i] * out_std[3 * k + i];
-                        (st[3 * k + i] + v - hn[i], v)
-                    };
-                    nx[3 * k + i] = rel;
-                    nx[vs + 3 * k + i] = vel;
-                    cache.base[(b * jn + j) * 3 + i] = rel;
-                }
+                cache.base[(b * jn + j) * 3..(b * jn + j + 1) * 3].copy_from_slice(&nx[3 * k..3 * k + 3]);
             }
             for j in 0..jn {
-                for i in 0..6 {
-                    let a = rr.start + 6 * j + i;
-                    nx[a] = if j == layout.root {
-                        hn[3 + i]
-                    } else {
-                        st[a] + ob[3 * jp + 6 * j + i] * out_std[3 * jp + 6 * j + i]
-                    };
-                    cache.rot[(b * jn + j) * 6 + i] = nx[a];
-                }
+                cache.rot[(b * jn + j) * 6..(b * jn + j + 1) * 6]
+                    .copy_from_slice(&nx[rr.start + 6 * j..rr.start + 6 * (j + 1)]);
             }
         }
         // 5. FK

@@ -7,7 +7,7 @@ use super::{Runtime, StyleW};
 use crate::kernels::fused::Act;
 use crate::kernels::par::split_aligned;
 use crate::kernels::vec as kv;
-use crate::models::moe::HIP_NEXT_DIM;
+use crate::models::moe::{condition_row, residual_update_row, HIP_NEXT_DIM};
 use crate::models::sampler::blocks::{EncoderCache, StyleSeqCache};
 use crate::models::sampler::phase_update::{advance_predicted_phase, phase_update_forward};
 use crate::models::sampler::{PartEdits, PhaseDecoderKind};
@@ -512,7 +512,7 @@ fn style_frame(
 fn moe_step(rt: &Runtime, pair: &Pair, b: &mut Bufs, sc: &mut Scratch, state: &[f32], bsz: usize) {
     let (moe, layout, mp) = (rt.moe, rt.pose, rt.moe_params);
     let (s, zd, pd, kx) = (layout.state_dim(), moe.z_dim, moe.phase_dim, moe.experts);
-    let (jp, jn, c, o, h) = (layout.jp(), layout.joints, layout.cond_dim(), layout.out_dim(), moe.hidden);
+    let (c, o, h) = (layout.cond_dim(), layout.out_dim(), moe.hidden);
     // 1. gate
     for r in 0..bsz {
         let g = &mut b.gate_in[r * (pd + zd)..(r + 1) * (pd + zd)];
@@ -532,29 +532,15 @@ fn moe_step(rt: &Runtime, pair: &Pair, b: &mut Bufs, sc: &mut Scratch, state: &[
     (b.ga, b.gb) = (ga, gb);
     // 2. condition (z-scored), z appended
     let (mean, std) = (mp.value(moe.norm.mean), mp.value(moe.norm.std));
-    let (rp, rr, hv, hr) = (layout.rel_pos(), layout.rot(), layout.hip_vel(), layout.hip_rot());
     for r in 0..bsz {
-        let st = &state[r * s..(r + 1) * s];
-        let hn = &b.hip[r * HIP_NEXT_DIM..(r + 1) * HIP_NEXT_DIM];
-        let x = &mut b.x1[r * (c + zd)..(r + 1) * (c + zd)];
-        let mut w = 0;
-        for i in rp.start..layout.vel().end {
-            x[w] = (st[i] - mean[i]) / std[i];
-            w += 1;
-        }
-        for (k, i) in hv.clone().enumerate() {
-            x[w] = (hn[k] - mean[i]) / std[i];
-            w += 1;
-        }
-        for i in rr.clone() {
-            x[w] = (st[i] - mean[i]) / std[i];
-            w += 1;
-        }
-        for (k, i) in hr.clone().enumerate() {
-            x[w] = (hn[3 + k] - mean[i]) / std[i];
-            w += 1;
-        }
-        x[c..].copy_from_slice(&b.z[r * zd..(r + 1) * zd]);
+        condition_row(
+            layout,
+            (mean, std),
+            &state[r * s..(r + 1) * s],
+            &b.hip[r * HIP_NEXT_DIM..(r + 1) * HIP_NEXT_DIM],
+            &b.z[r * zd..(r + 1) * zd],
+            &mut b.x1[r * (c + zd)..(r + 1) * (c + zd)],
+        );
     }
     // 3. experts
     rt.e1.run(pair, &b.x1, &b.omega, bsz, &mut b.h1, Act::Elu, sc);
@@ -567,37 +553,13 @@ fn moe_step(rt: &Runtime, pair: &Pair, b: &mut Bufs, sc: &mut Scratch, state: &[
     // 4. residual update
     let out_std = mp.value(moe.norm.out_std);
     for r in 0..bsz {
-        let st = &state[r * s..(r + 1) * s];
-        let hn = &b.hip[r * HIP_NEXT_DIM..(r + 1) * HIP_NEXT_DIM];
-        let ob = &b.out[r * o..(r + 1) * o];
-        let nx = &mut b.state_next[r * s..(r + 1) * s];
-        for i in 0..3 {
-            nx[layout.hip_pos().start + i] = st[layout.hip_pos().start + i] + hn[i];
-            nx[hv.start + i] = hn[i];
-        }
-        nx[hr.clone()].copy_from_slice(&hn[3..]);
-        let vs = layout.vel().start;
-        for (k, &j) in layout.pos_joints.iter().enumerate() {
-            for i in 0..3 {
-                let (rel, vel) = if j == layout.root {
-                    (0.0, hn[i])
-                } else {
-                    let v = ob[3 * k + i] * out_std[3 * k + i];
-                    (st[3 * k + i] + v - hn[i], v)
-                };
-                nx[3 * k + i] = rel;
-                nx[vs + 3 * k + i] = vel;
-            }
-        }
-        for j in 0..jn {
-            for i in 0..6 {
-                let a = rr.start + 6 * j + i;
-                nx[a] = if j == layout.root {
-                    hn[3 + i]
-                } else {
-                    st[a] + ob[3 * jp + 6 * j + i] * out_std[3 * jp + 6 * j + i]
-                };
-            }
-        }
+        residual_update_row(
+            layout,
+            out_std,
+            &state[r * s..(r + 1) * s],
+            &b.hip[r * HIP_NEXT_DIM..(r + 1) * HIP_NEXT_DIM],
+            &b.out[r * o..(r + 1) * o],
+            &mut b.state_next[r * s..(r + 1) * s],
+        );
     }
 }
