@@ -12,12 +12,12 @@ use crate::models::moe::rollout::{contact_count, LossSettings, Rollout, RolloutD
 use crate::models::moe::{Moe, MoeConfig, MoeStepCache, PoseLayout};
 use crate::models::sampler::moe_step::MoeStep;
 use crate::models::sampler::{
-    rollout_loss, LossWeights, PartEdits, PhaseTargets, Sampler, SamplerConfig, SamplerState, SeqCache, StepGrads,
-    Transition,
+    rollout_loss, LossWeights, PartEdits, Sampler, SamplerConfig, SamplerState, SeqCache, StepGrads,
 };
 use crate::optim::{Adam, AdamConfig};
 use crate::params::{Grads, Params};
 use crate::rng::Rng;
+use crate::train::sampler::{scale_output_grads, SamplerBatch};
 
 /// Style clip length of the benchmarks (N = 111 tokens, as RSMT's).
 pub const STYLE_FRAMES: usize = 119;
@@ -219,12 +219,7 @@ pub struct SamplerTrainStep {
 /// One worker's share of the batch (time-major) and its caches.
 struct SamplerWorkerBufs {
     rows: usize,
-    states: Vec<f32>,
-    phases: Vec<f32>,
-    amps: Vec<f32>,
-    freqs: Vec<f32>,
-    style: Vec<f32>,
-    noise: Vec<f32>,
+    batch: SamplerBatch,
     seq: SeqCache<MoeStepCache>,
     grads: Grads,
     moe_grads: Grads,
@@ -256,12 +251,14 @@ impl SamplerTrainStep {
             .into_iter()
             .map(|r| SamplerWorkerBufs {
                 rows: r.len(),
-                states: take_rows(&states, t, batch, s, &r),
-                phases: take_rows(&phases, t, batch, 2 * p, &r),
-                amps: take_rows(&amps, t, batch, p, &r),
-                freqs: take_rows(&freqs, t, batch, p, &r),
-                style: style[r.start * style_dim..r.end * style_dim].to_vec(),
-                noise: noise[r.start * e2..r.end * e2].to_vec(),
+                batch: SamplerBatch {
+                    states: take_rows(&states, t, batch, s, &r),
+                    phases: take_rows(&phases, t, batch, 2 * p, &r),
+                    amps: take_rows(&amps, t, batch, p, &r),
+                    freqs: take_rows(&freqs, t, batch, p, &r),
+                    style: style[r.start * style_dim..r.end * style_dim].to_vec(),
+                    noise: noise[r.start * e2..r.end * e2].to_vec(),
+                },
                 seq: SeqCache::default(),
                 grads: m.params.new_grads(),
                 moe_grads: m.moe_params.new_grads(),
@@ -284,25 +281,13 @@ impl SamplerTrainStep {
         let (b, len) = (self.batch, self.len);
         let p_ref: &Params = params;
         let losses = on_threads(self.workers.iter_mut(), |w| {
-            let tr = Transition {
-                batch: w.rows,
-                len,
-                states: &w.states,
-                phases: &w.phases,
-                style: &w.style,
-                style_frames: STYLE_FRAMES,
-                noise: &w.noise,
-            };
+            let tr = w.batch.transition(w.rows, len, STYLE_FRAMES);
             let dec = MoeStep::new(&m.moe.decoder, &m.pose);
             m.sampler.rollout_forward(p_ref, &dec, &m.moe_params, &tr, &mut w.seq);
-            let gt = PhaseTargets { amps: &w.amps, freqs: &w.freqs };
+            let gt = w.batch.targets();
             let lp = rollout_loss(cfg, &dec.layout, &LossWeights::default(), &tr, &gt, &w.seq, &mut w.dout);
             let scale = w.rows as f32 / b as f32;
-            for d in w.dout.iter_mut() {
-                for v in [&mut d.state_next, &mut d.phase_next, &mut d.head] {
-                    v.iter_mut().for_each(|x| *x *= scale);
-                }
-            }
+            scale_output_grads(&mut w.dout, scale);
             w.grads.zero();
             m.sampler.rollout_backward(p_ref, &mut w.grads, &dec, &m.moe_params, &mut w.moe_grads, &mut w.seq, &w.dout);
             lp.total() * scale as f64

@@ -202,14 +202,48 @@ pub struct SamplerWorker {
     moe_grads: Option<Grads>,
 }
 
-/// Buffers of one chunk's transition.
-struct Batch {
-    states: Vec<f32>,
-    phases: Vec<f32>,
-    amps: Vec<f32>,
-    freqs: Vec<f32>,
-    style: Vec<f32>,
-    noise: Vec<f32>,
+/// Buffers of one chunk's transition (time-major, T = context + L frames, B windows): what one sampler step
+/// reads. The training loop gathers them from windows; `runtime::bench` draws them at random.
+pub(crate) struct SamplerBatch {
+    /// `(T, B, S)` GT states.
+    pub states: Vec<f32>,
+    /// `(T, B, 2P)` GT phases.
+    pub phases: Vec<f32>,
+    /// `(T, B, P)` phase targets: amplitudes and frequencies.
+    pub amps: Vec<f32>,
+    pub freqs: Vec<f32>,
+    /// `(B, C_style * T_style)` style clips.
+    pub style: Vec<f32>,
+    /// `(B, 2E)` the noise.
+    pub noise: Vec<f32>,
+}
+
+impl SamplerBatch {
+    /// The transition of these `batch` windows at length `len` (style clips of `style_frames` frames).
+    pub fn transition(&self, batch: usize, len: usize, style_frames: usize) -> Transition<'_> {
+        Transition {
+            batch,
+            len,
+            states: &self.states,
+            phases: &self.phases,
+            style: &self.style,
+            style_frames,
+            noise: &self.noise,
+        }
+    }
+
+    pub fn targets(&self) -> PhaseTargets<'_> {
+        PhaseTargets { amps: &self.amps, freqs: &self.freqs }
+    }
+}
+
+/// Weights a chunk's rollout output gradients by its share `scale` of the batch, before its backward.
+pub(crate) fn scale_output_grads(dout: &mut [StepGrads], scale: f32) {
+    for d in dout.iter_mut() {
+        for v in [&mut d.state_next, &mut d.phase_next, &mut d.head] {
+            v.iter_mut().for_each(|x| *x *= scale);
+        }
+    }
 }
 
 impl SamplerWorker {
@@ -239,10 +273,10 @@ impl SamplerWorker {
 
     /// Time-major buffers of a chunk for length `len`; random offsets, style clips and noise from `rng`
     /// (`train`), or offset 0, the first other clip and zero noise (validation).
-    fn gather(&self, chunk: &[usize], len: usize, rng: &mut Rng, train: bool) -> Batch {
+    fn gather(&self, chunk: &[usize], len: usize, rng: &mut Rng, train: bool) -> SamplerBatch {
         let cfg = &self.sampler.config;
         let (b, s, p, t) = (chunk.len(), cfg.state_dim, cfg.phase_channels(), cfg.context + len);
-        let mut bt = Batch {
+        let mut bt = SamplerBatch {
             states: vec![0.0; t * b * s],
             phases: vec![0.0; t * b * 2 * p],
             amps: vec![0.0; t * b * p],
@@ -277,25 +311,13 @@ impl SamplerWorker {
         &mut self, p: &Params, g: Option<(&mut Grads, f32)>, chunk: &[usize], len: usize, rng: &mut Rng, train: bool,
     ) -> crate::models::sampler::LossParts {
         let bt = self.gather(chunk, len, rng, train);
-        let tr = Transition {
-            batch: chunk.len(),
-            len,
-            states: &bt.states,
-            phases: &bt.phases,
-            style: &bt.style,
-            style_frames: self.data.style_frames,
-            noise: &bt.noise,
-        };
+        let tr = bt.transition(chunk.len(), len, self.data.style_frames);
         let dec = MoeStep::new(&self.moe.decoder, &self.pose);
         self.sampler.rollout_forward(p, &dec, &self.moe_params, &tr, &mut self.seq);
-        let gt = PhaseTargets { amps: &bt.amps, freqs: &bt.freqs };
+        let gt = bt.targets();
         let lp = rollout_loss(&self.sampler.config, &dec.layout, &self.weights, &tr, &gt, &self.seq, &mut self.dout);
         if let Some((g, scale)) = g {
-            for d in self.dout.iter_mut() {
-                for v in [&mut d.state_next, &mut d.phase_next, &mut d.head] {
-                    v.iter_mut().for_each(|x| *x *= scale);
-                }
-            }
+            scale_output_grads(&mut self.dout, scale);
             let mut gd = self.moe_grads.take().unwrap_or_else(|| self.moe_params.new_grads());
             self.sampler.rollout_backward(p, g, &dec, &self.moe_params, &mut gd, &mut self.seq, &self.dout);
             self.moe_grads = Some(gd);
