@@ -10,37 +10,12 @@
 //! in two row halves. Ours and matrixmultiply's calls are timed in alternation so both see the same load.
 
 use phasewise_kernels::bench::{self as kb, Operands, Shape};
-use phasewise_kernels::gemm::Trans;
 use phasewise_kernels::{Isa, Par};
 
 /// matrixmultiply on one thread: `C = op(A) op(B)`.
 fn mm_sgemm(s: &Shape, o: &mut Operands) {
-    let (rsa, csa) = match s.ta {
-        Trans::N => (o.lda as isize, 1),
-        Trans::T => (1, o.lda as isize),
-    };
-    let (rsb, csb) = match s.tb {
-        Trans::N => (o.ldb as isize, 1),
-        Trans::T => (1, o.ldb as isize),
-    };
-    unsafe {
-        matrixmultiply::sgemm(
-            s.m,
-            s.k,
-            s.n,
-            1.0,
-            o.a.as_ptr(),
-            rsa,
-            csa,
-            o.b.as_ptr(),
-            rsb,
-            csb,
-            0.0,
-            o.c.as_mut_ptr(),
-            o.ldc as isize,
-            1,
-        )
-    }
+    // SAFETY: `o` is `Operands::new(s)` (made just before each call), and matrixmultiply stays in its views.
+    unsafe { kb::strided_sgemm(matrixmultiply::sgemm, s, o) }
 }
 
 fn main() {

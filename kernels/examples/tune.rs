@@ -1,7 +1,7 @@
 //! Developer tool: single-thread GFLOP/s of one path on given shapes, timed by *thread CPU time* (so other
 //! processes sharing the cores do not count), best of many calls. Usage:
 //! `cargo run --release -p phasewise-kernels --example tune -- avx512 NT 64 4096 1024 [kc mc]`
-use phasewise_kernels::bench::{validate, Operands, Shape};
+use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
 use phasewise_kernels::{Isa, Par};
 
@@ -61,32 +61,7 @@ fn main() {
     };
     run(&mut o);
     validate(&s, &o, &o.c).unwrap();
-    let (rsa, csa) = match ta {
-        Trans::N => (o.lda as isize, 1),
-        Trans::T => (1, o.lda as isize),
-    };
-    let (rsb, csb) = match tb {
-        Trans::N => (o.ldb as isize, 1),
-        Trans::T => (1, o.ldb as isize),
-    };
-    let mm = |o: &mut Operands| unsafe {
-        matrixmultiply::sgemm(
-            m,
-            k,
-            n,
-            1.0,
-            o.a.as_ptr(),
-            rsa,
-            csa,
-            o.b.as_ptr(),
-            rsb,
-            csb,
-            0.0,
-            o.c.as_mut_ptr(),
-            o.ldc as isize,
-            1,
-        )
-    };
+    let mm = |o: &mut Operands| unsafe { strided_sgemm(matrixmultiply::sgemm, &s, o) };
     // Interleaved, so both see the same machine load.
     let (mut best, mut best_mm) = (f64::INFINITY, f64::INFINITY);
     let t0 = std::time::Instant::now();

@@ -122,6 +122,71 @@ impl Operands {
     }
 }
 
+/// The signature of `matrixmultiply::sgemm`, `(m, k, n, alpha, a, rsa, csa, b, rsb, csb, beta, c, rsc, csc)`: a
+/// GEMM over (row stride, column stride) views, the reference the benchmarks time ours against. This crate does
+/// not depend on matrixmultiply; the benchmark binaries pass its function in.
+pub type StridedSgemm = unsafe fn(
+    usize,
+    usize,
+    usize,
+    f32,
+    *const f32,
+    isize,
+    isize,
+    *const f32,
+    isize,
+    isize,
+    f32,
+    *mut f32,
+    isize,
+    isize,
+);
+
+/// Rows `rows` of `C = op(A) op(B)` (alpha 1, beta 0) by the strided GEMM `sgemm`, for the operands of `s` at
+/// `a`, `b`, `c` with leading dimensions `ld = [lda, ldb, ldc]` (an [`Operands`]' buffers, as raw pointers so
+/// that threads can each write their own rows of C).
+///
+/// # Safety
+/// `a`, `b`, `c` point to buffers laid out as [`Operands::new`] lays them out for `s`, `rows` lies in `0..s.m`,
+/// no one else touches those rows of C during the call, and `sgemm` only reads and writes inside the views.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn strided_sgemm_rows(
+    sgemm: StridedSgemm, s: &Shape, a: *const f32, b: *const f32, c: *mut f32, ld: [usize; 3],
+    rows: std::ops::Range<usize>,
+) {
+    let strides = |t: Trans, ld: usize| match t {
+        Trans::N => (ld as isize, 1),
+        Trans::T => (1, ld as isize),
+    };
+    let ((rsa, csa), (rsb, csb), ldc) = (strides(s.ta, ld[0]), strides(s.tb, ld[1]), ld[2]);
+    let r0 = rows.start;
+    sgemm(
+        rows.len(),
+        s.k,
+        s.n,
+        1.0,
+        a.offset(r0 as isize * rsa),
+        rsa,
+        csa,
+        b,
+        rsb,
+        csb,
+        0.0,
+        c.add(r0 * ldc),
+        ldc as isize,
+        1,
+    )
+}
+
+/// All of `o.c = op(A) op(B)` by the strided GEMM `sgemm` on the calling thread.
+///
+/// # Safety
+/// `o` was made by `Operands::new(s)`, and `sgemm` only reads and writes inside the views it is given.
+pub unsafe fn strided_sgemm(sgemm: StridedSgemm, s: &Shape, o: &mut Operands) {
+    let ld = [o.lda, o.ldb, o.ldc];
+    strided_sgemm_rows(sgemm, s, o.a.as_ptr(), o.b.as_ptr(), o.c.as_mut_ptr(), ld, 0..s.m)
+}
+
 /// Check `c` (= op(A) op(B), alpha 1, beta 0) on sampled entries against f64 sums, with the tolerance of the
 /// test suite (`kernels/tests/gemm.rs`, where it is derived). Returns the first failure.
 pub fn validate(s: &Shape, o: &Operands, c: &[f32]) -> Result<(), String> {

@@ -15,7 +15,7 @@
 
 use anyhow::{bail, Context, Result};
 use phasewise_kernels::bench::{self as kb, Operands, Shape};
-use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
+use phasewise_kernels::gemm::{params, sgemm_with, Blocking};
 use phasewise_kernels::{Isa, Par};
 use serde_json::json;
 
@@ -294,40 +294,17 @@ fn validate_mm(s: &Shape, o: &mut Operands, threads: usize) -> Result<()> {
 }
 
 fn mm_sgemm(s: &Shape, o: &mut Operands, threads: usize) {
-    let (rsa, csa) = match s.ta {
-        Trans::N => (o.lda as isize, 1),
-        Trans::T => (1, o.lda as isize),
-    };
-    let (rsb, csb) = match s.tb {
-        Trans::N => (o.ldb as isize, 1),
-        Trans::T => (1, o.ldb as isize),
-    };
-    let (a, b, ldc) = (o.a.as_ptr() as usize, o.b.as_ptr() as usize, o.ldc);
-    let c = o.c.as_mut_ptr() as usize;
+    let (a, b, c) = (o.a.as_ptr() as usize, o.b.as_ptr() as usize, o.c.as_mut_ptr() as usize);
+    let ld = [o.lda, o.ldb, o.ldc];
     // Rows [r0, r1) of C; the halves are disjoint.
-    let part = |r0: usize, r1: usize| unsafe {
-        matrixmultiply::sgemm(
-            r1 - r0,
-            s.k,
-            s.n,
-            1.0,
-            (a as *const f32).offset(r0 as isize * rsa),
-            rsa,
-            csa,
-            b as *const f32,
-            rsb,
-            csb,
-            0.0,
-            (c as *mut f32).add(r0 * ldc),
-            ldc as isize,
-            1,
-        );
+    let part = |rows: std::ops::Range<usize>| unsafe {
+        kb::strided_sgemm_rows(matrixmultiply::sgemm, s, a as *const f32, b as *const f32, c as *mut f32, ld, rows)
     };
     if threads == 1 || s.m < 2 {
-        part(0, s.m);
+        part(0..s.m);
     } else {
         let mid = s.m / 2;
-        rayon::join(|| part(0, mid), || part(mid, s.m));
+        rayon::join(|| part(0..mid), || part(mid..s.m));
     }
 }
 
