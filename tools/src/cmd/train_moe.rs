@@ -15,6 +15,8 @@ use phasewise::rng::Rng;
 use phasewise::train::common::{self, RunOptions, TrainConfig};
 use phasewise::train::moe::{MoeData, MoeTrainer, PhaseSource, ROLLOUT_FRAMES};
 
+use super::train::parse_parts;
+
 #[derive(clap::Args)]
 pub struct Args {
     /// Dataset cache (`phasewise data build`), with phase labels (`phasewise train phase --label`).
@@ -63,13 +65,6 @@ pub struct Args {
     /// Allow training with the zero phase stand-in when the cache has no labels.
     #[arg(long)]
     allow_standin: bool,
-}
-
-fn parse_parts(s: &str) -> Result<usize, String> {
-    match s {
-        "1" | "2" | "5" => Ok(s.parse().expect("digit")),
-        _ => Err(format!("`{s}` is not a part scheme; use 1, 2 or 5")),
-    }
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {

@@ -5,11 +5,12 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{bail, Context};
-use indicatif::{ProgressBar, ProgressStyle};
 use phasewise::data::Dataset;
 use phasewise::models::pae::{self, default_channels};
 use phasewise::train::common::{self, RunOptions};
 use phasewise::train::pae::{build_model, config_for, dataset_inputs, default_train_config, label_dataset, PaeWorker};
+
+use super::train::{parse_parts, print_outcome, progress_bar};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -106,11 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let pae = Arc::new(pae);
     let worker = PaeWorker::new(Arc::clone(&pae), Arc::new(train), Arc::new(val));
-    let bar = ProgressBar::new(steps);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}, ETA {eta_precise}]")
-            .expect("static template"),
-    );
+    let bar = progress_bar(steps);
     let opts = RunOptions { out_dir: out.clone(), resume: args.resume, stop_at: None };
     let model_json = serde_json::to_value(&config).expect("config serialises");
     let outcome = common::train(&worker, &mut params, &model_json, &cfg, &opts, &mut |pr| {
@@ -120,13 +117,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     });
     bar.finish_and_clear();
     let outcome = outcome?;
-    eprintln!(
-        "trained {} steps; final train loss {:.5}, validation loss {}; wrote {}",
-        outcome.steps_done,
-        outcome.log.last().map_or(f64::NAN, |r| r.loss),
-        outcome.final_val.map_or("-".into(), |v| format!("{v:.5}")),
-        out.display()
-    );
+    print_outcome(&outcome, &out);
     if args.label {
         label(&mut ds, &args.data, &pae, &params, &opts.model_path().display().to_string())?;
     }
@@ -168,11 +159,4 @@ fn label(
         path.display()
     );
     Ok(())
-}
-
-fn parse_parts(s: &str) -> Result<usize, String> {
-    match s {
-        "1" | "2" | "5" => Ok(s.parse().expect("digit")),
-        _ => Err(format!("`{s}` is not a part scheme; use 1, 2 or 5")),
-    }
 }

@@ -4,7 +4,6 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use anyhow::{bail, Context};
-use indicatif::{ProgressBar, ProgressStyle};
 use phasewise::data::phase_labels::PhaseLabels;
 use phasewise::data::Dataset;
 use phasewise::models::moe::{self, load_moe};
@@ -14,6 +13,8 @@ use phasewise::train::common::{self, RunOptions};
 use phasewise::train::sampler::{
     build_model, config_for, default_train_config, with_style_input, SamplerData, SamplerWorker,
 };
+
+use super::train::{print_outcome, progress_bar};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -124,11 +125,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Arc::new(data),
         curriculum,
     );
-    let bar = ProgressBar::new(args.steps);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}, ETA {eta_precise}]")
-            .expect("static template"),
-    );
+    let bar = progress_bar(args.steps);
     let opts = RunOptions { out_dir: args.output.clone(), resume: args.resume, stop_at: None };
     let mut model_json = serde_json::json!({ "kind": "sampler", "config": config, "size": args.config, "parts": parts, "moe": args.moe.display().to_string() });
     if let Some(norm) = &style_norm {
@@ -142,12 +139,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     });
     bar.finish_and_clear();
     let outcome = outcome?;
-    eprintln!(
-        "trained {} steps; final train loss {:.5}, validation loss {}; wrote {}",
-        outcome.steps_done,
-        outcome.log.last().map_or(f64::NAN, |r| r.loss),
-        outcome.final_val.map_or("-".into(), |v| format!("{v:.5}")),
-        args.output.display()
-    );
+    print_outcome(&outcome, &args.output);
     Ok(())
 }
