@@ -5,23 +5,15 @@ use nalgebra::Vector3;
 use phasewise::data::build::{self, clip_frames, BuildOptions, Freshness};
 use phasewise::data::features::{self, FrameLayout};
 use phasewise::data::{CacheError, Dataset, Dtype, Settings, Split, WindowKind};
+use phasewise::motion::bvh;
 use phasewise::motion::profile::builtin;
-use phasewise::motion::{bvh, kinematics, Clip};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicUsize, Ordering};
 
-fn fixture(name: &str) -> Clip {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bvh/real").join(name);
-    bvh::load(&p).unwrap_or_else(|e| panic!("{e}"))
-}
+mod fixture_support;
 
-/// A real clip played `slow` times slower: resampled to 30 * slow fps, then called 30 fps.
-fn slowed(name: &str, slow: f64) -> Clip {
-    let mut c = kinematics::resample(&fixture(name), 30.0 * slow);
-    c.frame_time = 1.0 / 30.0;
-    c
-}
+use fixture_support::{fixture, slowed};
 
 static DIRS: AtomicUsize = AtomicUsize::new(0);
 

@@ -5,13 +5,11 @@ use phasewise::data::build::{clip_frames, ClipFrames};
 use phasewise::data::features::{self, ContactSettings, FrameLayout, PaeInput, SeqFrames};
 use phasewise::data::Settings;
 use phasewise::motion::profile::{builtin, Profile};
-use phasewise::motion::{bvh, kinematics, Clip};
-use std::path::PathBuf;
+use phasewise::motion::{kinematics, Clip};
 
-fn fixture(name: &str) -> Clip {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bvh/real").join(name);
-    bvh::load(&p).unwrap_or_else(|e| panic!("{e}"))
-}
+mod fixture_support;
+
+use fixture_support::fixture;
 
 fn bandai() -> Profile {
     builtin("bandai").expect("built-in bandai profile")

@@ -9,32 +9,19 @@ use phasewise::eval::pose::slerp;
 use phasewise::eval::protocol::{self, L2pNorm, StylePool, TestSet};
 use phasewise::eval::report::{self, ReportMeta};
 use phasewise::eval::run::{self, GROUND_TRUTH};
-use phasewise::motion::{bvh, kinematics, Clip};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-fn fixture(name: &str) -> Clip {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bvh/real").join(name);
-    bvh::load(&p).unwrap_or_else(|e| panic!("{e}"))
-}
+mod fixture_support;
 
-/// A real clip played `slow` times slower (resampled to 30 * slow fps, then called 30 fps).
-fn slowed(name: &str, slow: f64) -> Clip {
-    let mut c = kinematics::resample(&fixture(name), 30.0 * slow);
-    c.frame_time = 1.0 / 30.0;
-    c
-}
+use fixture_support::write_three_styles;
 
 /// Three styles: normal (two walks, ~124 and ~155 frames), sad (a run, ~127), happy (a walk, ~140).
 fn folder() -> PathBuf {
     let d = std::env::temp_dir().join(format!("phasewise-eval-protocol-{}", std::process::id())).join("dataset-1");
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    let walk = "dataset-1_walk_normal_002.bvh";
-    bvh::write(&slowed(walk, 4.0), &d.join("dataset-1_walk_normal_001.bvh")).unwrap();
-    bvh::write(&slowed(walk, 5.0), &d.join("dataset-1_walk_normal_002.bvh")).unwrap();
-    bvh::write(&slowed("dataset-1_run_normal_001.bvh", 5.5), &d.join("dataset-1_run_sad_001.bvh")).unwrap();
-    bvh::write(&slowed(walk, 4.5), &d.join("dataset-1_walk_happy_001.bvh")).unwrap();
+    write_three_styles(&d);
     d
 }
 

@@ -10,17 +10,12 @@ use phasewise::eval::pose::Pose;
 use phasewise::eval::protocol::{self, L2pNorm, StylePool, TestSet};
 use phasewise::eval::report::{self, ReportMeta};
 use phasewise::eval::run::{self, Row, GROUND_TRUTH};
-use phasewise::motion::{bvh, kinematics, Clip};
-use std::path::PathBuf;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, OnceLock};
 
-fn slowed(name: &str, slow: f64) -> Clip {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/bvh/real").join(name);
-    let mut c = kinematics::resample(&bvh::load(&p).unwrap_or_else(|e| panic!("{e}")), 30.0 * slow);
-    c.frame_time = 1.0 / 30.0;
-    c
-}
+mod fixture_support;
+
+use fixture_support::write_three_styles;
 
 /// Three styles from the real fixtures (as tests/eval_protocol.rs), every clip test data.
 fn data() -> &'static Dataset {
@@ -29,11 +24,7 @@ fn data() -> &'static Dataset {
         let d = std::env::temp_dir().join(format!("phasewise-eval-report-{}", std::process::id())).join("dataset-1");
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).unwrap();
-        let walk = "dataset-1_walk_normal_002.bvh";
-        bvh::write(&slowed(walk, 4.0), &d.join("dataset-1_walk_normal_001.bvh")).unwrap();
-        bvh::write(&slowed(walk, 5.0), &d.join("dataset-1_walk_normal_002.bvh")).unwrap();
-        bvh::write(&slowed("dataset-1_run_normal_001.bvh", 5.5), &d.join("dataset-1_run_sad_001.bvh")).unwrap();
-        bvh::write(&slowed(walk, 4.5), &d.join("dataset-1_walk_happy_001.bvh")).unwrap();
+        write_three_styles(&d);
         let (ds, _) = protocol::load_data(&d, "bandai", &|_, _| {}).unwrap_or_else(|e| panic!("{e}"));
         let _ = std::fs::remove_dir_all(d.parent().unwrap());
         ds

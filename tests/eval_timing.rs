@@ -8,11 +8,14 @@
 use std::time::Instant;
 
 use phasewise::kernels::Par;
-use phasewise::models::moe::{Moe, MoeConfig, PoseLayout};
+use phasewise::models::moe::PoseLayout;
 use phasewise::models::sampler::moe_step::MoeStep;
-use phasewise::models::sampler::{Sampler, SamplerConfig, SeqCache, Transition};
-use phasewise::params::Params;
+use phasewise::models::sampler::SeqCache;
 use phasewise::rng::Rng;
+
+mod timing_support;
+
+use timing_support::{random_models, transition, RandomModels, PHASE_CHANNELS, STYLE_FRAMES};
 
 /// Bandai's 21 feature joints as a chain-free stand-in: the root and 20 children of it (the width of the
 /// state is what costs, not the hierarchy).
@@ -25,36 +28,20 @@ fn pose() -> PoseLayout {
 #[ignore]
 fn time_one_window_at_batch_1_on_one_thread() {
     let pose = pose();
-    let pch = 10;
+    let pch = PHASE_CHANNELS;
     for size in ["small", "paper"] {
         let mut rng = Rng::new(3);
-        let mcfg = if size == "small" { MoeConfig::small(2 * pch) } else { MoeConfig::paper(2 * pch) };
-        let mut pd = Params::new();
-        let moe = Moe::new(&mut pd, &pose, &mcfg, &mut rng);
-        let cfg = if size == "small" {
-            SamplerConfig::small(pose.state_dim(), &[5, 5], 32, 1.0 / 30.0)
-        } else {
-            SamplerConfig::paper(pose.state_dim(), &[5, 5], 32, 1.0 / 30.0)
-        };
-        let mut p = Params::new();
-        let mut sampler = Sampler::new(&mut p, cfg.clone(), &mut rng);
+        let RandomModels { moe, moe_params: pd, config: cfg, mut sampler, params: p } =
+            random_models(size, &pose, &mut rng);
         sampler.set_par(Par::Seq);
         let dec = MoeStep::new(&moe.decoder, &pose);
         for len in [10usize, 40, 160] {
             let (b, t, s) = (1, cfg.context + len, pose.state_dim());
             let states: Vec<f32> = (0..t * b * s).map(|_| 0.3 * rng.normal()).collect();
             let phases: Vec<f32> = (0..t * b * 2 * pch).map(|_| rng.normal()).collect();
-            let style: Vec<f32> = (0..b * cfg.style_channels * 119).map(|_| rng.normal()).collect();
+            let style: Vec<f32> = (0..b * cfg.style_channels * STYLE_FRAMES).map(|_| rng.normal()).collect();
             let noise = vec![0.0; b * sampler.noise_dim()];
-            let tr = Transition {
-                batch: b,
-                len,
-                states: &states,
-                phases: &phases,
-                style: &style,
-                style_frames: 119,
-                noise: &noise,
-            };
+            let tr = transition(b, len, &states, &phases, &style, &noise);
             let mut seq = SeqCache::default();
             let mut best = f64::MAX;
             for _ in 0..3 {

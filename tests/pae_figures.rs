@@ -4,23 +4,14 @@
 
 use std::path::PathBuf;
 
-use phasewise::models::pae::{self, Pae, PartCache};
+use phasewise::models::pae::{Pae, PartCache};
 use phasewise::nn::Mode;
-use phasewise::params::Params;
 use phasewise::plot::{Chart, Figure, LineStyle, Series};
-use phasewise::train::pae::{clip_phases, dominant_frequency, ClipPhases};
+use phasewise::train::pae::dominant_frequency;
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+mod pae_support;
 
-fn model(parts: usize) -> (Pae, Params) {
-    pae::load(&root().join(format!("assets/models/pae-{parts}part/model.safetensors"))).unwrap()
-}
-
-fn clip(m: &(Pae, Params), name: &str) -> ClipPhases {
-    clip_phases(&m.0, &m.1, &root().join("assets/clips").join(name)).unwrap()
-}
+use pae_support::{clip, model, root};
 
 fn out(name: &str) -> PathBuf {
     let d = root().join("docs/figures/pae");

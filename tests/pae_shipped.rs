@@ -12,25 +12,13 @@
 //!   cache built by `phasewise data build --profile bandai ../shared/data/bandai_namco -o <cache>`; skipped
 //!   (with a printed reason) otherwise.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use phasewise::models::pae::{self, Pae};
-use phasewise::params::Params;
-use phasewise::train::pae::{
-    advance_fraction, clip_phases, contact_cadence, dominant_frequency, mean_amplitude, ClipPhases,
-};
+use phasewise::train::pae::{advance_fraction, contact_cadence, dominant_frequency, mean_amplitude, ClipPhases};
 
-fn root() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
+mod pae_support;
 
-fn model(parts: usize) -> (Pae, Params) {
-    pae::load(&root().join(format!("assets/models/pae-{parts}part/model.safetensors"))).unwrap()
-}
-
-fn clip(m: &(Pae, Params), name: &str) -> ClipPhases {
-    clip_phases(&m.0, &m.1, &root().join("assets/clips").join(name)).unwrap()
-}
+use pae_support::{clip, model};
 
 const WALK: &str = "dataset-1_walk_normal_001.bvh";
 

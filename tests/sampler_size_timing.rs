@@ -5,13 +5,17 @@
 use std::time::Instant;
 
 use phasewise::kernels::Par;
-use phasewise::models::moe::{Moe, MoeConfig, PoseLayout};
+use phasewise::models::moe::PoseLayout;
 use phasewise::models::sampler::moe_step::MoeStep;
 use phasewise::models::sampler::{
-    macs, param_count, rollout_loss, LossWeights, PhaseTargets, Sampler, SamplerConfig, SeqCache, Transition,
+    macs, param_count, rollout_loss, LossWeights, PhaseTargets, Sampler, SamplerConfig, SeqCache,
 };
 use phasewise::params::Params;
 use phasewise::rng::Rng;
+
+mod timing_support;
+
+use timing_support::{random_models, transition, RandomModels, PHASE_CHANNELS, STYLE_FRAMES};
 
 fn rsmt_pose() -> PoseLayout {
     let p: [i32; 23] = [-1, 0, 1, 2, 3, 0, 5, 6, 7, 0, 9, 10, 11, 12, 13, 12, 15, 16, 17, 12, 19, 20, 21];
@@ -48,21 +52,13 @@ fn paper_config_matches_method_section_7() {
 #[ignore]
 fn time_one_training_step_batch32_len40() {
     let pose = rsmt_pose();
-    let pch = 10;
+    let pch = PHASE_CHANNELS;
     for size in ["small", "paper"] {
         for threads in [1usize, 2] {
             let par = if threads == 1 { Par::Seq } else { Par::Rayon(threads) };
             let mut rng = Rng::new(3);
-            let mcfg = if size == "small" { MoeConfig::small(2 * pch) } else { MoeConfig::paper(2 * pch) };
-            let mut pd = Params::new();
-            let moe = Moe::new(&mut pd, &pose, &mcfg, &mut rng);
-            let cfg = if size == "small" {
-                SamplerConfig::small(pose.state_dim(), &[5, 5], 32, 1.0 / 30.0)
-            } else {
-                SamplerConfig::paper(pose.state_dim(), &[5, 5], 32, 1.0 / 30.0)
-            };
-            let mut p = Params::new();
-            let mut sampler = Sampler::new(&mut p, cfg.clone(), &mut rng);
+            let RandomModels { moe, moe_params: pd, config: cfg, mut sampler, params: p } =
+                random_models(size, &pose, &mut rng);
             sampler.set_par(par);
             let (b, len) = (32, 40);
             let t = cfg.context + len;
@@ -70,17 +66,9 @@ fn time_one_training_step_batch32_len40() {
             let states: Vec<f32> = (0..t * b * s).map(|_| 0.3 * rng.normal()).collect();
             let phases: Vec<f32> = (0..t * b * 2 * pch).map(|_| rng.normal()).collect();
             let amps: Vec<f32> = (0..t * b * pch).map(|_| rng.normal()).collect();
-            let style: Vec<f32> = (0..b * cfg.style_channels * 119).map(|_| rng.normal()).collect();
+            let style: Vec<f32> = (0..b * cfg.style_channels * STYLE_FRAMES).map(|_| rng.normal()).collect();
             let noise = sampler.draw_noise(b, &mut rng);
-            let tr = Transition {
-                batch: b,
-                len,
-                states: &states,
-                phases: &phases,
-                style: &style,
-                style_frames: 119,
-                noise: &noise,
-            };
+            let tr = transition(b, len, &states, &phases, &style, &noise);
             let dec = MoeStep::new(&moe.decoder, &pose);
             let mut seq = SeqCache::default();
             let mut g = p.new_grads();
