@@ -93,6 +93,91 @@ pub(crate) unsafe fn plu<S: Simd>(va: S::V, vc: S::V, v: S::V) -> S::V {
     S::max(lo, S::min(hi, v))
 }
 
+/// An elementwise activation as a type, so that its slice kernels are one generic body each ([`map_g`],
+/// [`bwd_from_output_g`]): static calls only, inlined into each path's entry point like the [`Simd`] methods.
+trait Activation {
+    /// The activation of one vector.
+    unsafe fn value<S: Simd>(v: S::V) -> S::V;
+}
+
+/// An activation whose derivative is a function of its output `y`.
+trait SlopeFromOutput: Activation {
+    unsafe fn slope<S: Simd>(y: S::V) -> S::V;
+}
+
+struct Elu;
+struct Tanh;
+struct Sigmoid;
+struct Relu;
+
+impl Activation for Elu {
+    #[inline(always)]
+    unsafe fn value<S: Simd>(v: S::V) -> S::V {
+        elu::<S>(v)
+    }
+}
+
+impl Activation for Tanh {
+    #[inline(always)]
+    unsafe fn value<S: Simd>(v: S::V) -> S::V {
+        tanh::<S>(v)
+    }
+}
+
+impl SlopeFromOutput for Tanh {
+    /// `1 - y^2`
+    #[inline(always)]
+    unsafe fn slope<S: Simd>(y: S::V) -> S::V {
+        S::fma(S::sub(S::zero(), y), y, S::splat(1.0))
+    }
+}
+
+impl Activation for Sigmoid {
+    #[inline(always)]
+    unsafe fn value<S: Simd>(v: S::V) -> S::V {
+        sigmoid::<S>(v)
+    }
+}
+
+impl SlopeFromOutput for Sigmoid {
+    /// `y (1 - y)`
+    #[inline(always)]
+    unsafe fn slope<S: Simd>(y: S::V) -> S::V {
+        S::mul(y, S::sub(S::splat(1.0), y))
+    }
+}
+
+impl Activation for Relu {
+    /// `max(0, v)`
+    #[inline(always)]
+    unsafe fn value<S: Simd>(v: S::V) -> S::V {
+        S::max(S::zero(), v)
+    }
+}
+
+/// `y = A(x)` elementwise: the body of the forward kernels without parameters.
+#[inline(always)]
+unsafe fn map_g<S: Simd, A: Activation>(what: &str, x: &[f32], y: &mut [f32]) {
+    same_len(what, x.len(), y.len());
+    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
+    chunks!(S, y.len(), |i, c| {
+        st::<S>(yp.add(i), c, A::value::<S>(ld::<S>(xp.add(i), c)));
+    });
+}
+
+/// `dx += dy * A'` with `A'` from the forward output `y`: the body of the tanh and sigmoid backward kernels.
+/// `what` names the `y` and `dy` arguments in the length asserts.
+#[inline(always)]
+unsafe fn bwd_from_output_g<S: Simd, A: SlopeFromOutput>(what: [&str; 2], y: &[f32], dy: &[f32], dx: &mut [f32]) {
+    let n = dx.len();
+    same_len(what[0], y.len(), n);
+    same_len(what[1], dy.len(), n);
+    let (yp, gp, dp) = (y.as_ptr(), dy.as_ptr(), dx.as_mut_ptr());
+    chunks!(S, n, |i, c| {
+        add_scaled::<S>(dp.add(i), gp.add(i), c, A::slope::<S>(ld::<S>(yp.add(i), c)));
+    });
+}
+
 macro_rules! public {
     ($(#[$m:meta])* fn $name:ident / $isa_name:ident => $body:ident ( $($arg:ident : $ty:ty),* ) $(-> $ret:ty)?) => {
         $(#[$m])*
@@ -220,11 +305,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn elu_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
-    same_len("elu_fwd", x.len(), y.len());
-    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-    chunks!(S, y.len(), |i, c| {
-        st::<S>(yp.add(i), c, elu::<S>(ld::<S>(xp.add(i), c)));
-    });
+    map_g::<S, Elu>("elu_fwd", x, y)
 }
 
 public!(
@@ -251,11 +332,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn tanh_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
-    same_len("tanh_fwd", x.len(), y.len());
-    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-    chunks!(S, y.len(), |i, c| {
-        st::<S>(yp.add(i), c, tanh::<S>(ld::<S>(xp.add(i), c)));
-    });
+    map_g::<S, Tanh>("tanh_fwd", x, y)
 }
 
 public!(
@@ -264,14 +341,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn tanh_bwd_g<S: Simd>(y: &[f32], dy: &[f32], dx: &mut [f32]) {
-    let n = dx.len();
-    same_len("tanh_bwd y", y.len(), n);
-    same_len("tanh_bwd dy", dy.len(), n);
-    let (yp, gp, dp) = (y.as_ptr(), dy.as_ptr(), dx.as_mut_ptr());
-    chunks!(S, n, |i, c| {
-        let v = ld::<S>(yp.add(i), c);
-        add_scaled::<S>(dp.add(i), gp.add(i), c, S::fma(S::sub(S::zero(), v), v, S::splat(1.0)));
-    });
+    bwd_from_output_g::<S, Tanh>(["tanh_bwd y", "tanh_bwd dy"], y, dy, dx)
 }
 
 public!(
@@ -281,11 +351,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn sigmoid_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
-    same_len("sigmoid_fwd", x.len(), y.len());
-    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-    chunks!(S, y.len(), |i, c| {
-        st::<S>(yp.add(i), c, sigmoid::<S>(ld::<S>(xp.add(i), c)));
-    });
+    map_g::<S, Sigmoid>("sigmoid_fwd", x, y)
 }
 
 public!(
@@ -294,14 +360,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn sigmoid_bwd_g<S: Simd>(y: &[f32], dy: &[f32], dx: &mut [f32]) {
-    let n = dx.len();
-    same_len("sigmoid_bwd y", y.len(), n);
-    same_len("sigmoid_bwd dy", dy.len(), n);
-    let (yp, gp, dp) = (y.as_ptr(), dy.as_ptr(), dx.as_mut_ptr());
-    chunks!(S, n, |i, c| {
-        let v = ld::<S>(yp.add(i), c);
-        add_scaled::<S>(dp.add(i), gp.add(i), c, S::mul(v, S::sub(S::splat(1.0), v)));
-    });
+    bwd_from_output_g::<S, Sigmoid>(["sigmoid_bwd y", "sigmoid_bwd dy"], y, dy, dx)
 }
 
 public!(
@@ -310,11 +369,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn relu_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
-    same_len("relu_fwd", x.len(), y.len());
-    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-    chunks!(S, y.len(), |i, c| {
-        st::<S>(yp.add(i), c, S::max(S::zero(), ld::<S>(xp.add(i), c)));
-    });
+    map_g::<S, Relu>("relu_fwd", x, y)
 }
 
 public!(
