@@ -112,3 +112,19 @@ pub(crate) unsafe fn clear_out<T>(out: *mut *mut T) {
         unsafe { out.write(std::ptr::null_mut()) };
     }
 }
+
+/// Boxes `value` and writes the box's pointer through `out` (the handle a creating call hands to C); on
+/// failure the box is freed again, so nothing leaks and nothing was handed out.
+///
+/// # Safety
+/// When `out` is not NULL it must point to a writable `*mut T`.
+pub(crate) unsafe fn put_boxed<T>(out: *mut *mut T, value: T, what: &str) -> Result<(), Failure> {
+    let raw = Box::into_raw(Box::new(value));
+    // SAFETY: forwarded.
+    if let Err(e) = unsafe { put(out, raw, what) } {
+        // SAFETY: `raw` came from Box::into_raw just above and was not handed out.
+        drop(unsafe { Box::from_raw(raw) });
+        return Err(e);
+    }
+    Ok(())
+}

@@ -472,13 +472,9 @@ unsafe fn create(
         length: None,
         poisoned: None,
     };
-    let raw = Box::into_raw(Box::new(PwInbetweener { magic: IB_MAGIC, last_error: CString::default(), state }));
+    let handle = PwInbetweener { magic: IB_MAGIC, last_error: CString::default(), state };
     // SAFETY: checked non-NULL above; the caller promises it is writable.
-    if let Err(e) = unsafe { ffi::put(out, raw, "out_inbetweener") } {
-        // SAFETY: `raw` came from Box::into_raw just above and was not handed out.
-        drop(unsafe { Box::from_raw(raw) });
-        return Err(e);
-    }
+    unsafe { ffi::put_boxed(out, handle, "out_inbetweener") }?;
     Ok(PwStatus::Ok)
 }
 
@@ -537,7 +533,7 @@ pub unsafe extern "C" fn pw_inbetweener_new_file(
 /// `inbetweener` must be NULL or a live handle.
 #[no_mangle]
 pub unsafe extern "C" fn pw_inbetweener_free(inbetweener: *mut PwInbetweener) {
-    // SAFETY: checked as a live handle first; it came from Box::into_raw in `create`.
+    // SAFETY: checked as a live handle first; it came from Box::into_raw in `ffi::put_boxed` (`create`).
     let _ = guarded(|| unsafe {
         if let Ok(h) = ib_mut(inbetweener) {
             h.magic = 0;

@@ -85,21 +85,6 @@ pub(crate) unsafe fn model_ref<'a>(p: *const PwModel) -> Result<&'a PwModel, Fai
     Ok(unsafe { &*p })
 }
 
-/// Boxes a model into `*out`.
-///
-/// # Safety
-/// `out` must be writable (checked for NULL).
-unsafe fn hand_out(out: *mut *mut PwModel, model: Model) -> Result<PwStatus, Failure> {
-    let raw = Box::into_raw(Box::new(PwModel::new(model)));
-    // SAFETY: forwarded; on failure the box is taken back.
-    if let Err(e) = unsafe { ffi::put(out, raw, "out_model") } {
-        // SAFETY: `raw` came from Box::into_raw just above and was not handed out.
-        drop(unsafe { Box::from_raw(raw) });
-        return Err(e);
-    }
-    Ok(PwStatus::Ok)
-}
-
 /// The shell of the two loaders: clears `*out_model`, runs `load` with its message in `err`, and boxes the
 /// model into `*out_model`.
 ///
@@ -109,14 +94,15 @@ unsafe fn hand_out(out: *mut *mut PwModel, model: Model) -> Result<PwStatus, Fai
 unsafe fn load_into(
     out_model: *mut *mut PwModel, err: *mut c_char, err_cap: usize, load: impl FnOnce() -> Result<Model, Failure>,
 ) -> PwStatus {
-    // SAFETY: forwarded; `out_model` is checked for NULL before `hand_out` writes it.
+    // SAFETY: forwarded; `out_model` is checked for NULL before it is written.
     unsafe {
         ffi::clear_out(out_model);
         run_with_buffer(err, err_cap, || {
             if out_model.is_null() {
                 return Err(Failure::null("out_model"));
             }
-            hand_out(out_model, load()?)
+            ffi::put_boxed(out_model, PwModel::new(load()?), "out_model")?;
+            Ok(PwStatus::Ok)
         })
     }
 }
@@ -180,7 +166,7 @@ pub unsafe extern "C" fn pw_model_load_memory(
 /// `model` must be NULL or a live handle from `pw_model_load*`.
 #[no_mangle]
 pub unsafe extern "C" fn pw_model_free(model: *mut PwModel) {
-    // SAFETY: checked as a live handle first; it came from Box::into_raw in `hand_out`.
+    // SAFETY: checked as a live handle first; it came from Box::into_raw in `ffi::put_boxed` (`load_into`).
     let _ = guarded(|| unsafe {
         if model_ref(model).is_ok() {
             (*model).magic = 0;
