@@ -56,7 +56,9 @@ pub(crate) unsafe fn pack_a<const MR: usize>(
                     p_done += 16;
                 }
             }
-            copy_strided(dst.add(p_done * MR), (1, MR), a.at(i0 + ib, p0 + p_done), (a.rs, 1), h, kc - p_done);
+            if p_done < kc {
+                copy_strided(dst.add(p_done * MR), (1, MR), a.at(i0 + ib, p0 + p_done), (a.rs, 1), h, kc - p_done);
+            }
         } else {
             // op(A) columns are contiguous in i (A stored transposed): copy runs of h.
             copy_strided(dst, (MR, 1), a.at(i0 + ib, p0), (a.cs, a.rs), kc, h);
@@ -98,11 +100,15 @@ pub(crate) unsafe fn pack_b(
                         transpose_block(b.at(p0 + p, j0 + jb + j), b.cs, dst.add(p * nr + j), nr);
                         p += tb;
                     }
-                    copy_strided(dst.add(p * nr + j), (1, nr), b.at(p0 + p, j0 + jb + j), (b.cs, b.rs), tb, kc - p);
+                    if p < kc {
+                        copy_strided(dst.add(p * nr + j), (1, nr), b.at(p0 + p, j0 + jb + j), (b.cs, b.rs), tb, kc - p);
+                    }
                     j += tb;
                 }
             }
-            copy_strided(dst.add(j), (1, nr), b.at(p0, j0 + jb + j), (b.cs, b.rs), w - j, kc);
+            if j < w {
+                copy_strided(dst.add(j), (1, nr), b.at(p0, j0 + jb + j), (b.cs, b.rs), w - j, kc);
+            }
             zero_columns(dst, nr, w, kc);
         }
         dst = dst.add(nr * kc);
@@ -112,7 +118,8 @@ pub(crate) unsafe fn pack_b(
 
 /// `dst[o*dso + q*dsq] = src[o*sso + q*ssq]` for `o < outer`, `q < inner`: the strided block copy of every
 /// packing loop that is not a register transpose or a contiguous copy (callers put the source's contiguous
-/// direction, where it has one, in `q`, the inner loop).
+/// direction, where it has one, in `q`, the inner loop). Callers skip empty blocks, so that `dst` and `src`
+/// are never formed past the ends of the panel and the matrix.
 #[inline(always)]
 unsafe fn copy_strided(
     dst: *mut f32, (dso, dsq): (usize, usize), src: *const f32, (sso, ssq): (usize, usize), outer: usize, inner: usize,
