@@ -16,7 +16,7 @@ use crate::Isa;
 
 /// Load `cnt <= LANES` floats (masked when short), zero-filled.
 #[inline(always)]
-unsafe fn ld<S: Simd>(p: *const f32, cnt: usize) -> S::V {
+pub(crate) unsafe fn ld<S: Simd>(p: *const f32, cnt: usize) -> S::V {
     if cnt == S::LANES {
         S::load(p)
     } else {
@@ -26,7 +26,7 @@ unsafe fn ld<S: Simd>(p: *const f32, cnt: usize) -> S::V {
 
 /// Store `cnt <= LANES` floats (masked when short).
 #[inline(always)]
-unsafe fn st<S: Simd>(p: *mut f32, cnt: usize, v: S::V) {
+pub(crate) unsafe fn st<S: Simd>(p: *mut f32, cnt: usize, v: S::V) {
     if cnt == S::LANES {
         S::store(p, v)
     } else {
@@ -49,6 +49,133 @@ macro_rules! chunks {
 
 fn same_len(what: &str, a: usize, b: usize) {
     assert_eq!(a, b, "{what}: slices of different lengths ({a} vs {b})");
+}
+
+/// `dx[0..cnt] += dy[0..cnt] * d` (one FMA): the chain-rule store of every elementwise backward.
+#[inline(always)]
+unsafe fn add_scaled<S: Simd>(dx: *mut f32, dy: *const f32, cnt: usize, d: S::V) {
+    st::<S>(dx, cnt, S::fma(ld::<S>(dy, cnt), d, ld::<S>(dx, cnt)));
+}
+
+// The activations of one vector, shared by the slice kernels below and the fused epilogues of `crate::fused`.
+
+/// ELU (alpha = 1): `v` for v > 0, `expm1(v)` otherwise.
+#[inline(always)]
+pub(crate) unsafe fn elu<S: Simd>(v: S::V) -> S::V {
+    // min(0, v) keeps a NaN v (x86 min returns its second operand on NaN).
+    let neg = expm1_nonpos::<S>(S::min(S::zero(), v));
+    S::select(S::gt(v, S::zero()), v, neg)
+}
+
+/// tanh, as `-e / (e + 2)` with `e = expm1(-2|v|)`, sign restored; NaN stays NaN.
+#[inline(always)]
+pub(crate) unsafe fn tanh<S: Simd>(v: S::V) -> S::V {
+    let e = expm1_nonpos::<S>(S::mul(S::splat(-2.0), S::abs(v)));
+    let t = S::div(S::sub(S::zero(), e), S::add(e, S::splat(2.0)));
+    let t = S::select(S::lt(v, S::zero()), S::sub(S::zero(), t), t);
+    S::select(S::is_nan(v), v, t)
+}
+
+/// Logistic sigmoid, as `1/(1+e)` for v >= 0 and `e/(1+e)` for v < 0 with `e = exp(-|v|)`.
+#[inline(always)]
+pub(crate) unsafe fn sigmoid<S: Simd>(v: S::V) -> S::V {
+    let one = S::splat(1.0);
+    let e = exp_nonpos::<S>(S::sub(S::zero(), S::abs(v)));
+    let num = S::select(S::lt(v, S::zero()), e, one);
+    S::div(num, S::add(one, e))
+}
+
+/// PLU with `va = splat(alpha)`, `vc = splat(c)`: `max(alpha (v + c) - c, min(alpha (v - c) + c, v))`.
+#[inline(always)]
+pub(crate) unsafe fn plu<S: Simd>(va: S::V, vc: S::V, v: S::V) -> S::V {
+    let lo = S::sub(S::mul(va, S::add(v, vc)), vc);
+    let hi = S::add(S::mul(va, S::sub(v, vc)), vc);
+    S::max(lo, S::min(hi, v))
+}
+
+/// An elementwise activation as a type, so that its slice kernels are one generic body each ([`map_g`],
+/// [`bwd_from_output_g`]): static calls only, inlined into each path's entry point like the [`Simd`] methods.
+trait Activation {
+    /// The activation of one vector.
+    unsafe fn value<S: Simd>(v: S::V) -> S::V;
+}
+
+/// An activation whose derivative is a function of its output `y`.
+trait SlopeFromOutput: Activation {
+    unsafe fn slope<S: Simd>(y: S::V) -> S::V;
+}
+
+struct Elu;
+struct Tanh;
+struct Sigmoid;
+struct Relu;
+
+impl Activation for Elu {
+    #[inline(always)]
+    unsafe fn value<S: Simd>(v: S::V) -> S::V {
+        elu::<S>(v)
+    }
+}
+
+impl Activation for Tanh {
+    #[inline(always)]
+    unsafe fn value<S: Simd>(v: S::V) -> S::V {
+        tanh::<S>(v)
+    }
+}
+
+impl SlopeFromOutput for Tanh {
+    /// `1 - y^2`
+    #[inline(always)]
+    unsafe fn slope<S: Simd>(y: S::V) -> S::V {
+        S::fma(S::sub(S::zero(), y), y, S::splat(1.0))
+    }
+}
+
+impl Activation for Sigmoid {
+    #[inline(always)]
+    unsafe fn value<S: Simd>(v: S::V) -> S::V {
+        sigmoid::<S>(v)
+    }
+}
+
+impl SlopeFromOutput for Sigmoid {
+    /// `y (1 - y)`
+    #[inline(always)]
+    unsafe fn slope<S: Simd>(y: S::V) -> S::V {
+        S::mul(y, S::sub(S::splat(1.0), y))
+    }
+}
+
+impl Activation for Relu {
+    /// `max(0, v)`
+    #[inline(always)]
+    unsafe fn value<S: Simd>(v: S::V) -> S::V {
+        S::max(S::zero(), v)
+    }
+}
+
+/// `y = A(x)` elementwise: the body of the forward kernels without parameters.
+#[inline(always)]
+unsafe fn map_g<S: Simd, A: Activation>(what: &str, x: &[f32], y: &mut [f32]) {
+    same_len(what, x.len(), y.len());
+    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
+    chunks!(S, y.len(), |i, c| {
+        st::<S>(yp.add(i), c, A::value::<S>(ld::<S>(xp.add(i), c)));
+    });
+}
+
+/// `dx += dy * A'` with `A'` from the forward output `y`: the body of the tanh and sigmoid backward kernels.
+/// `what` names the `y` and `dy` arguments in the length asserts.
+#[inline(always)]
+unsafe fn bwd_from_output_g<S: Simd, A: SlopeFromOutput>(what: [&str; 2], y: &[f32], dy: &[f32], dx: &mut [f32]) {
+    let n = dx.len();
+    same_len(what[0], y.len(), n);
+    same_len(what[1], dy.len(), n);
+    let (yp, gp, dp) = (y.as_ptr(), dy.as_ptr(), dx.as_mut_ptr());
+    chunks!(S, n, |i, c| {
+        add_scaled::<S>(dp.add(i), gp.add(i), c, A::slope::<S>(ld::<S>(yp.add(i), c)));
+    });
 }
 
 macro_rules! public {
@@ -143,7 +270,7 @@ unsafe fn add_bias_rows_g<S: Simd>(y: &mut [f32], bias: &[f32]) {
 }
 
 /// Rows of a matrix of `len` elements with `cols` columns (asserting it is one).
-fn row_count(what: &str, len: usize, cols: usize) -> usize {
+pub(crate) fn row_count(what: &str, len: usize, cols: usize) -> usize {
     if cols == 0 {
         assert!(len == 0, "{what}: zero columns for a non-empty matrix");
         return 0;
@@ -178,14 +305,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn elu_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
-    same_len("elu_fwd", x.len(), y.len());
-    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-    chunks!(S, y.len(), |i, c| {
-        let v = ld::<S>(xp.add(i), c);
-        // min(0, v) keeps a NaN v (x86 min returns its second operand on NaN).
-        let neg = expm1_nonpos::<S>(S::min(S::zero(), v));
-        st::<S>(yp.add(i), c, S::select(S::gt(v, S::zero()), v, neg));
-    });
+    map_g::<S, Elu>("elu_fwd", x, y)
 }
 
 public!(
@@ -202,7 +322,7 @@ unsafe fn elu_bwd_g<S: Simd>(x: &[f32], y: &[f32], dy: &[f32], dx: &mut [f32]) {
     chunks!(S, n, |i, c| {
         let v = ld::<S>(xp.add(i), c);
         let d = S::select(S::gt(v, S::zero()), one, S::add(ld::<S>(yp.add(i), c), one));
-        st::<S>(dp.add(i), c, S::fma(ld::<S>(gp.add(i), c), d, ld::<S>(dp.add(i), c)));
+        add_scaled::<S>(dp.add(i), gp.add(i), c, d);
     });
 }
 
@@ -212,15 +332,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn tanh_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
-    same_len("tanh_fwd", x.len(), y.len());
-    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-    chunks!(S, y.len(), |i, c| {
-        let v = ld::<S>(xp.add(i), c);
-        let e = expm1_nonpos::<S>(S::mul(S::splat(-2.0), S::abs(v)));
-        let t = S::div(S::sub(S::zero(), e), S::add(e, S::splat(2.0)));
-        let t = S::select(S::lt(v, S::zero()), S::sub(S::zero(), t), t);
-        st::<S>(yp.add(i), c, S::select(S::is_nan(v), v, t));
-    });
+    map_g::<S, Tanh>("tanh_fwd", x, y)
 }
 
 public!(
@@ -229,15 +341,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn tanh_bwd_g<S: Simd>(y: &[f32], dy: &[f32], dx: &mut [f32]) {
-    let n = dx.len();
-    same_len("tanh_bwd y", y.len(), n);
-    same_len("tanh_bwd dy", dy.len(), n);
-    let (yp, gp, dp) = (y.as_ptr(), dy.as_ptr(), dx.as_mut_ptr());
-    chunks!(S, n, |i, c| {
-        let v = ld::<S>(yp.add(i), c);
-        let d = S::fma(S::sub(S::zero(), v), v, S::splat(1.0));
-        st::<S>(dp.add(i), c, S::fma(ld::<S>(gp.add(i), c), d, ld::<S>(dp.add(i), c)));
-    });
+    bwd_from_output_g::<S, Tanh>(["tanh_bwd y", "tanh_bwd dy"], y, dy, dx)
 }
 
 public!(
@@ -247,14 +351,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn sigmoid_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
-    same_len("sigmoid_fwd", x.len(), y.len());
-    let (xp, yp, one) = (x.as_ptr(), y.as_mut_ptr(), S::splat(1.0));
-    chunks!(S, y.len(), |i, c| {
-        let v = ld::<S>(xp.add(i), c);
-        let e = exp_nonpos::<S>(S::sub(S::zero(), S::abs(v)));
-        let num = S::select(S::lt(v, S::zero()), e, one);
-        st::<S>(yp.add(i), c, S::div(num, S::add(one, e)));
-    });
+    map_g::<S, Sigmoid>("sigmoid_fwd", x, y)
 }
 
 public!(
@@ -263,15 +360,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn sigmoid_bwd_g<S: Simd>(y: &[f32], dy: &[f32], dx: &mut [f32]) {
-    let n = dx.len();
-    same_len("sigmoid_bwd y", y.len(), n);
-    same_len("sigmoid_bwd dy", dy.len(), n);
-    let (yp, gp, dp) = (y.as_ptr(), dy.as_ptr(), dx.as_mut_ptr());
-    chunks!(S, n, |i, c| {
-        let v = ld::<S>(yp.add(i), c);
-        let d = S::mul(v, S::sub(S::splat(1.0), v));
-        st::<S>(dp.add(i), c, S::fma(ld::<S>(gp.add(i), c), d, ld::<S>(dp.add(i), c)));
-    });
+    bwd_from_output_g::<S, Sigmoid>(["sigmoid_bwd y", "sigmoid_bwd dy"], y, dy, dx)
 }
 
 public!(
@@ -280,11 +369,7 @@ public!(
 );
 #[inline(always)]
 unsafe fn relu_fwd_g<S: Simd>(x: &[f32], y: &mut [f32]) {
-    same_len("relu_fwd", x.len(), y.len());
-    let (xp, yp) = (x.as_ptr(), y.as_mut_ptr());
-    chunks!(S, y.len(), |i, c| {
-        st::<S>(yp.add(i), c, S::max(S::zero(), ld::<S>(xp.add(i), c)));
-    });
+    map_g::<S, Relu>("relu_fwd", x, y)
 }
 
 public!(
@@ -312,10 +397,7 @@ unsafe fn plu_fwd_g<S: Simd>(alpha: f32, c: f32, x: &[f32], y: &mut [f32]) {
     same_len("plu_fwd", x.len(), y.len());
     let (xp, yp, va, vc) = (x.as_ptr(), y.as_mut_ptr(), S::splat(alpha), S::splat(c));
     chunks!(S, y.len(), |i, cnt| {
-        let v = ld::<S>(xp.add(i), cnt);
-        let lo = S::sub(S::mul(va, S::add(v, vc)), vc);
-        let hi = S::add(S::mul(va, S::sub(v, vc)), vc);
-        st::<S>(yp.add(i), cnt, S::max(lo, S::min(hi, v)));
+        st::<S>(yp.add(i), cnt, plu::<S>(va, vc, ld::<S>(xp.add(i), cnt)));
     });
 }
 

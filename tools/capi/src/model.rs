@@ -85,29 +85,25 @@ pub(crate) unsafe fn model_ref<'a>(p: *const PwModel) -> Result<&'a PwModel, Fai
     Ok(unsafe { &*p })
 }
 
-/// Boxes a model into `*out`.
+/// The shell of the two loaders: clears `*out_model`, runs `load` with its message in `err`, and boxes the
+/// model into `*out_model`.
 ///
 /// # Safety
-/// `out` must be writable (checked for NULL).
-unsafe fn hand_out(out: *mut *mut PwModel, model: Model) -> Result<PwStatus, Failure> {
-    let raw = Box::into_raw(Box::new(PwModel::new(model)));
-    // SAFETY: forwarded; on failure the box is taken back.
-    if let Err(e) = unsafe { ffi::put(out, raw, "out_model") } {
-        // SAFETY: `raw` came from Box::into_raw just above and was not handed out.
-        drop(unsafe { Box::from_raw(raw) });
-        return Err(e);
-    }
-    Ok(PwStatus::Ok)
-}
-
-/// Clears `*out` (when `out` is usable) so a failed call never leaves a stale handle behind.
-///
-/// # Safety
-/// `out`, when not NULL, must be writable.
-unsafe fn clear<T>(out: *mut *mut T) {
-    if !out.is_null() && out.align_offset(std::mem::align_of::<*mut T>()) == 0 {
-        // SAFETY: non-NULL, aligned, writable by the caller's promise.
-        unsafe { out.write(std::ptr::null_mut()) };
+/// `out_model`, when not NULL, must be writable; `err`, when not NULL, `err_cap` writable bytes; `load` as the
+/// loader's own pointers require.
+unsafe fn load_into(
+    out_model: *mut *mut PwModel, err: *mut c_char, err_cap: usize, load: impl FnOnce() -> Result<Model, Failure>,
+) -> PwStatus {
+    // SAFETY: forwarded; `out_model` is checked for NULL before it is written.
+    unsafe {
+        ffi::clear_out(out_model);
+        run_with_buffer(err, err_cap, || {
+            if out_model.is_null() {
+                return Err(Failure::null("out_model"));
+            }
+            ffi::put_boxed(out_model, PwModel::new(load()?), "out_model")?;
+            Ok(PwStatus::Ok)
+        })
     }
 }
 
@@ -126,14 +122,9 @@ pub unsafe extern "C" fn pw_model_load(
 ) -> PwStatus {
     // SAFETY: the caller's pointers, as documented; each is checked before use.
     unsafe {
-        clear(out_model);
-        run_with_buffer(err, err_cap, || {
-            if out_model.is_null() {
-                return Err(Failure::null("out_model"));
-            }
+        load_into(out_model, err, err_cap, || {
             let dir = ffi::text(dir, "dir")?;
-            let model = Model::load(Path::new(dir))?;
-            hand_out(out_model, model)
+            Ok(Model::load(Path::new(dir))?)
         })
     }
 }
@@ -152,11 +143,7 @@ pub unsafe extern "C" fn pw_model_load_memory(
 ) -> PwStatus {
     // SAFETY: the caller's pointers, as documented; each is checked before use.
     unsafe {
-        clear(out_model);
-        run_with_buffer(err, err_cap, || {
-            if out_model.is_null() {
-                return Err(Failure::null("out_model"));
-            }
+        load_into(out_model, err, err_cap, || {
             if bytes.is_null() {
                 return Err(Failure::null("bytes"));
             }
@@ -167,7 +154,7 @@ pub unsafe extern "C" fn pw_model_load_memory(
             let moe = ffi::bytes(b.moe, b.moe_len, "bytes->moe")?;
             let sampler = ffi::bytes(b.sampler, b.sampler_len, "bytes->sampler")?;
             let bundle = Bundle::from_bytes(model_toml, profile_toml, pae.to_vec(), moe.to_vec(), sampler.to_vec())?;
-            hand_out(out_model, Model::from_bundle(bundle)?)
+            Ok(Model::from_bundle(bundle)?)
         })
     }
 }
@@ -179,7 +166,7 @@ pub unsafe extern "C" fn pw_model_load_memory(
 /// `model` must be NULL or a live handle from `pw_model_load*`.
 #[no_mangle]
 pub unsafe extern "C" fn pw_model_free(model: *mut PwModel) {
-    // SAFETY: checked as a live handle first; it came from Box::into_raw in `hand_out`.
+    // SAFETY: checked as a live handle first; it came from Box::into_raw in `ffi::put_boxed` (`load_into`).
     let _ = guarded(|| unsafe {
         if model_ref(model).is_ok() {
             (*model).magic = 0;
