@@ -292,6 +292,14 @@ PwStatus pw_inbetweener_clear_edits(PwInbetweener *inbetweener, size_t character
 // `inbetweener` a live handle.
 PwStatus pw_inbetweener_set_seed(PwInbetweener *inbetweener, size_t character, uint64_t seed);
 
+// Whether `character`'s feet are pinned where they touch the ground (`enabled` non-zero; 0, the default,
+// gives the network's frames). A post-process by two-bone leg IK, faded out over the last 5 frames so the
+// last frame still lands on the target; it takes effect at the next `pw_inbetweener_start`.
+//
+// # Safety
+// `inbetweener` a live handle.
+PwStatus pw_inbetweener_set_foot_lock(PwInbetweener *inbetweener, size_t character, int32_t enabled);
+
 // The number of frames every character's transition generates (1 to 10000; the model was trained on 20 to
 // 40 at 30 fps). The last generated frame lands on the target.
 //

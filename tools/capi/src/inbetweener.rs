@@ -52,6 +52,7 @@ struct Setup {
     swaps: Vec<StyleSwap>,
     edits: Edits,
     seed: u64,
+    foot_lock: bool,
 }
 
 /// A started transition. It borrows the model in `Inbetweener::model` (see there).
@@ -302,6 +303,7 @@ impl Inbetweener {
             let mut r = Request::new(ctx.clone(), *last, target.clone(), *tf, length, style.clone());
             r.style_start = *ss;
             r.seed = s.seed;
+            r.foot_lock = s.foot_lock;
             r.swaps = s.swaps.clone();
             r.edits = s.edits.clone();
             requests.push(r);
@@ -855,6 +857,25 @@ pub unsafe extern "C" fn pw_inbetweener_set_seed(
     unsafe {
         call(inbetweener, |ib| {
             ib.setup(character)?.seed = seed;
+            Ok(PwStatus::Ok)
+        })
+    }
+}
+
+/// Whether `character`'s feet are pinned where they touch the ground (`enabled` non-zero; 0, the default,
+/// gives the network's frames). A post-process by two-bone leg IK, faded out over the last 5 frames so the
+/// last frame still lands on the target; it takes effect at the next `pw_inbetweener_start`.
+///
+/// # Safety
+/// `inbetweener` a live handle.
+#[no_mangle]
+pub unsafe extern "C" fn pw_inbetweener_set_foot_lock(
+    inbetweener: *mut PwInbetweener, character: usize, enabled: i32,
+) -> PwStatus {
+    // SAFETY: forwarded.
+    unsafe {
+        call(inbetweener, |ib| {
+            ib.setup(character)?.foot_lock = enabled != 0;
             Ok(PwStatus::Ok)
         })
     }

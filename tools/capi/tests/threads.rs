@@ -41,6 +41,11 @@ fn ok(ib: *mut PwInbetweener, s: PwStatus) {
 
 /// All generated poses of one character, walk -> run, with `seed` and an arm edit of `amplitude`.
 fn transition(model: *const PwModel, seed: u64, amplitude: f64) -> Vec<f64> {
+    transition_with(model, seed, amplitude, false)
+}
+
+/// [`transition`], with the feet locked or not.
+fn transition_with(model: *const PwModel, seed: u64, amplitude: f64, foot_lock: bool) -> Vec<f64> {
     let walk = cpath(&clips().join("dataset-2_walk_normal_013.bvh"));
     let run = cpath(&clips().join("dataset-2_run_normal_001.bvh"));
     let mut ib = ptr::null_mut();
@@ -51,6 +56,7 @@ fn transition(model: *const PwModel, seed: u64, amplitude: f64) -> Vec<f64> {
         ok(ib, pw_inbetweener_set_target_bvh_file(ib, 0, run.as_ptr(), 30));
         ok(ib, pw_inbetweener_set_style_bvh_file(ib, 0, walk.as_ptr(), 0));
         ok(ib, pw_inbetweener_set_seed(ib, 0, seed));
+        ok(ib, pw_inbetweener_set_foot_lock(ib, 0, i32::from(foot_lock)));
         ok(ib, pw_inbetweener_set_edit(ib, 0, c"arms".as_ptr(), amplitude, 1.0));
         ok(ib, pw_inbetweener_set_length(ib, 12));
         ok(ib, pw_inbetweener_start(ib));
@@ -122,6 +128,26 @@ fn errors_stay_with_their_handle() {
         assert_eq!(last_error(x), "");
         pw_inbetweener_free(x);
         pw_inbetweener_free(y);
+        pw_model_free(m);
+    }
+}
+
+#[test]
+fn the_foot_lock_switch_keeps_the_last_frame_and_refuses_a_missing_character() {
+    let m = load_model("footlock", 8);
+    let (plain, locked) = (transition_with(m, 2, 1.0, false), transition_with(m, 2, 1.0, true));
+    assert_eq!(plain.len(), locked.len());
+    assert!(locked.iter().all(|v| v.is_finite()));
+    let nc = plain.len() / 12;
+    assert_eq!(plain[11 * nc..], locked[11 * nc..], "the foot lock moved the last frame");
+    // Character 1 of a one-character in-betweener: an error on the handle, not a crash.
+    let walk = cpath(&clips().join("dataset-2_walk_normal_013.bvh"));
+    let mut ib = ptr::null_mut();
+    assert_eq!(unsafe { pw_inbetweener_new_file(m, walk.as_ptr(), 1, &mut ib, ptr::null_mut(), 0) }, PwStatus::Ok);
+    assert_ne!(unsafe { pw_inbetweener_set_foot_lock(ib, 1, 1) }, PwStatus::Ok);
+    assert!(last_error(ib).contains("character"), "{}", last_error(ib));
+    unsafe {
+        pw_inbetweener_free(ib);
         pw_model_free(m);
     }
 }
