@@ -49,7 +49,15 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
         _ => panic!("phasewise_2part must not be available without its bundle"),
     }
     testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
-    assert_eq!(method::available(Some(&dir)), vec!["zero_velocity", "interpolation", "phasewise_2part"]);
+    // The bundle serves its method and the same method with the foot lock (`api::footlock`) after it.
+    assert_eq!(
+        method::available(Some(&dir)),
+        vec!["zero_velocity", "interpolation", "phasewise_2part", "phasewise_2part_footlock"]
+    );
+    assert_eq!(
+        method::bundle_dir("phasewise_2part_footlock", Some(&dir)),
+        method::bundle_dir("phasewise_2part", Some(&dir))
+    );
     // --model may also be the bundle directory itself.
     assert!(method::is_available("phasewise_2part", Some(&dir.join("phasewise-2part"))));
     assert!(!method::is_available("phasewise_5part", Some(&dir.join("phasewise-2part"))));
@@ -99,6 +107,17 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
             .fold(0.0, f64::max);
         assert!(d < 1e-3, "batched and single infill differ by {d}");
     }
+    // The foot-lock variant reads the same bundle: same length, same root path (the lock turns rotations
+    // only), and its batch equals its single queries too (each character's lock is its own).
+    let mut locked = method::create("phasewise_2part_footlock", Some(&dir)).unwrap();
+    assert_eq!(locked.name(), "phasewise_2part_footlock");
+    let l1 = locked.infill(&query(40, 12));
+    assert_eq!(l1.len(), 12);
+    for (a, b) in l1.iter().zip(&one) {
+        assert!((a.root - b.root).norm() < 1e-9, "the foot lock moved the root");
+    }
+    let lb = locked.infill_batch(&qs);
+    assert!(lb[0].iter().zip(&l1).all(|(x, y)| (x.root - y.root).norm() < 1e-3));
     // Another rig is refused before scoring.
     let mut other = body.clone();
     other.parents[3] = Some(0);
