@@ -6,7 +6,7 @@
 //! The profile's foot joints (`PoseLayout::feet`: ankle and toe of each leg) of each generated frame, taken
 //! from the network's output (FK of its world rotations after the limb IK, before any lock). A foot joint is
 //! *in contact* when it is within [`CONTACT_HEIGHT_CM`] of its ground and moves less than [`CONTACT_SPEED_CM`]
-//! horizontally since the previous frame (the same two tests the dataset's contact labels make, METHOD §3.3,
+//! horizontally since the previous frame (a height and a speed test, as contact labels are usually made,
 //! with the skating metric's H as the height). Its ground is the lowest height it, or the same joint of the
 //! other leg, reaches over the context frames and the target pose (a flat floor; in 10 context frames of a
 //! walk each foot is planted for some), so no ground plane has to be given.
@@ -19,8 +19,8 @@
 //! linearly over [`RELEASE_FRAMES`] frames while the network holds the joint in the air; on the ground it is
 //! held (the foot moves with the network's) for [`GROUND_HOLD_FRAMES`], then shrinks by at most
 //! [`GROUND_RELEASE_CM`] a frame (a fast return along the floor would itself be a slide). So the foot rejoins
-//! the network's motion without a jump; only then may the joint lock again. A joint in contact at the last context frame starts locked there (continuity
-//! from the context).
+//! the network's motion without a jump; only then may the joint lock again. A joint in contact at the last
+//! context frame starts locked there (continuity from the context).
 //!
 //! Per leg the targets combine so: a locked ankle is placed on its lock (and a locked toe then turns the foot
 //! about it); a locked toe with a free ankle places the ankle at `T_t - G_A o_t`, so the network's foot
@@ -47,14 +47,16 @@ use crate::models::moe::PoseLayout;
 
 /// A foot joint within this height of its ground can be in contact (cm; the skating metric's H).
 pub const CONTACT_HEIGHT_CM: f64 = 2.5;
-/// ... and moving less than this horizontally per frame (cm; 0.9 m/s at 30 fps, below a swing's speed near
-/// the ground, above the slide of a planted foot).
+/// ... and moving less than this horizontally per frame (cm; 1.8 m/s at 30 fps: a generated planted foot
+/// slides at up to a few cm a frame, a swing near the ground faster. On the shipped clips an earlier version
+/// of the release removed the same slide at 3 and at 6: 603 and 602 of 642 cm, `tests/api_trained.rs`).
 pub const CONTACT_SPEED_CM: f64 = 6.0;
 /// Frames over which an opened lock's offset decays while the joint is in the air.
 pub const RELEASE_FRAMES: usize = 5;
 /// While the joint stays on the ground the offset is held (moving with the network's joint) for this many
-/// frames, then shrinks by at most GROUND_RELEASE_CM a frame.
+/// frames ...
 pub const GROUND_HOLD_FRAMES: usize = 10;
+/// ... and then shrinks by at most this much a frame (cm).
 pub const GROUND_RELEASE_CM: f64 = 2.0;
 /// Frames before the end over which every correction fades, so the last frame is the network's.
 pub const END_FRAMES: usize = 5;
