@@ -10,7 +10,7 @@
 mod common;
 
 use common::{host_isas, Rng};
-use phasewise_kernels::gemm::{reference, sgemm_isa, Trans};
+use phasewise_kernels::gemm::{reference, sgemm_isa, sgemm_packed_cols, sgemm_packed_isa, PackedB, Trans};
 use phasewise_kernels::{Isa, Par};
 
 const U: f64 = 1.0 / (1u64 << 24) as f64;
@@ -34,7 +34,8 @@ fn stored(t: Trans, rows: usize, cols: usize) -> (usize, usize) {
     }
 }
 
-/// Builds the operands of a case, runs the reference once, then every (isa, par) against it.
+/// Builds the operands of a case, runs the reference once, then every (isa, par) against it, both the
+/// packing product and the prepacked one (B packed once per ISA), and the prepacked column-range entry point.
 /// Returns the number of (isa, par) runs compared.
 fn check_case(cs: &Case, isas: &[Isa], pars: &[Par], rng: &mut Rng) -> usize {
     let (ar, ac) = stored(cs.ta, cs.m, cs.k);
@@ -79,52 +80,81 @@ fn check_case(cs: &Case, isas: &[Isa], pars: &[Par], rng: &mut Rng) -> usize {
     }
     let mut runs = 0;
     for &isa in isas {
+        // B packed once per case and ISA, then used by every thread setting.
+        let bp = PackedB::pack_isa(isa, cs.tb, cs.k, cs.n, &b, ldb);
         for &par in pars {
             let mut got = c0.clone();
             sgemm_isa(isa, par, cs.ta, cs.tb, cs.m, cs.n, cs.k, cs.alpha, &a, lda, &b, ldb, cs.beta, &mut got, ldc);
-            // First failing element and the worst relative error (to sum |a||b|) over the whole of C.
-            let mut first: Option<String> = None;
-            let mut worst = 0.0f64;
-            for i in 0..cs.m {
-                for j in 0..ldc {
-                    let idx = i * ldc + j;
-                    if j >= cs.n {
-                        assert_eq!(
-                            got[idx].to_bits(),
-                            777.0f32.to_bits(),
-                            "{isa:?} {par:?} wrote outside C at ({i}, {j}) for {}",
-                            describe(cs)
-                        );
-                        continue;
-                    }
-                    let sc = scale[i * cs.n + j];
-                    let diff = (got[idx] as f64 - want[idx] as f64).abs();
-                    let rel = if diff.is_nan() { f64::INFINITY } else { diff / sc.max(1e-30) };
-                    worst = worst.max(rel);
-                    // Negated `<=` so that NaN fails.
-                    #[allow(clippy::neg_cmp_op_on_partial_ord)]
-                    let bad = !(diff <= tol_factor * sc + 1e-30);
-                    if bad && first.is_none() {
-                        first = Some(format!(
-                            "C({i}, {j}): got {} want {} (|diff| {diff:.3e}, tol {:.3e})",
-                            got[idx],
-                            want[idx],
-                            tol_factor * sc
-                        ));
-                    }
-                }
-            }
-            if let Some(f) = first {
-                panic!(
-                    "{isa:?} {par:?} {}: first failure at {f}; max |diff| / sum|a||b| over C = {worst:.3e} \
-                        (allowed {tol_factor:.3e})",
-                    describe(cs)
-                );
-            }
-            runs += 1;
+            compare(cs, &format!("{isa:?} {par:?}"), &got, &want, &scale, tol_factor, ldc);
+            let mut got = c0.clone();
+            sgemm_packed_isa(isa, par, cs.ta, cs.m, cs.alpha, &a, lda, &bp, cs.beta, &mut got, ldc);
+            compare(cs, &format!("{isa:?} {par:?} prepacked"), &got, &want, &scale, tol_factor, ldc);
+            runs += 2;
         }
+        // The column-range entry point, as a caller with its own threads uses it: two NR-aligned halves
+        // (the second empty when n fits one panel).
+        let mut got = c0.clone();
+        let split = (cs.n / 2).div_ceil(bp.nr()) * bp.nr();
+        let split = split.min(cs.n);
+        for cols in [0..split, split..cs.n] {
+            unsafe {
+                sgemm_packed_cols(cs.ta, cs.m, cols, cs.alpha, &a, lda, &bp, cs.beta, got.as_mut_ptr(), ldc);
+            }
+        }
+        compare(
+            cs,
+            &format!("{isa:?} prepacked columns 0..{split}, {split}..{}", cs.n),
+            &got,
+            &want,
+            &scale,
+            tol_factor,
+            ldc,
+        );
+        runs += 1;
     }
     runs
+}
+
+/// Checks `got` against the reference `want` (element tolerance `tol_factor * scale`) and that C's padding
+/// columns still hold the sentinel; panics with the first failure and the worst relative error.
+fn compare(cs: &Case, what: &str, got: &[f32], want: &[f32], scale: &[f64], tol_factor: f64, ldc: usize) {
+    let mut first: Option<String> = None;
+    let mut worst = 0.0f64;
+    for i in 0..cs.m {
+        for j in 0..ldc {
+            let idx = i * ldc + j;
+            if j >= cs.n {
+                assert_eq!(
+                    got[idx].to_bits(),
+                    777.0f32.to_bits(),
+                    "{what} wrote outside C at ({i}, {j}) for {}",
+                    describe(cs)
+                );
+                continue;
+            }
+            let sc = scale[i * cs.n + j];
+            let diff = (got[idx] as f64 - want[idx] as f64).abs();
+            let rel = if diff.is_nan() { f64::INFINITY } else { diff / sc.max(1e-30) };
+            worst = worst.max(rel);
+            // Negated `<=` so that NaN fails.
+            #[allow(clippy::neg_cmp_op_on_partial_ord)]
+            let bad = !(diff <= tol_factor * sc + 1e-30);
+            if bad && first.is_none() {
+                first = Some(format!(
+                    "C({i}, {j}): got {} want {} (|diff| {diff:.3e}, tol {:.3e})",
+                    got[idx],
+                    want[idx],
+                    tol_factor * sc
+                ));
+            }
+        }
+    }
+    if let Some(f) = first {
+        panic!(
+            "{what} {}: first failure at {f}; max |diff| / sum|a||b| over C = {worst:.3e} (allowed {tol_factor:.3e})",
+            describe(cs)
+        );
+    }
 }
 
 fn describe(cs: &Case) -> String {
@@ -341,6 +371,33 @@ fn explicit_gemv_matches_reference() {
                         want[r]
                     );
                 }
+            }
+        }
+    }
+}
+
+/// A B packed for one path is refused by a product on another (the panel widths differ), with the fix in the
+/// message.
+#[test]
+fn prepacked_refuses_another_isa() {
+    let isas = host_isas("prepacked_refuses_another_isa");
+    let b = vec![1.0f32; 8 * 40];
+    let a = vec![1.0f32; 3 * 8];
+    for &packed_for in &isas {
+        for &run_on in &isas {
+            let bp = PackedB::pack_isa(packed_for, Trans::T, 8, 40, &b, 8);
+            assert_eq!(bp.isa(), packed_for);
+            let mut c = vec![0.0f32; 3 * 40];
+            let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+                sgemm_packed_isa(run_on, Par::Seq, Trans::N, 3, 1.0, &a, 8, &bp, 0.0, &mut c, 40)
+            }));
+            if packed_for == run_on {
+                assert!(r.is_ok(), "{packed_for:?} on its own path failed");
+                assert!(c.iter().all(|&v| v == 8.0), "{packed_for:?}: 3x8 ones times 8x40 ones is 8 everywhere");
+            } else {
+                let msg = r.expect_err("a mismatched path must be refused");
+                let msg = msg.downcast_ref::<String>().cloned().unwrap_or_default();
+                assert!(msg.contains("pack it again"), "{packed_for:?} on {run_on:?}: message {msg:?}");
             }
         }
     }

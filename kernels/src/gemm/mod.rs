@@ -7,17 +7,21 @@
 //!   thin `#[target_feature]` entry point over the generic `#[inline(always)]` body.
 //! * Threads: [`Par`] decides; [`crate::par`] holds the policy. The output is cut into disjoint parts (rows
 //!   when `m >= n`, else columns, aligned to MR / NR) that each run the sequential algorithm.
+//! * Prepacked B ([`prepacked`]): a weight matrix packed once into the panel layout ([`PackedB`]) and
+//!   multiplied by [`sgemm_packed`] without packing it again (inference at batch B).
 //! * Memory: the packing buffers are per-thread scratch (`scratch_region`) that only grows, so steady-state calls with
 //!   repeating shapes do not touch the heap (test `steady_state_does_not_allocate`).
 
 pub mod gemv;
 mod pack;
 pub mod params;
+pub mod prepacked;
 pub mod reference;
 mod ukernel;
 
 pub use pack::transpose_block_for_test;
 pub use params::Blocking;
+pub use prepacked::{sgemm_packed, sgemm_packed_cols, sgemm_packed_isa, PackedB};
 
 use crate::simd::{Scalar, Simd};
 use crate::{par, Isa, Par};

@@ -1,0 +1,290 @@
+//! Prepacked B: op(B) packed once into the microkernel's B-panel layout, then multiplied many times without
+//! packing it again. For inference, where B is a weight matrix (`x W^T`) and every frame would otherwise read
+//! all of W, transpose it into panels and write the panels, before the product reads them once more.
+//!
+//! Layout of [`PackedB`] (`k x n`, packed for one ISA's NR and KC): depth block `pc` (a multiple of KC, `kcb`
+//! rows deep) starts at `pc * n_pad` (`n_pad` = n rounded up to NR) and holds `n_pad / NR` panels of
+//! `kcb x NR`, panel `jp` at `jp * NR * kcb`, element `(p, j)` at `p * NR + j`: exactly what
+//! [`pack_b`](super::pack::pack_b) writes for one `KC x NC` block with NC = n, so the microkernel is the same.
+//! Columns past `n` are zero.
+//!
+//! A `PackedB` records the ISA and KC it was packed for; a product on another ISA is refused (panic with the
+//! fix: pack again with [`PackedB::pack_isa`]), since the panel width differs.
+//!
+//! The product, [`sgemm_packed`]: for each KC block, pack A (`mc x kcb`, MC rows at a time) and run every
+//! B panel of the block against the A micro-panels: each B panel (24 KiB on AVX-512) is read once per MC
+//! block, from memory or L3, and reused from L1 by all `m / MR` row tiles. Threads split the columns (each
+//! streams its share of B) or, when B has a single panel, the rows. [`sgemm_packed_cols`] is the sequential
+//! product over a range of columns, for callers that run their own parallel sections.
+
+use super::pack::{pack_a, pack_b, View};
+use super::{params, scale_c, scratch_region, ukernel::microkernel, SendPtr, Trans};
+use crate::simd::{Scalar, Simd};
+use crate::{par, Isa, Par};
+use std::ops::Range;
+
+/// op(B) (`k x n`) in the microkernel's panel layout for one ISA (see the module docs).
+#[derive(Clone, Debug)]
+pub struct PackedB {
+    isa: Isa,
+    nr: usize,
+    kc: usize,
+    k: usize,
+    n: usize,
+    n_pad: usize,
+    buf: Vec<f32>,
+    /// Start of the panels in `buf` (64-byte aligned).
+    off: usize,
+}
+
+impl PackedB {
+    /// Packs op(B) for the path every kernel call takes ([`crate::isa()`]).
+    /// `tb == Trans::T` packs `B^T` for `B` stored `n x k` (a weight matrix `W (out, in)` of `x W^T`).
+    pub fn pack(tb: Trans, k: usize, n: usize, b: &[f32], ldb: usize) -> PackedB {
+        PackedB::pack_isa(crate::isa(), tb, k, n, b, ldb)
+    }
+
+    /// [`PackedB::pack`] for a named path. Panics if the CPU lacks it or `b` is too short for the shape.
+    pub fn pack_isa(isa: Isa, tb: Trans, k: usize, n: usize, b: &[f32], ldb: usize) -> PackedB {
+        assert!(isa.available(), "PackedB: the CPU does not support the {} path", isa.name());
+        super::check_operand("B", b.len(), tb, k, n, ldb);
+        let (_, nr) = params::tile(isa);
+        let kc = params::blocking(isa).kc;
+        let n_pad = n.div_ceil(nr) * nr;
+        let len = k * n_pad;
+        let mut buf = vec![0.0f32; len + 16];
+        let off = buf.as_ptr().align_offset(64).min(16);
+        if len > 0 {
+            let transpose: Option<(usize, super::pack::Transpose)> = match isa {
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => Some((16, super::pack::transpose16_avx512)),
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => Some((8, super::pack::transpose8_avx2)),
+                _ => None,
+            };
+            let bv = View::op(b.as_ptr(), ldb, tb);
+            let dst = unsafe { buf.as_mut_ptr().add(off) };
+            for pc in (0..k).step_by(kc) {
+                let kcb = kc.min(k - pc);
+                // The transposes are `#[target_feature]` functions of `isa`, which the CPU has (asserted).
+                unsafe { pack_b(nr, bv, pc, kcb, 0, n, dst.add(pc * n_pad), transpose) };
+            }
+        }
+        PackedB { isa, nr, kc, k, n, n_pad, buf, off }
+    }
+
+    /// The path the panels were packed for.
+    pub fn isa(&self) -> Isa {
+        self.isa
+    }
+    /// Depth (rows of op(B)).
+    pub fn k(&self) -> usize {
+        self.k
+    }
+    /// Columns of op(B).
+    pub fn n(&self) -> usize {
+        self.n
+    }
+    /// Panel width NR: column ranges of [`sgemm_packed_cols`] start at multiples of it.
+    pub fn nr(&self) -> usize {
+        self.nr
+    }
+    /// Depth block KC the panels were cut with.
+    pub fn kc(&self) -> usize {
+        self.kc
+    }
+    /// Bytes of the packed panels (what one product reads).
+    pub fn bytes(&self) -> usize {
+        self.k * self.n_pad * 4
+    }
+    fn ptr(&self) -> *const f32 {
+        unsafe { self.buf.as_ptr().add(self.off) }
+    }
+}
+
+/// `C = alpha * op(A) * B + beta * C` with B prepacked; `op(A)` is `m x bp.k()`, C is `m x bp.n()` (row-major,
+/// leading dimension `ldc`). Runs on the path `bp` was packed for. With `beta == 0` C is not read.
+///
+/// Panics if a slice is too short for the shape, or the CPU lacks `bp.isa()`.
+#[allow(clippy::too_many_arguments)]
+pub fn sgemm_packed(
+    par: Par, ta: Trans, m: usize, alpha: f32, a: &[f32], lda: usize, bp: &PackedB, beta: f32, c: &mut [f32],
+    ldc: usize,
+) {
+    let (n, k) = (bp.n, bp.k);
+    assert!(bp.isa.available(), "sgemm_packed: the CPU does not support the {} path", bp.isa.name());
+    super::check_operand("A", a.len(), ta, m, k, lda);
+    super::check_operand("C", c.len(), Trans::N, m, n, ldc);
+    if m == 0 || n == 0 {
+        return;
+    }
+    let (mr, nr) = (params::tile(bp.isa).0, bp.nr);
+    let flops = 2.0 * m as f64 * n as f64 * k as f64;
+    let panels = n.div_ceil(nr);
+    let split_cols = panels >= 2;
+    let parts_possible = if split_cols { panels } else { m.div_ceil(mr) };
+    let threads = par::threads_for(par, flops, par::GEMM_PAR_MIN_FLOPS, parts_possible);
+    let a_v = View::op(a.as_ptr(), lda, ta);
+    let c_ptr = SendPtr(c.as_mut_ptr());
+    par::for_each_part(threads, |t| {
+        #[allow(clippy::redundant_locals)]
+        let c_ptr = c_ptr;
+        // Each part is a disjoint block of C (columns or rows); the shapes were checked above.
+        unsafe {
+            if split_cols {
+                let r = par::split_aligned(n, threads, nr, t);
+                if !r.is_empty() {
+                    packed_cols(bp, m, r, alpha, a_v, beta, c_ptr.0, ldc);
+                }
+            } else {
+                let r = par::split_aligned(m, threads, mr, t);
+                if !r.is_empty() {
+                    let a_part = View { ptr: a_v.at(r.start, 0), ..a_v };
+                    packed_cols(bp, r.len(), 0..n, alpha, a_part, beta, c_ptr.0.add(r.start * ldc), ldc);
+                }
+            }
+        }
+    });
+}
+
+/// [`sgemm_packed`] on a named path: refuses (panics, saying to pack again) if `bp` was packed for another.
+#[allow(clippy::too_many_arguments)]
+pub fn sgemm_packed_isa(
+    isa: Isa, par: Par, ta: Trans, m: usize, alpha: f32, a: &[f32], lda: usize, bp: &PackedB, beta: f32, c: &mut [f32],
+    ldc: usize,
+) {
+    assert!(
+        bp.isa == isa,
+        "sgemm_packed: B was packed for the {} path, not {}; pack it again with PackedB::pack_isa",
+        bp.isa.name(),
+        isa.name()
+    );
+    sgemm_packed(par, ta, m, alpha, a, lda, bp, beta, c, ldc)
+}
+
+/// Columns `cols` of [`sgemm_packed`], on the calling thread: `C[:, cols] = alpha * op(A) * B[:, cols] +
+/// beta * C[:, cols]`; nothing outside those columns is read or written. `cols.start` must be a multiple of
+/// [`PackedB::nr`] (or equal `n`).
+///
+/// # Safety
+/// `c` must be valid for `m` rows of stride `ldc` over the columns `cols`, and no other thread may access
+/// those elements during the call. `a` is checked as in [`sgemm_packed`].
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn sgemm_packed_cols(
+    ta: Trans, m: usize, cols: Range<usize>, alpha: f32, a: &[f32], lda: usize, bp: &PackedB, beta: f32, c: *mut f32,
+    ldc: usize,
+) {
+    assert!(bp.isa.available(), "sgemm_packed_cols: the CPU does not support the {} path", bp.isa.name());
+    assert!(
+        cols.start <= cols.end && cols.end <= bp.n && (cols.start % bp.nr == 0 || cols.start == bp.n),
+        "sgemm_packed_cols: columns {cols:?} of {} (starts must be multiples of NR = {})",
+        bp.n,
+        bp.nr
+    );
+    super::check_operand("A", a.len(), ta, m, bp.k, lda);
+    assert!(m == 0 || cols.is_empty() || ldc >= cols.end, "sgemm_packed_cols: ldc {ldc} < {} columns", cols.end);
+    if m == 0 || cols.is_empty() {
+        return;
+    }
+    packed_cols(bp, m, cols, alpha, View::op(a.as_ptr(), lda, ta), beta, c, ldc)
+}
+
+/// Dispatch of the product over `cols` (non-empty, start aligned), `m > 0`.
+#[allow(clippy::too_many_arguments)]
+unsafe fn packed_cols(
+    bp: &PackedB, m: usize, cols: Range<usize>, alpha: f32, a: View, beta: f32, c: *mut f32, ldc: usize,
+) {
+    if bp.k == 0 || alpha == 0.0 {
+        for i in 0..m {
+            let row = std::slice::from_raw_parts_mut(c.add(i * ldc + cols.start), cols.len());
+            scale_c(1, row.len(), beta, row, row.len());
+        }
+        return;
+    }
+    let mc = params::blocking(bp.isa).mc;
+    match bp.isa {
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx512 => packed_avx512(bp, mc, m, cols, alpha, a, beta, c, ldc),
+        #[cfg(target_arch = "x86_64")]
+        Isa::Avx2 => packed_avx2(bp, mc, m, cols, alpha, a, beta, c, ldc),
+        _ => packed_blocked::<Scalar, { params::SCALAR_MR }, { params::SCALAR_NV }>(
+            bp, mc, m, cols, alpha, a, beta, c, ldc, None,
+        ),
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn packed_avx512(
+    bp: &PackedB, mc: usize, m: usize, cols: Range<usize>, alpha: f32, a: View, beta: f32, c: *mut f32, ldc: usize,
+) {
+    packed_blocked::<crate::simd::Avx512, { params::AVX512_MR }, { params::AVX512_NV }>(
+        bp,
+        mc,
+        m,
+        cols,
+        alpha,
+        a,
+        beta,
+        c,
+        ldc,
+        Some(super::pack::transpose16_rows_avx512),
+    )
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn packed_avx2(
+    bp: &PackedB, mc: usize, m: usize, cols: Range<usize>, alpha: f32, a: View, beta: f32, c: *mut f32, ldc: usize,
+) {
+    packed_blocked::<crate::simd::Avx2, { params::AVX2_MR }, { params::AVX2_NV }>(
+        bp, mc, m, cols, alpha, a, beta, c, ldc, None,
+    )
+}
+
+/// KC -> MC -> NR -> MR over prepacked B panels (module docs). `k, m > 0`, `cols` non-empty, NR-aligned start.
+#[inline(always)]
+#[allow(clippy::too_many_arguments, unused_labels)]
+unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
+    bp: &PackedB, mc: usize, m: usize, cols: Range<usize>, alpha: f32, a: View, beta: f32, c: *mut f32, ldc: usize,
+    transpose_rows: Option<super::pack::TransposeRows>,
+) {
+    let nr = NV * S::LANES;
+    debug_assert_eq!(nr, bp.nr);
+    let (k, kc) = (bp.k, bp.kc);
+    let mc = mc.div_ceil(MR) * MR;
+    let pa = scratch_region(mc.min(m.div_ceil(MR) * MR) * kc.min(k));
+    'kc: for pc in (0..k).step_by(kc) {
+        let kcb = kc.min(k - pc);
+        // C accumulates over the depth blocks: only the first applies the caller's beta.
+        let beta_eff = if pc == 0 { beta } else { 1.0 };
+        let block = bp.ptr().add(pc * bp.n_pad);
+        'mc: for ic in (0..m).step_by(mc) {
+            let mcb = mc.min(m - ic);
+            pack_a::<MR>(a, ic, mcb, pc, kcb, pa, transpose_rows);
+            'nr: for jr in cols.clone().step_by(nr) {
+                let nr_eff = nr.min(cols.end - jr);
+                let panel = block.add(jr * kcb);
+                'mr: for ir in (0..mcb).step_by(MR) {
+                    let c_tile = c.add((ic + ir) * ldc + jr);
+                    let c_next =
+                        if ir + MR < mcb { c_tile.wrapping_add(MR * ldc) } else { c.wrapping_add(ic * ldc + jr + nr) };
+                    microkernel::<S, MR, NV>(
+                        kcb,
+                        pa.add(ir * kcb),
+                        panel,
+                        c_tile,
+                        ldc,
+                        alpha,
+                        beta_eff,
+                        MR.min(mcb - ir),
+                        nr_eff,
+                        c_next,
+                    );
+                }
+            }
+        }
+    }
+}
