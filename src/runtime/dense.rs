@@ -3,8 +3,13 @@
 //!
 //! * **Batch 1**: the output features are cut in two halves, one per thread; each streams its half of the
 //!   weights once (`gemv`, f32 or bf16) and applies bias + activation to its half.
-//! * **Batch B > 1**: the batch rows are cut in two; each thread runs the GEMM of its rows against all the
-//!   weights and the epilogue of its rows.
+//! * **Batch B > 1**: the weights were packed once, at build, into the GEMM microkernel's panel layout
+//!   ([`PackedB`]), so a frame never re-packs them. The output COLUMNS are cut in two (aligned to the panel
+//!   width): each thread runs all the batch rows against its half of the weights (each streams half the
+//!   weights) and applies the epilogue to its columns. The expert layers pack each expert separately and cut
+//!   every expert's columns the same way, so a thread holds all K outputs of its columns and blends them
+//!   itself; the LSTM cuts the 4H gate columns, then (after the join, since the cell rewrites `h`, an input of
+//!   the product) the cell update by rows.
 //!
 //! Layers below [`PAR_MIN_BYTES`] of weights (batch 1) or [`PAR_MIN_FLOPS`] (batch B) run on one thread: the
 //! join would cost more than the half it saves.
@@ -12,7 +17,7 @@
 use super::pair::{Pair, SendPtr};
 use crate::kernels::bf16::{gemv_bf16, to_bf16};
 use crate::kernels::fused::{bias_act_rows, blended_gemv, expert_blend_rows, Act};
-use crate::kernels::gemm::sgemm;
+use crate::kernels::gemm::{sgemm, sgemm_packed_cols, PackedB};
 use crate::kernels::par::split_aligned;
 use crate::kernels::{Par, Trans};
 use crate::nn::expert_linear::ExpertLinear;
@@ -103,6 +108,8 @@ pub struct Dense<'a> {
     b: Vec<f32>,
     /// bf16 copy of `w` (empty in f32 mode).
     w16: Vec<u16>,
+    /// `Wᵀ (in, out)` packed for the batch-B GEMM.
+    wp: PackedB,
 }
 
 impl<'a> Dense<'a> {
@@ -110,7 +117,8 @@ impl<'a> Dense<'a> {
         let w = p.value(l.w);
         let b = l.b.map_or_else(|| vec![0.0; l.out_dim], |b| p.value(b).to_vec());
         let w16 = bf16_copy(w, bf16);
-        Dense { out: l.out_dim, inp: l.in_dim, w, b, w16 }
+        let wp = PackedB::pack(Trans::T, l.in_dim, l.out_dim, w, l.in_dim);
+        Dense { out: l.out_dim, inp: l.in_dim, w, b, w16, wp }
     }
 
     /// Bytes of weights one frame reads.
@@ -132,10 +140,18 @@ impl<'a> Dense<'a> {
         } else {
             let flops = 2.0 * (batch * o * i) as f64;
             let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
-            run_rows(pair, parts, batch, 1, o, y, |r, yh| {
-                let xh = &x[r.start * i..r.end * i];
-                sgemm(Par::Seq, Trans::N, Trans::T, r.len(), o, i, 1.0, xh, i, self.w, i, 0.0, yh, o);
-                bias_act_rows(yh, &self.b, act);
+            let yp = SendPtr::new(y);
+            pair.run(parts, &|t| {
+                let cols = split_aligned(o, parts, self.wp.nr(), t);
+                if cols.is_empty() {
+                    return;
+                }
+                // Each part writes only its columns of y (B rows of stride o, asserted above).
+                unsafe { sgemm_packed_cols(Trans::N, batch, cols.clone(), 1.0, x, i, &self.wp, 0.0, yp.ptr(), o) };
+                for r in 0..batch {
+                    let seg = unsafe { yp.slice(r * o + cols.start, cols.len()) };
+                    bias_act_rows(seg, &self.b[cols.clone()], act);
+                }
             });
         }
     }
@@ -151,13 +167,19 @@ pub struct Experts<'a> {
     b: &'a [f32],
     w16: Vec<u16>,
     pub blend: ExpertBlend,
+    /// `(K)` each expert's `W_kᵀ (in, out)` packed for the batch-B GEMM.
+    wp: Vec<PackedB>,
+    /// `(out)` zeros: the bias of the activation pass after the column-wise blend.
+    zeros: Vec<f32>,
 }
 
 impl<'a> Experts<'a> {
     pub fn new(l: &ExpertLinear, p: &'a Params, bf16: bool, blend: ExpertBlend) -> Self {
         let w = p.value(l.w);
         let w16 = bf16_copy(w, bf16);
-        Experts { k: l.experts, out: l.output, inp: l.input, w, b: p.value(l.b), w16, blend }
+        let (o, i) = (l.output, l.input);
+        let wp = (0..l.experts).map(|e| PackedB::pack(Trans::T, i, o, &w[e * o * i..(e + 1) * o * i], i)).collect();
+        Experts { k: l.experts, out: o, inp: i, w, b: p.value(l.b), w16, blend, wp, zeros: vec![0.0; o] }
     }
 
     pub fn weight_bytes(&self) -> usize {
@@ -196,27 +218,33 @@ impl<'a> Experts<'a> {
         } else {
             let flops = 2.0 * (batch * ko * i) as f64;
             let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
-            let up = SendPtr::new(u);
-            run_rows(pair, parts, batch, 1, o, y, |r, yh| {
-                // u's rows r, disjoint like y's.
-                let uh = unsafe { up.slice(r.start * ko, r.len() * ko) };
-                sgemm(
-                    Par::Seq,
-                    Trans::N,
-                    Trans::T,
-                    r.len(),
-                    ko,
-                    i,
-                    1.0,
-                    &x[r.start * i..r.end * i],
-                    i,
-                    self.w,
-                    i,
-                    0.0,
-                    uh,
-                    ko,
-                );
-                expert_blend_rows(uh, self.b, &omega[r.start * k..r.end * k], k, yh, act);
+            let (up, yp) = (SendPtr::new(u), SendPtr::new(y));
+            pair.run(parts, &|t| {
+                let cols = split_aligned(o, parts, self.wp[0].nr(), t);
+                if cols.is_empty() {
+                    return;
+                }
+                let n = cols.len();
+                // u (B, K*out): expert e's product into its columns e*out + cols; y (B, out) columns cols. Both
+                // disjoint from the other part's, whose columns are the complement of cols in every block.
+                for (e, wp) in self.wp.iter().enumerate() {
+                    unsafe {
+                        sgemm_packed_cols(Trans::N, batch, cols.clone(), 1.0, x, i, wp, 0.0, up.ptr().add(e * o), ko)
+                    };
+                }
+                for r in 0..batch {
+                    let yr = unsafe { yp.slice(r * o + cols.start, n) };
+                    yr.fill(0.0);
+                    for e in 0..k {
+                        let we = omega[r * k + e];
+                        let ue = unsafe { &*up.slice(r * ko + e * o + cols.start, n) };
+                        let be = &self.b[e * o + cols.start..e * o + cols.end];
+                        for ((yv, uv), bv) in yr.iter_mut().zip(ue).zip(be) {
+                            *yv += we * (uv + bv);
+                        }
+                    }
+                    bias_act_rows(yr, &self.zeros[..n], act);
+                }
             });
         }
     }
@@ -234,6 +262,9 @@ pub struct LstmLayer<'a> {
     b_hh: &'a [f32],
     w_ih16: Vec<u16>,
     w_hh16: Vec<u16>,
+    /// `W_ihᵀ (I, 4H)` and `W_hhᵀ (H, 4H)` packed for the batch-B GEMMs.
+    w_ihp: PackedB,
+    w_hhp: PackedB,
 }
 
 impl<'a> LstmLayer<'a> {
@@ -248,6 +279,8 @@ impl<'a> LstmLayer<'a> {
             b_hh: p.value(l.b_hh),
             w_ih16: bf16_copy(w_ih, bf16),
             w_hh16: bf16_copy(w_hh, bf16),
+            w_ihp: PackedB::pack(Trans::T, l.input, 4 * l.hidden, w_ih, l.input),
+            w_hhp: PackedB::pack(Trans::T, l.hidden, 4 * l.hidden, w_hh, l.hidden),
         }
     }
 
@@ -305,28 +338,26 @@ impl<'a> LstmLayer<'a> {
         } else {
             let flops = 2.0 * (batch * h4 * (i + hd)) as f64;
             let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
+            // Section 1: the gate pre-activations, by columns (each part streams its half of both matrices).
+            let gp = SendPtr::new(gates);
+            let hr: &[f32] = h;
+            pair.run(parts, &|t| {
+                let cols = split_aligned(h4, parts, self.w_ihp.nr(), t);
+                if cols.is_empty() {
+                    return;
+                }
+                // Each part writes only its columns of gates (B rows of stride 4H, asserted above).
+                unsafe {
+                    sgemm_packed_cols(Trans::N, batch, cols.clone(), 1.0, x, i, &self.w_ihp, 0.0, gp.ptr(), h4);
+                    sgemm_packed_cols(Trans::N, batch, cols, 1.0, hr, hd, &self.w_hhp, 1.0, gp.ptr(), h4);
+                }
+            });
+            // Section 2: the cell update, by rows (it rewrites h, which section 1 read in full).
             let (hp, cp) = (SendPtr::new(h), SendPtr::new(c));
             run_rows(pair, parts, batch, 1, h4, gates, |r, gh| {
                 let n = r.len();
-                // Each part reads and then rewrites only its own rows of h and c.
+                // Each part rewrites only its own rows of h and c.
                 let (hh, ch) = unsafe { (hp.slice(r.start * hd, n * hd), cp.slice(r.start * hd, n * hd)) };
-                sgemm(
-                    Par::Seq,
-                    Trans::N,
-                    Trans::T,
-                    n,
-                    h4,
-                    i,
-                    1.0,
-                    &x[r.start * i..r.end * i],
-                    i,
-                    self.w_ih,
-                    i,
-                    0.0,
-                    gh,
-                    h4,
-                );
-                sgemm(Par::Seq, Trans::N, Trans::T, n, h4, hd, 1.0, hh, hd, self.w_hh, hd, 1.0, gh, h4);
                 crate::kernels::fused::lstm_cell_rows(gh, self.b_ih, self.b_hh, ch, hh);
             });
         }

@@ -190,6 +190,10 @@ impl<T> SendPtr<T> {
     pub fn new(s: &mut [T]) -> Self {
         SendPtr(s.as_mut_ptr())
     }
+    /// The raw pointer (for kernels that take one, e.g. a column range of a matrix).
+    pub fn ptr(&self) -> *mut T {
+        self.0
+    }
     /// `len` elements from `start`.
     ///
     /// # Safety
