@@ -5,8 +5,10 @@ use super::dense::Scratch;
 use super::pair::{Pair, SendPtr};
 use super::{Runtime, StyleW};
 use crate::kernels::fused::Act;
+use crate::kernels::gemm::sgemm;
 use crate::kernels::par::split_aligned;
 use crate::kernels::vec as kv;
+use crate::kernels::{Par, Trans};
 use crate::models::moe::{condition_row, residual_update_row, HIP_NEXT_DIM};
 use crate::models::sampler::blocks::{EncoderCache, StyleSeqCache};
 use crate::models::sampler::phase_update::{advance_predicted_phase, phase_update_forward};
@@ -490,14 +492,12 @@ fn style_frame(
             // Sample bi's rows of attn and ctx belong to this part only.
             let (a, c) = unsafe { (ap.slice(bi * n, n), cp.slice(bi * d, d)) };
             let qb = &q[bi * d..(bi + 1) * d];
-            for (j, z) in a.iter_mut().enumerate() {
-                *z = scale * kv::dot(&keys[(bi * n + j) * d..(bi * n + j + 1) * d], qb);
-            }
+            // Two matrix-vector products over the sample's (N, D) keys and values (one pass over each, instead
+            // of N dot and N axpy calls): a = scale K_b q_b, then ctx = a V_b.
+            let (kb, vb) = (&keys[bi * n * d..(bi + 1) * n * d], &values[bi * n * d..(bi + 1) * n * d]);
+            sgemm(Par::Seq, Trans::N, Trans::T, 1, n, d, scale, qb, d, kb, d, 0.0, a, n);
             kv::softmax_rows(a, n);
-            c.fill(0.0);
-            for (j, &aj) in a.iter().enumerate() {
-                kv::axpy(aj, &values[(bi * n + j) * d..(bi * n + j + 1) * d], c);
-            }
+            sgemm(Par::Seq, Trans::N, Trans::N, 1, d, n, 1.0, a, n, vb, d, 0.0, c, d);
         }
     });
     // `b.sc` (the decoder block's input) was consumed by AdaIN above: it takes the output projection.

@@ -11,9 +11,10 @@
 //! A `PackedB` records the ISA and KC it was packed for; a product on another ISA is refused (panic with the
 //! fix: pack again with [`PackedB::pack_isa`]), since the panel width differs.
 //!
-//! The product, [`sgemm_packed`]: for each KC block, pack A (`mc x kcb`, MC rows at a time) and run every
-//! B panel of the block against the A micro-panels: each B panel (24 KiB on AVX-512) is read once per MC
-//! block, from memory or L3, and reused from L1 by all `m / MR` row tiles. Threads split the columns (each
+//! The product, [`sgemm_packed`]: pack A once for the whole depth (MC rows at a time, within half of L2),
+//! then for each B column panel run its depth blocks against the A micro-panels: each B panel block (24 KiB
+//! on AVX-512) is read once per MC block, from memory or L3, and reused from L1 by all `m / MR` row tiles,
+//! while that panel's strip of C stays in L1 over the depth. Threads split the columns (each
 //! streams its share of B) or, when B has a single panel, the rows. [`sgemm_packed_cols`] is the sequential
 //! product over a range of columns, for callers that run their own parallel sections.
 
@@ -244,7 +245,12 @@ unsafe fn packed_avx2(
     )
 }
 
-/// KC -> MC -> NR -> MR over prepacked B panels (module docs). `k, m > 0`, `cols` non-empty, NR-aligned start.
+/// MC -> NR -> KC -> MR over prepacked B panels (module docs). `k, m > 0`, `cols` non-empty, NR-aligned start.
+///
+/// Unlike the packing product, A is packed for the whole depth up front (per MC block, sized to stay in
+/// L2) and the depth loop runs *inside* the column loop: the `mcb x NR` strip of C a column panel produces
+/// (8 KiB at m = 64) then stays in L1 over all the depth blocks, instead of the whole `m x n` C (1 MiB for a
+/// 64 x 4096 layer) going back and forth to L2 once per depth block.
 #[inline(always)]
 #[allow(clippy::too_many_arguments, unused_labels)]
 unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
@@ -254,26 +260,35 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
     let nr = NV * S::LANES;
     debug_assert_eq!(nr, bp.nr);
     let (k, kc) = (bp.k, bp.kc);
-    let mc = mc.div_ceil(MR) * MR;
-    let pa = scratch_region(mc.min(m.div_ceil(MR) * MR) * kc.min(k));
-    'kc: for pc in (0..k).step_by(kc) {
-        let kcb = kc.min(k - pc);
-        // C accumulates over the depth blocks: only the first applies the caller's beta.
-        let beta_eff = if pc == 0 { beta } else { 1.0 };
-        let block = bp.ptr().add(pc * bp.n_pad);
-        'mc: for ic in (0..m).step_by(mc) {
-            let mcb = mc.min(m - ic);
-            pack_a::<MR>(a, ic, mcb, pc, kcb, pa, transpose_rows);
-            'nr: for jr in cols.clone().step_by(nr) {
-                let nr_eff = nr.min(cols.end - jr);
-                let panel = block.add(jr * kcb);
+    // Rows per A block: at most MC, and at most what keeps the packed block (all k) within A_BLOCK_BYTES.
+    let mc = mc.min((A_BLOCK_BYTES / (4 * k)).max(MR)).div_ceil(MR) * MR;
+    let mc_pad = mc.min(m.div_ceil(MR) * MR);
+    let pa = scratch_region(mc_pad * k);
+    'mc: for ic in (0..m).step_by(mc) {
+        let mcb = mc.min(m - ic);
+        let mcb_pad = mcb.div_ceil(MR) * MR;
+        // Depth block pc of the A block at pa + pc * mcb_pad (MR-row panels of kcb, panel ir at ir * kcb).
+        for pc in (0..k).step_by(kc) {
+            pack_a::<MR>(a, ic, mcb, pc, kc.min(k - pc), pa.add(pc * mcb_pad), transpose_rows);
+        }
+        'nr: for jr in cols.clone().step_by(nr) {
+            let nr_eff = nr.min(cols.end - jr);
+            'kc: for pc in (0..k).step_by(kc) {
+                let kcb = kc.min(k - pc);
+                // C accumulates over the depth blocks: only the first applies the caller's beta.
+                let beta_eff = if pc == 0 { beta } else { 1.0 };
+                let panel = bp.ptr().add(pc * bp.n_pad + jr * kcb);
+                let pa_block = pa.add(pc * mcb_pad);
                 'mr: for ir in (0..mcb).step_by(MR) {
                     let c_tile = c.add((ic + ir) * ldc + jr);
-                    let c_next =
-                        if ir + MR < mcb { c_tile.wrapping_add(MR * ldc) } else { c.wrapping_add(ic * ldc + jr + nr) };
+                    let c_next = if ir + MR < mcb {
+                        c_tile.wrapping_add(MR * ldc)
+                    } else {
+                        c.wrapping_add(ic * ldc + jr + if pc + kc < k { 0 } else { nr })
+                    };
                     microkernel::<S, MR, NV>(
                         kcb,
-                        pa.add(ir * kcb),
+                        pa_block.add(ir * kcb),
                         panel,
                         c_tile,
                         ldc,
@@ -288,3 +303,6 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
         }
     }
 }
+
+/// Bytes of packed A (one MC block over the whole depth) the prepacked product keeps: half of the 2 MiB L2.
+const A_BLOCK_BYTES: usize = 1 << 20;
