@@ -279,7 +279,27 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
                 let beta_eff = if pc == 0 { beta } else { 1.0 };
                 let panel = bp.ptr().add(pc * bp.n_pad + jr * kcb);
                 let pa_block = pa.add(pc * mcb_pad);
+                // The panel used next (this column panel's next depth block, else the next column panel's
+                // first) is not adjacent in memory, and the hardware prefetchers stop at 4 KiB pages: ask
+                // for it into L2, a share of its cache lines before each row tile, while this one computes.
+                let (next, next_kcb) = if pc + kc < k {
+                    let nk = kc.min(k - pc - kc);
+                    (bp.ptr().wrapping_add((pc + kc) * bp.n_pad + jr * nk), nk)
+                } else if jr + nr < cols.end {
+                    (bp.ptr().wrapping_add((jr + nr) * kc.min(k)), kc.min(k))
+                } else {
+                    (bp.ptr(), 0)
+                };
+                let (lines, tiles) = (next_kcb * nr / 16, mcb.div_ceil(MR));
                 'mr: for ir in (0..mcb).step_by(MR) {
+                    #[cfg(target_arch = "x86_64")]
+                    {
+                        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
+                        let t = ir / MR;
+                        for l in (t * lines / tiles)..((t + 1) * lines / tiles) {
+                            _mm_prefetch::<_MM_HINT_T1>(next.wrapping_add(l * 16) as *const i8);
+                        }
+                    }
                     let c_tile = c.add((ic + ir) * ldc + jr);
                     let c_next = if ir + MR < mcb {
                         c_tile.wrapping_add(MR * ldc)
