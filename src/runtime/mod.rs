@@ -16,8 +16,10 @@
 //!   one pass.
 //! * **Two cores, one level.** [`RuntimeOptions::par`] gives the threads (1 or 2). Each layer is one parallel
 //!   section split over the caller and a helper thread ([`pair`]): at batch 1 by output features (each thread
-//!   streams half the weights), at batch B by batch rows; the kernels inside run `Par::Seq`. The per-sample
-//!   style attention at batch B is split the same way.
+//!   streams half the weights), at batch B by output columns too, over weights packed once at build into the
+//!   GEMM's panel layout (`kernels::gemm::PackedB`: no per-frame re-packing, each thread streams half the
+//!   panels); the kernels inside run `Par::Seq`. The per-sample style attention at batch B is split by
+//!   samples (two matrix-vector products per sample).
 //! * **bf16 weights** ([`Precision::Bf16`]): the per-frame weight matrices are also stored as bf16 and the
 //!   batch-1 products read those (half the bytes), with activations narrowed to bf16 per layer and f32
 //!   accumulation (`vdpbf16ps` where the CPU has AVX512_BF16). At batch B the f32 GEMMs run (compute-bound,
@@ -107,7 +109,7 @@ impl<'a> StyleW<'a> {
 }
 
 /// The sampler and the frozen BPMoE decoder, prepared for inference (weights viewed in place; bf16 copies
-/// made once). Start transitions with [`Runtime::start`].
+/// and the batch-B GEMM's packed copies made once: the packed copy is as large as the f32 weights). Start transitions with [`Runtime::start`].
 pub struct Runtime<'a> {
     pub sampler: &'a Sampler,
     pub params: &'a Params,
