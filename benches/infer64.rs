@@ -1,5 +1,6 @@
 //! Batch-B inference frames with CPU time next to wall time, for a machine shared with other work:
-//! `cargo run --release --example infer64 -- [configs=small,paper] [batch=64] [repeats=5] [seconds=1.5]`.
+//! `cargo run --release --example infer64 -- [CONFIGS] [BATCH] [REPEATS] [SECONDS]`, positional, defaults
+//! `small,paper 64 5 1.5`.
 //!
 //! Per (config, threads) it validates the runtime against `SamplerState::step` (as `phasewise bench infer`
 //! does) and then, `repeats` times, runs frames for about `seconds` and prints the wall and the process CPU
@@ -34,9 +35,18 @@ fn main() {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let configs: Vec<String> =
         args.first().map_or("small,paper", |s| s.as_str()).split(',').map(String::from).collect();
-    let batch: usize = args.get(1).and_then(|s| s.parse().ok()).unwrap_or(64);
-    let repeats: usize = args.get(2).and_then(|s| s.parse().ok()).unwrap_or(5);
-    let secs: f64 = args.get(3).and_then(|s| s.parse().ok()).unwrap_or(1.5);
+    fn arg<T: std::str::FromStr>(args: &[String], i: usize, name: &str, default: T) -> T {
+        match args.get(i) {
+            None => default,
+            Some(s) => s.parse().unwrap_or_else(|_| {
+                eprintln!("{name} must be a number, not {s:?} (usage: infer64 [CONFIGS] [BATCH] [REPEATS] [SECONDS])");
+                std::process::exit(2)
+            }),
+        }
+    }
+    let batch: usize = arg(&args, 1, "BATCH", 64);
+    let repeats: usize = arg(&args, 2, "REPEATS", 5);
+    let secs: f64 = arg(&args, 3, "SECONDS", 1.5);
     for config in &configs {
         let Some(m) = Model::new(config, 1) else {
             eprintln!("unknown config {config:?}: expected small or paper");
