@@ -6,20 +6,7 @@
 use phasewise_kernels::gemm::{reference, sgemm, sgemm_packed, PackedB, Trans};
 use phasewise_kernels::Par;
 
-#[repr(C)]
-struct Timespec {
-    sec: i64,
-    nsec: i64,
-}
-extern "C" {
-    fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
-}
-fn thread_cpu() -> f64 {
-    let mut t = Timespec { sec: 0, nsec: 0 };
-    // CLOCK_THREAD_CPUTIME_ID = 3 on Linux.
-    unsafe { clock_gettime(3, &mut t) };
-    t.sec as f64 + t.nsec as f64 * 1e-9
-}
+use phasewise_kernels::bench::thread_cpu_seconds as thread_cpu;
 
 fn best_of(mut f: impl FnMut()) -> f64 {
     let mut best = f64::INFINITY;

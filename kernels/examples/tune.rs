@@ -5,20 +5,7 @@ use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
 use phasewise_kernels::{Isa, Par};
 
-#[repr(C)]
-struct Timespec {
-    sec: i64,
-    nsec: i64,
-}
-extern "C" {
-    fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
-}
-fn thread_cpu() -> f64 {
-    let mut t = Timespec { sec: 0, nsec: 0 };
-    // CLOCK_THREAD_CPUTIME_ID = 3 on Linux.
-    unsafe { clock_gettime(3, &mut t) };
-    t.sec as f64 + t.nsec as f64 * 1e-9
-}
+use phasewise_kernels::bench::thread_cpu_seconds as thread_cpu;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();

@@ -469,3 +469,26 @@ mod probes {
         out.iter().sum()
     }
 }
+
+/// CPU seconds this thread has run (Linux's CLOCK_THREAD_CPUTIME_ID): time that other processes sharing the
+/// cores do not inflate, for the developer tools that time one thread. 0 on other systems.
+pub fn thread_cpu_seconds() -> f64 {
+    #[cfg(target_os = "linux")]
+    {
+        #[repr(C)]
+        struct Timespec {
+            sec: i64,
+            nsec: i64,
+        }
+        extern "C" {
+            fn clock_gettime(clock: i32, ts: *mut Timespec) -> i32;
+        }
+        const CLOCK_THREAD_CPUTIME_ID: i32 = 3;
+        let mut t = Timespec { sec: 0, nsec: 0 };
+        // SAFETY: `t` is a valid, writable timespec for the call's duration.
+        if unsafe { clock_gettime(CLOCK_THREAD_CPUTIME_ID, &mut t) } == 0 {
+            return t.sec as f64 + t.nsec as f64 * 1e-9;
+        }
+    }
+    0.0
+}
