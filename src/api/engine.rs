@@ -85,6 +85,7 @@ pub(crate) struct EngineInputs<'a> {
     pub noise: &'a [f32],
 }
 
+#[derive(Clone)]
 pub(crate) struct Engine<'m> {
     state: SamplerState<'m, MoeDecoderStep>,
 }

@@ -13,6 +13,16 @@
 //! * **Edits** ([`Edits`]): per part, by the profile's part names, a scale of the phase amplitude and of the
 //!   phase frequency (paper §4.4: Â, p̂ and F̂ of the part's channels are scaled before each phase update);
 //!   [`Transition::set_edits`] changes them between steps.
+//! * **Isolated edits** (the default, [`Edits::isolate`]): the edited phases reach the whole body through the
+//!   sampler (it reads them and emits the BPMoE's latent), so on our trained models an edit of the legs also
+//!   moves the arms about as much (measured in `tests/edit_behaviour.rs`). With `isolate`, an unedited copy
+//!   of the sampler runs beside the edited one from the first edited step on (the two are the same chain
+//!   until then, so the copy is exact), and each output frame takes the joints of every part edited so far
+//!   from the edited chain and every other joint from the unedited one, each as its rotation relative to its
+//!   parent ([`compose_parts`]): the other parts keep exactly the motion they would have had, riding on the
+//!   edited parts they hang from. The root (position and rotation) follows the part that holds it. It costs
+//!   a second sampler step per frame while any character of the batch is edited. `coupled()` gives the
+//!   paper's behaviour (one chain, the whole body responds).
 //!
 //! [`BatchTransition`] advances B requests of one length together (one sampler step for all B); frame k of
 //! character b is the same as a [`Transition`] of that request alone gives, to float rounding (the batched
@@ -41,14 +51,35 @@ pub struct PartEdit {
 }
 
 /// Per-part edits; parts not listed are unedited.
-#[derive(Clone, Debug, Default, PartialEq)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Edits {
     pub parts: Vec<PartEdit>,
+    /// Keep the unedited parts' motion as it would be without the edits (module docs, "Isolated edits");
+    /// default true. False: the paper's single chain, where the whole body responds to an edited phase.
+    pub isolate: bool,
+}
+
+impl Default for Edits {
+    fn default() -> Self {
+        Edits { parts: Vec::new(), isolate: true }
+    }
 }
 
 impl Edits {
     pub fn none() -> Self {
         Edits::default()
+    }
+
+    /// The paper's behaviour: the edited phases drive one chain and every part may respond.
+    pub fn coupled(mut self) -> Self {
+        self.isolate = false;
+        self
+    }
+
+    /// Sets [`Edits::isolate`].
+    pub fn isolated(mut self, isolate: bool) -> Self {
+        self.isolate = isolate;
+        self
     }
 
     fn entry(&mut self, part: &str) -> &mut PartEdit {
@@ -179,9 +210,10 @@ pub(crate) struct Prepared {
     pub target: Vec<f32>,
     pub style: Vec<f32>,
     pub noise: Vec<f32>,
-    /// `(parts)` edit scales.
+    /// `(parts)` edit scales, and whether the edits are isolated.
     pub amp: Vec<f32>,
     pub freq: Vec<f32>,
+    pub isolate: bool,
     /// The character's limb IK (None: FK of the predicted rotations).
     pub ik: Option<bridge::LimbIk>,
     /// The character's foot lock (None: the feet as the network places them).
@@ -303,6 +335,7 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         noise: noise_of(model, req.seed),
         amp,
         freq,
+        isolate: req.edits.isolate,
         ik,
         foot_lock,
     };
@@ -316,7 +349,17 @@ pub(crate) type WorldPose = (Vector3<f64>, Vec<UnitQuaternion<f64>>);
 /// stepped together, each step's states turned into world globals.
 pub(crate) struct WorldBatch<'m> {
     model: &'m Model,
+    /// The chain that carries the edits.
     engine: Engine<'m>,
+    /// The unedited chain of isolated edits: a copy of `engine` made before the first step in which some
+    /// character has an isolated edit (the chains are identical until then); `None` until that step.
+    plain: Option<Engine<'m>>,
+    /// `(B, S)` the unedited chain's last states.
+    plain_out: Vec<f32>,
+    /// Per character: whether its edits are isolated, and per part whether it has been edited at any step
+    /// so far (once edited, a part keeps coming from the edited chain, so undoing an edit does not jump).
+    isolate: Vec<bool>,
+    edited: Vec<Vec<bool>>,
     facings: Vec<FacingFrame>,
     iks: Vec<Option<bridge::LimbIk>>,
     locks: Vec<Option<FootLock>>,
@@ -355,9 +398,14 @@ impl<'m> WorldBatch<'m> {
         let engine = Engine::start(model, &inputs);
         let edits =
             PartEdits { amp_scale: cat(&|c| &c.amp), freq_scale: cat(&|c| &c.freq), phase_override: Vec::new() };
+        let parts = model.part_names().len();
         WorldBatch {
             model,
             engine,
+            plain: None,
+            plain_out: Vec::new(),
+            isolate: chars.iter().map(|c| c.isolate).collect(),
+            edited: vec![vec![false; parts]; b],
             facings: chars.iter().map(|c| c.facing).collect(),
             iks: chars.iter().map(|c| c.ik.clone()).collect(),
             locks: chars.iter().map(|c| c.foot_lock.clone()).collect(),
@@ -368,10 +416,25 @@ impl<'m> WorldBatch<'m> {
         }
     }
 
-    fn set_scales(&mut self, character: usize, amp: &[f32], freq: &[f32]) {
+    fn set_scales(&mut self, character: usize, amp: &[f32], freq: &[f32], isolate: bool) {
         let parts = amp.len();
         self.edits.amp_scale[character * parts..(character + 1) * parts].copy_from_slice(amp);
         self.edits.freq_scale[character * parts..(character + 1) * parts].copy_from_slice(freq);
+        self.isolate[character] = isolate;
+    }
+
+    /// Marks the parts each character edits in this step; true when some character's edits are isolated.
+    fn note_edits(&mut self) -> bool {
+        let parts = self.model.part_names().len();
+        let mut any = false;
+        for (c, edited) in self.edited.iter_mut().enumerate() {
+            for (k, e) in edited.iter_mut().enumerate() {
+                let i = c * parts + k;
+                *e |= self.edits.amp_scale[i] != 1.0 || self.edits.freq_scale[i] != 1.0;
+            }
+            any |= self.isolate[c] && edited.iter().any(|&e| e);
+        }
+        any
     }
 
     /// The next frame of every character as (root world position cm, feature joints' world rotations).
@@ -379,16 +442,38 @@ impl<'m> WorldBatch<'m> {
         if self.produced >= self.len {
             return None;
         }
+        if self.note_edits() && self.plain.is_none() {
+            self.plain = Some(self.engine.clone());
+            self.plain_out = vec![0.0; self.out.len()];
+        }
         self.engine.step(&self.edits, &mut self.out);
+        if let Some(plain) = &mut self.plain {
+            plain.step(&PartEdits::none(), &mut self.plain_out);
+        }
         self.produced += 1;
         let pose = &self.model.decoder.pose;
         let s = pose.state_dim();
-        let mut world: Vec<WorldPose> = self
-            .facings
-            .iter()
-            .enumerate()
-            .map(|(b, f)| bridge::state_to_world(&self.out[b * s..(b + 1) * s], pose, f, self.iks[b].as_ref()))
-            .collect();
+        let part_joints = &self.model.pae.config.part_joints;
+        let mut world: Vec<WorldPose> = Vec::with_capacity(self.facings.len());
+        for (b, f) in self.facings.iter().enumerate() {
+            let ik = self.iks[b].as_ref();
+            let main = bridge::state_to_world(&self.out[b * s..(b + 1) * s], pose, f, ik);
+            let edited = &self.edited[b];
+            if !(self.isolate[b] && edited.iter().any(|&e| e) && self.plain.is_some()) {
+                world.push(main);
+                continue;
+            }
+            let shadow = bridge::state_to_world(&self.plain_out[b * s..(b + 1) * s], pose, f, ik);
+            let mut from_main = vec![false; pose.joints];
+            for (k, joints) in part_joints.iter().enumerate() {
+                if edited[k] {
+                    for &j in joints {
+                        from_main[j] = true;
+                    }
+                }
+            }
+            world.push(compose_parts(&pose.parents, pose.root, &from_main, &main, &shadow));
+        }
         for ((root, rots), lock) in world.iter_mut().zip(&mut self.locks) {
             if let Some(lock) = lock {
                 lock.apply(root, rots);
@@ -396,6 +481,26 @@ impl<'m> WorldBatch<'m> {
         }
         Some(world)
     }
+}
+
+/// One pose from two: joint `j` takes its rotation relative to its parent from `main` where `from_main[j]`,
+/// else from `shadow`, and the root its position and rotation likewise; world rotations are rebuilt parents
+/// first, `G_j = G_parent(j) · (S_parent(j)⁻¹ · S_j)` with `S` the source pose's world rotations. A joint
+/// whose whole chain to the root comes from one source gets exactly that source's world rotation.
+pub(crate) fn compose_parts(
+    parents: &[Option<usize>], root: usize, from_main: &[bool], main: &WorldPose, shadow: &WorldPose,
+) -> WorldPose {
+    let src = |j: usize| if from_main[j] { main } else { shadow };
+    let position = src(root).0;
+    let mut rots: Vec<UnitQuaternion<f64>> = Vec::with_capacity(parents.len());
+    for (j, parent) in parents.iter().enumerate() {
+        let (_, s) = src(j);
+        rots.push(match parent {
+            None => s[j],
+            Some(p) => rots[*p] * (s[*p].inverse() * s[j]),
+        });
+    }
+    (position, rots)
 }
 
 /// B transitions of one length advanced together.
@@ -458,7 +563,7 @@ impl<'m> BatchTransition<'m> {
             });
         }
         let (amp, freq) = edits.resolve(self.model).map_err(|e| e.of_character(character))?;
-        self.world.set_scales(character, &amp, &freq);
+        self.world.set_scales(character, &amp, &freq, edits.isolate);
         Ok(())
     }
 
@@ -590,5 +695,61 @@ impl<'m> Transition<'m> {
     /// `(2P)` the phase vector the last step produced.
     pub fn phase(&self) -> &[f32] {
         self.inner.phases()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn q(x: f64, y: f64, z: f64) -> UnitQuaternion<f64> {
+        UnitQuaternion::from_euler_angles(x, y, z)
+    }
+
+    /// A 4-joint tree: 0 root, 1 under 0, 2 under 1, 3 under 0.
+    const PARENTS: [Option<usize>; 4] = [None, Some(0), Some(1), Some(0)];
+
+    fn poses() -> (WorldPose, WorldPose) {
+        let main = (
+            Vector3::new(1.0, 2.0, 3.0),
+            vec![q(0.1, 0.2, 0.3), q(0.5, -0.2, 0.1), q(-0.3, 0.4, 0.9), q(0.2, 0.2, -0.7)],
+        );
+        let shadow = (
+            Vector3::new(-4.0, 5.0, 0.5),
+            vec![q(-0.6, 0.1, 0.2), q(0.3, 0.8, -0.1), q(0.0, -0.5, 0.4), q(1.1, -0.3, 0.2)],
+        );
+        (main, shadow)
+    }
+
+    fn local(p: &WorldPose, j: usize) -> UnitQuaternion<f64> {
+        match PARENTS[j] {
+            None => p.1[j],
+            Some(k) => p.1[k].inverse() * p.1[j],
+        }
+    }
+
+    #[test]
+    fn one_source_gives_that_pose_and_a_mix_keeps_each_joints_local_rotation() {
+        let (main, shadow) = poses();
+        let all = compose_parts(&PARENTS, 0, &[true; 4], &main, &shadow);
+        let none = compose_parts(&PARENTS, 0, &[false; 4], &main, &shadow);
+        for j in 0..4 {
+            assert!(all.1[j].angle_to(&main.1[j]) < 1e-12 && none.1[j].angle_to(&shadow.1[j]) < 1e-12, "joint {j}");
+        }
+        assert_eq!((all.0, none.0), (main.0, shadow.0));
+        // Joints 1 and 2 (a limb) from main, the root and joint 3 from the shadow.
+        let from_main = [false, true, true, false];
+        let mix = compose_parts(&PARENTS, 0, &from_main, &main, &shadow);
+        assert_eq!(mix.0, shadow.0, "the root's position follows the root's source");
+        for j in 0..4 {
+            let want = if from_main[j] { local(&main, j) } else { local(&shadow, j) };
+            let got = match PARENTS[j] {
+                None => mix.1[j],
+                Some(k) => mix.1[k].inverse() * mix.1[j],
+            };
+            assert!(got.angle_to(&want) < 1e-12, "joint {j}: local rotation from the wrong source");
+        }
+        // The limb rides on the shadow's root: its world rotation is not main's.
+        assert!(mix.1[1].angle_to(&main.1[1]) > 0.1);
     }
 }

@@ -334,6 +334,8 @@ impl Phasewise {
             noise: noise_of(model, 0),
             amp: vec![1.0; parts],
             freq: vec![1.0; parts],
+            // The protocol never edits (scales of 1), so no unedited chain is ever run.
+            isolate: true,
             ik: Some(bridge::LimbIk::new(pose, q.body.offsets_cm.clone())),
             foot_lock: self
                 .foot_lock

@@ -1110,7 +1110,9 @@ pub fn rollout_loss<C>(
 }
 
 /// The online sampler for the in-betweening API (issue 6): one frame per [`step`](SamplerState::step), with
-/// edits that may change between steps, for a batch of characters.
+/// edits that may change between steps, for a batch of characters. A clone continues independently from the
+/// same point (the API's part-isolated edits run an unedited copy beside the edited one).
+#[derive(Clone)]
 pub struct SamplerState<'a, D: StepDecoder> {
     pub sampler: &'a Sampler,
     pub params: &'a Params,

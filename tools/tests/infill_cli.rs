@@ -87,6 +87,16 @@ fn infill_writes_context_then_generated_frames_and_a_summary() {
     assert_eq!(summary["edits"][0]["part"], "arms");
     assert_eq!(summary["edits"][0]["amp"], 2.5);
     assert_eq!(summary["edits"][0]["freq"], 1.0);
+    assert_eq!(summary["edit_mode"], "isolated");
+    // --coupled reaches the request: the summary says so and the frames differ (the single chain lets the
+    // rest of the body respond to the arms' phase).
+    let coupled_out = d.join("coupled.bvh");
+    let coupled = infill(&coupled_out, &["--part", "arms", "--amp", "2.5", "--json", "--coupled"]);
+    let oc = run(&strs(&coupled));
+    assert!(oc.status.success(), "{}", text(&oc.stderr));
+    let sc: serde_json::Value = serde_json::from_slice(&oc.stdout).unwrap();
+    assert_eq!(sc["edit_mode"], "coupled");
+    assert_ne!(std::fs::read(&coupled_out).unwrap(), std::fs::read(&out).unwrap(), "--coupled changed nothing");
     assert!((got.frame_time - 1.0 / 30.0).abs() < 1e-9);
     // The first frames are the walk's frames 91..=100, as in the source file.
     let walk = bvh::load(Path::new(&clip("dataset-2_walk_normal_013.bvh"))).unwrap();

@@ -300,6 +300,15 @@ PwStatus pw_inbetweener_set_seed(PwInbetweener *inbetweener, size_t character, u
 // `inbetweener` a live handle.
 PwStatus pw_inbetweener_set_foot_lock(PwInbetweener *inbetweener, size_t character, int32_t enabled);
 
+// Whether `character`'s edits are isolated (`isolated` non-zero, the default): the parts not edited keep
+// exactly the motion they would have without the edits, at the cost of a second sampler step per frame
+// while an edit is on. 0 gives the paper's single chain, where an edited part's phases drive the whole body
+// and other parts may respond too. Like the edits, it applies from the next step of a running transition.
+//
+// # Safety
+// `inbetweener` a live handle.
+PwStatus pw_inbetweener_set_edit_isolation(PwInbetweener *inbetweener, size_t character, int32_t isolated);
+
 // The number of frames every character's transition generates (1 to 10000; the model was trained on 20 to
 // 40 at 30 fps). The last generated frame lands on the target.
 //

@@ -274,7 +274,8 @@ impl Inbetweener {
     }
 
     fn clear_edits(&mut self, character: usize) -> Result<PwStatus, Failure> {
-        self.setup(character)?.edits = Edits::none();
+        let setup = self.setup(character)?;
+        setup.edits = Edits::none().isolated(setup.edits.isolate);
         self.apply_edits(character)
     }
 
@@ -877,6 +878,26 @@ pub unsafe extern "C" fn pw_inbetweener_set_foot_lock(
         call(inbetweener, |ib| {
             ib.setup(character)?.foot_lock = enabled != 0;
             Ok(PwStatus::Ok)
+        })
+    }
+}
+
+/// Whether `character`'s edits are isolated (`isolated` non-zero, the default): the parts not edited keep
+/// exactly the motion they would have without the edits, at the cost of a second sampler step per frame
+/// while an edit is on. 0 gives the paper's single chain, where an edited part's phases drive the whole body
+/// and other parts may respond too. Like the edits, it applies from the next step of a running transition.
+///
+/// # Safety
+/// `inbetweener` a live handle.
+#[no_mangle]
+pub unsafe extern "C" fn pw_inbetweener_set_edit_isolation(
+    inbetweener: *mut PwInbetweener, character: usize, isolated: i32,
+) -> PwStatus {
+    // SAFETY: forwarded.
+    unsafe {
+        call(inbetweener, |ib| {
+            ib.setup(character)?.edits.isolate = isolated != 0;
+            ib.apply_edits(character)
         })
     }
 }

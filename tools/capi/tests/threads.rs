@@ -46,6 +46,11 @@ fn transition(model: *const PwModel, seed: u64, amplitude: f64) -> Vec<f64> {
 
 /// [`transition`], with the feet locked or not.
 fn transition_with(model: *const PwModel, seed: u64, amplitude: f64, foot_lock: bool) -> Vec<f64> {
+    transition_full(model, seed, amplitude, foot_lock, true)
+}
+
+/// [`transition_with`], with isolated or coupled edits.
+fn transition_full(model: *const PwModel, seed: u64, amplitude: f64, foot_lock: bool, isolated: bool) -> Vec<f64> {
     let walk = cpath(&clips().join("dataset-2_walk_normal_013.bvh"));
     let run = cpath(&clips().join("dataset-2_run_normal_001.bvh"));
     let mut ib = ptr::null_mut();
@@ -57,6 +62,7 @@ fn transition_with(model: *const PwModel, seed: u64, amplitude: f64, foot_lock: 
         ok(ib, pw_inbetweener_set_style_bvh_file(ib, 0, walk.as_ptr(), 0));
         ok(ib, pw_inbetweener_set_seed(ib, 0, seed));
         ok(ib, pw_inbetweener_set_foot_lock(ib, 0, i32::from(foot_lock)));
+        ok(ib, pw_inbetweener_set_edit_isolation(ib, 0, i32::from(isolated)));
         ok(ib, pw_inbetweener_set_edit(ib, 0, c"arms".as_ptr(), amplitude, 1.0));
         ok(ib, pw_inbetweener_set_length(ib, 12));
         ok(ib, pw_inbetweener_start(ib));
@@ -128,6 +134,28 @@ fn errors_stay_with_their_handle() {
         assert_eq!(last_error(x), "");
         pw_inbetweener_free(x);
         pw_inbetweener_free(y);
+        pw_model_free(m);
+    }
+}
+
+/// The isolation switch reaches the transition: with the same arm edit, isolated and coupled runs differ
+/// (in the coupled chain the rest of the body responds to the arms' phase), and an unedited run is the same
+/// either way (no second chain is started without an edit).
+#[test]
+fn the_edit_isolation_switch_changes_an_edited_run_and_not_an_unedited_one() {
+    let m = load_model("isolation", 8);
+    let (iso, coupled) = (transition_full(m, 2, 2.5, false, true), transition_full(m, 2, 2.5, false, false));
+    assert_eq!(iso.len(), coupled.len());
+    assert!(iso.iter().all(|v| v.is_finite()));
+    assert_ne!(iso, coupled, "isolated and coupled edits gave the same frames");
+    assert_eq!(transition_full(m, 2, 1.0, false, true), transition_full(m, 2, 1.0, false, false));
+    let walk = cpath(&clips().join("dataset-2_walk_normal_013.bvh"));
+    let mut ib = ptr::null_mut();
+    assert_eq!(unsafe { pw_inbetweener_new_file(m, walk.as_ptr(), 1, &mut ib, ptr::null_mut(), 0) }, PwStatus::Ok);
+    assert_ne!(unsafe { pw_inbetweener_set_edit_isolation(ib, 3, 0) }, PwStatus::Ok);
+    assert!(last_error(ib).contains("character"), "{}", last_error(ib));
+    unsafe {
+        pw_inbetweener_free(ib);
         pw_model_free(m);
     }
 }

@@ -83,6 +83,11 @@ pub struct RawArgs {
     /// lock; the last frame stays the network's, on the target). Off by default: the frames are the network's.
     #[arg(long)]
     pub foot_lock: bool,
+    /// Edits on the paper's single chain: the edited phases drive the whole body, so other parts may respond
+    /// too. Default: isolated edits (the parts not edited keep exactly their unedited motion; twice the work
+    /// per frame).
+    #[arg(long)]
+    pub coupled: bool,
 }
 
 /// `phasewise infill`'s arguments: clap's parse plus the flags in command-line order, so each `--amp` and
@@ -167,7 +172,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     request.style_start = style_start;
     request.seed = seed;
     request.foot_lock = r.foot_lock;
-    request.edits = to_edits(&edits);
+    request.edits = to_edits(&edits).isolated(!r.coupled);
     for sw in &swaps {
         let clip = load(&sw.path)?;
         request.swaps.push(StyleSwap { part: sw.part.clone(), clip, start: sw.start });
@@ -219,6 +224,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "target_error_cm": done.target_error_cm,
             "seed": seed,
             "foot_lock": r.foot_lock,
+            "edit_mode": if r.coupled { "coupled" } else { "isolated" },
             "model": model.manifest().name,
             "edits": edits.iter().map(|e| json!({
                 "part": e.part, "amp": e.amp.unwrap_or(1.0), "freq": e.freq.unwrap_or(1.0)
