@@ -206,9 +206,13 @@ fn resume_with_other_options_is_refused() {
     let dir = tmp("cfg");
     run(&dir, 12, Some(5), false, 2).unwrap();
     // Another thread count, and fewer steps than the run was started with, are other runs.
-    for (steps, threads) in [(12, 1), (11, 2)] {
+    for (steps, threads, names) in [(12, 1, "train.threads: checkpoint 2, this run 1"), (11, 2, "train.steps")] {
         let err = run(&dir, steps, None, true, threads).unwrap_err();
         assert!(matches!(err, TrainError::Checkpoint(checkpoint::CheckpointError::ConfigMismatch(_))), "{err}");
+        // The message names the option that changed, not two dumps of the whole config, and says it once.
+        let msg = err.to_string();
+        assert!(msg.contains(names) && msg.contains("same options"), "{msg}");
+        assert!(msg.len() < 600 && msg.matches("config does not match").count() == 1, "{msg}");
     }
     let err = run(&tmp("nockpt"), 12, None, true, 2).unwrap_err();
     assert!(err.to_string().contains("does not exist"), "{err}");

@@ -232,7 +232,9 @@ impl Progress<'_> {
 pub enum TrainError {
     #[error("non-finite {what} at step {step}{}: training stopped; the last good checkpoint is kept (if one was written); lower the learning rate or enable --clip-norm", .slot.as_ref().map(|(s, i)| format!(" in {s}[{i}]")).unwrap_or_default())]
     NonFinite { step: u64, what: &'static str, slot: Option<(String, usize)> },
-    #[error("{0}")]
+    // Transparent: the checkpoint error is the whole message (a `{0}` format plus `#[from]` printed it twice
+    // in an error chain).
+    #[error(transparent)]
     Checkpoint(#[from] CheckpointError),
     #[error("cannot resume: {0}")]
     Optim(#[from] OptimStateError),
@@ -270,6 +272,67 @@ fn same_run_longer(saved: &str, now: &str) -> bool {
     match (take_steps(&mut a), take_steps(&mut b)) {
         (Some(old), Some(new)) => new > old && a == b,
         _ => false,
+    }
+}
+
+/// The settings that differ between a checkpoint's run config and this run's, as `path: checkpoint X, this
+/// run Y` (at most 6, then a count), with what to do. A config is kilobytes of JSON (the skeleton's offsets),
+/// so the whole of both would bury the one option that changed.
+fn resume_mismatch(saved: &str, now: &str) -> String {
+    let (Ok(a), Ok(b)) = (serde_json::from_str::<serde_json::Value>(saved), serde_json::from_str(now)) else {
+        return "the checkpoint's run config is not valid JSON; start a new run (without --resume) or use another \
+                checkpoint"
+            .into();
+    };
+    let mut diffs = Vec::new();
+    json_diff("", &a, &b, &mut diffs);
+    let only_steps_and_schedule = diffs.iter().all(|(p, _, _)| p == "train.steps" || p.starts_with("train.schedule"));
+    let shown: Vec<String> =
+        diffs.iter().take(6).map(|(p, x, y)| format!("{p}: checkpoint {x}, this run {y}")).collect();
+    let more = if diffs.len() > 6 { format!(" (and {} more)", diffs.len() - 6) } else { String::new() };
+    let steps_changed = diffs.iter().any(|(p, _, _)| p == "train.steps");
+    let schedule_changed = diffs.iter().any(|(p, _, _)| p.starts_with("train.schedule"));
+    let advice = if only_steps_and_schedule && steps_changed && schedule_changed {
+        "this stage's learning-rate schedule is derived from --steps, so a run cannot be lengthened on resume: \
+         resume with the original --steps, or start a new run"
+    } else {
+        "resume with the same options (only --steps may grow)"
+    };
+    format!("its run config differs: {}{more}; {advice}", shown.join("; "))
+}
+
+/// Leaf paths where `a` and `b` differ, with both values (`-` where one side lacks the key).
+fn json_diff(path: &str, a: &serde_json::Value, b: &serde_json::Value, out: &mut Vec<(String, String, String)>) {
+    use serde_json::Value;
+    let join = |k: &str| if path.is_empty() { k.to_string() } else { format!("{path}.{k}") };
+    match (a, b) {
+        (Value::Object(x), Value::Object(y)) => {
+            let mut keys: Vec<&String> = x.keys().chain(y.keys()).collect();
+            keys.sort();
+            keys.dedup();
+            for k in keys {
+                match (x.get(k), y.get(k)) {
+                    (Some(u), Some(v)) => json_diff(&join(k), u, v, out),
+                    (u, v) => out.push((join(k), u.map_or("-".into(), short_json), v.map_or("-".into(), short_json))),
+                }
+            }
+        }
+        (Value::Array(x), Value::Array(y)) if x.len() == y.len() => {
+            for (i, (u, v)) in x.iter().zip(y).enumerate() {
+                json_diff(&join(&i.to_string()), u, v, out);
+            }
+        }
+        _ if a != b => out.push((path.to_string(), short_json(a), short_json(b))),
+        _ => {}
+    }
+}
+
+fn short_json(v: &serde_json::Value) -> String {
+    let s = v.to_string();
+    if s.chars().count() > 60 {
+        format!("{}...", s.chars().take(57).collect::<String>())
+    } else {
+        s
     }
 }
 
@@ -502,10 +565,7 @@ pub fn train<M: Model>(
             if saved == config_json || same_run_longer(saved, &config_json) {
                 Ok(())
             } else {
-                Err(format!(
-                    "the checkpoint was written with {saved}, this run has {config_json}; resume with the same options \
-                     (only --steps may grow)"
-                ))
+                Err(resume_mismatch(saved, &config_json))
             }
         })?;
         let bad = |d: &str| TrainError::Resume { path: ck_path.clone(), detail: d.to_string() };
@@ -618,4 +678,27 @@ pub fn train<M: Model>(
         checkpoint::save(&opts.model_path(), params, &config_json, None)?;
     }
     Ok(Outcome { steps_done: step, final_val: log.iter().rev().find_map(|r| r.val), log })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A schedule derived from --steps (the BPMoE stage's linear decay) gets its own advice; an array of
+    /// kilobytes that did not change is not printed.
+    #[test]
+    fn a_resume_mismatch_names_the_changed_settings() {
+        let offsets: Vec<f64> = (0..500).map(f64::from).collect();
+        let cfg = |steps: u64, lr: f64| {
+            serde_json::json!({"model": {"offsets": offsets, "hidden": 256},
+                "train": {"steps": steps, "schedule": {"LinearDecay": {"end": steps, "lr": lr}}}})
+            .to_string()
+        };
+        let m = resume_mismatch(&cfg(2400, 1e-3), &cfg(3000, 1e-3));
+        assert!(m.contains("train.schedule.LinearDecay.end: checkpoint 2400, this run 3000"), "{m}");
+        assert!(m.contains("derived from --steps") && m.len() < 400, "{m}");
+        let m = resume_mismatch(&cfg(2400, 1e-3), &cfg(2400, 5e-4));
+        assert!(m.contains("train.schedule.LinearDecay.lr") && m.contains("same options"), "{m}");
+        assert!(!m.contains("train.steps"), "{m}");
+    }
 }

@@ -31,7 +31,8 @@ pub struct Args {
     /// Output directory.
     #[arg(short = 'o', long)]
     out: PathBuf,
-    /// Continue from DIR/checkpoint.safetensors with the same options; a larger --steps extends a finished run.
+    /// Continue from DIR/checkpoint.safetensors with the same options (the learning-rate decay is laid out over
+    /// --steps, so a finished run cannot be lengthened: train a new one).
     #[arg(long)]
     resume: bool,
     /// Training length in epochs (one epoch = train windows / batch steps).

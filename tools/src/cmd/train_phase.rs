@@ -42,7 +42,8 @@ pub struct Args {
     /// Checkpoint every this many steps.
     #[arg(long, default_value_t = 200)]
     checkpoint_every: u64,
-    /// Continue from <output>/checkpoint.safetensors with the same options; a larger --steps extends a finished run.
+    /// Continue from <output>/checkpoint.safetensors with the same options (the cosine restarts are laid out
+    /// over --steps, so a finished run cannot be lengthened: train a new one).
     #[arg(long)]
     resume: bool,
     /// After training, label every frame of the cache with the model and save the labels into it.
