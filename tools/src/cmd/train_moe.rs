@@ -53,6 +53,10 @@ pub struct Args {
     seed: u64,
     #[arg(long, default_value_t = 1e-3)]
     lr: f32,
+    /// Weight of the latent's KL term (the paper's 0.001). Larger squeezes the two-frame encoder's z, so the
+    /// gate's phase has to carry more of the motion (what phase edits act through).
+    #[arg(long, default_value_t = 1e-3, value_parser = parse_beta)]
+    beta_kl: f32,
     #[arg(long, default_value_t = 200)]
     checkpoint_every: u64,
     #[arg(long, default_value_t = 50)]
@@ -85,7 +89,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         }
         eprintln!("warning: no phase labels for --parts {} in the cache: the gate gets zeros (stand-in)", a.parts);
     }
-    let cfg = MoeConfig::by_name(&a.config, phases.dim()).expect("clap checked the name");
+    let cfg =
+        MoeConfig { beta_kl: a.beta_kl, ..MoeConfig::by_name(&a.config, phases.dim()).expect("clap checked the name") };
     let data = Arc::new(MoeData::new(ds, layout, phases));
     if data.train.len() < a.batch {
         bail!(
@@ -156,4 +161,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         a.out.display()
     );
     Ok(())
+}
+
+fn parse_beta(s: &str) -> Result<f32, String> {
+    match s.parse::<f32>() {
+        Ok(v) if v.is_finite() && v >= 0.0 => Ok(v),
+        _ => Err(format!("`{s}` is not a KL weight; pass a finite number >= 0 (the paper's is 0.001)")),
+    }
 }
