@@ -12,11 +12,14 @@
 //! The bundle ships in the repository, so a missing bundle fails every test (a broken checkout is not a pass).
 //! `PHASEWISE_BUNDLE=DIR` points them at another bundle (e.g. a candidate before it is shipped).
 //!
-//! Two behaviours do not hold on the shipped sampler (step 5000, the end of its run): the arms staying put
-//! when the legs' amplitude is scaled, and the foot's cycles following the frequency scale. Their tests are
-//! `#[ignore]`d with the measured numbers as the reason and their assertions unchanged;
-//! `cargo test --release --test edit_behaviour -- --ignored --nocapture` runs them (and prints what they
-//! measure). `cargo test --release --test edit_behaviour -- --ignored write_edit_figures` writes the edit
+//! Edits are isolated by default (the parts not edited keep their unedited motion exactly; docs/API.md,
+//! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. Two
+//! behaviours do not hold on the shipped sampler (step 5000, the end of its run): the arms staying put when
+//! the legs' amplitude is scaled on the single chain, and the feet's cycles following the legs' frequency
+//! scale (the hands' do follow the arms'). Their tests are `#[ignore]`d with the measured numbers as the
+//! reason and their assertions unchanged; `cargo test --release --test edit_behaviour -- --ignored
+//! --nocapture` runs them (and prints what they measure). `cargo test --release --test edit_behaviour --
+//! --ignored write_edit_figures` writes the edit
 //! pictures into `docs/figures/edits/` (the paper's Fig. 4-5 (g-i) on this model).
 
 use std::path::{Path, PathBuf};
@@ -406,37 +409,51 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
             into faster steps: with the edited phase advanced unblended (1.08, 1.97, 4.13 cycles) the ankle \
             crosses 2, 3, 2 times, and an edited phase fed to the BPMoE gate alone changes nothing (3, 3, 1); \
             see docs/API.md, Edits. Issue 6 stays open until it passes"]
-fn frequency_scale_changes_the_number_of_cycles() {
+fn leg_frequency_scale_changes_the_number_of_foot_cycles() {
     let Some(model) = model() else { return };
+    let lm = landmarks(model, &clip(WALK));
+    let legs = part_of(model, lm.knees[0]);
+    frequency_case(model, &legs, "left ankle height", &|m: &Measures| &m.ankle_height[0]);
+}
+
+/// The paper's Fig. 5 (i): the arms' frequency scales how often the hand goes up and down.
+#[test]
+fn arm_frequency_scale_changes_the_number_of_hand_cycles() {
+    let Some(model) = model() else { return };
+    let lm = landmarks(model, &clip(WALK));
+    let arms = part_of(model, lm.hands[0]);
+    frequency_case(model, &arms, "left hand height", &|m: &Measures| &m.hand_height[0]);
+}
+
+/// Scales `part`'s frequency x0.5 / x1 / x2 over a 40-frame walk; the part's phase must turn faster with
+/// the scale, and `signal` must cross its mean no less often at x1 than at x0.5 and more often at x2.
+fn frequency_case(model: &Model, part: &str, what: &str, signal: &dyn Fn(&Measures) -> &Vec<f64>) {
     let ctx = model.context_frames();
     let walk = clip(WALK);
     let lm = landmarks(model, &walk);
-    let legs = part_of(model, lm.knees[0]);
-    // Hysteresis of 10% of the source walk's left-ankle height range over the 40 frames before the transition
+    // Hysteresis of 10% of the signal's range in the source walk over the 40 frames before the transition
     // (more than a gait cycle) keeps jitter out of the count.
     let source = Measures::of(&points(&kinematics::forward_all(&walk).1), walk.joints(), &lm);
-    let source_ankle_range = range_of(&source.ankle_height[0], FROM - 40..FROM + 1);
-    // A longer transition, so a slowed walk still shows a cycle; 40 frames is the longest the sampler was
+    let band = 0.1 * range_of(signal(&source), FROM - 40..FROM + 1);
+    // A longer transition, so a slowed part still shows a cycle; 40 frames is the longest the sampler was
     // trained on.
     let n = 40;
     let (mut counts, mut cycles) = (Vec::new(), Vec::new());
     for s in [0.5f32, 1.0, 2.0] {
-        let r = generate(model, n, Edits::none().frequency(&legs, s), 0);
-        let foot = &r.m.ankle_height[0][ctx..ctx + n];
-        let band = 0.1 * source_ankle_range;
-        let c = mean_crossings(foot, band);
-        let p = phase_cycles(model, n, Edits::none().frequency(&legs, s), &legs);
+        let r = generate(model, n, Edits::none().frequency(part, s), 0);
+        let c = mean_crossings(&signal(&r.m)[ctx..ctx + n], band);
+        let p = phase_cycles(model, n, Edits::none().frequency(part, s), part);
         eprintln!(
-            "{legs} freq x{s}: {p:.2} phase cycles of {legs}; left ankle height crosses its mean {c} times over {n} \
-             frames (band {band:.2} cm)"
+            "{part} freq x{s}: {p:.2} phase cycles of {part}; {what} crosses its mean {c} times over {n} frames \
+             (band {band:.2} cm)"
         );
         counts.push(c);
         cycles.push(p);
     }
     // The mechanism: the part's phase turns faster with the scale.
     assert!(cycles[0] < cycles[1] && cycles[1] < cycles[2], "phase cycles do not follow the scale: {cycles:?}");
-    // What a viewer sees: the foot goes up and down more often.
-    assert!(counts[0] <= counts[1] && counts[1] < counts[2], "foot cycles do not follow the scale: {counts:?}");
+    // What a viewer sees: the part goes up and down more often.
+    assert!(counts[0] <= counts[1] && counts[1] < counts[2], "{what} cycles do not follow the scale: {counts:?}");
 }
 
 #[test]
