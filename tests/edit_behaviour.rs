@@ -14,7 +14,7 @@
 //!
 //! Edits are isolated by default (the parts not edited keep their unedited motion exactly; docs/API.md,
 //! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. Two
-//! behaviours do not hold on the shipped sampler (step 5000, the end of its run): the arms staying put when
+//! behaviours do not hold on the shipped sampler (step 7000 of its run): the arms staying put when
 //! the legs' amplitude is scaled on the single chain, and the feet's cycles following the legs' frequency
 //! scale (the hands' do follow the arms'). Their tests are `#[ignore]`d with the measured numbers as the
 //! reason and their assertions unchanged; `cargo test --release --test edit_behaviour -- --ignored
@@ -138,7 +138,7 @@ fn the_output_starts_at_the_context_and_continues_from_it() {
 /// comes from: the sampler's own held-out last-frame position loss (`val_last_pos` in
 /// `assets/models/phasewise-2part/sampler-loss.csv`, an L1 over root-relative joint coordinates divided by
 /// 21) was 0.156 at step 1200 (3.3 cm mean absolute error per coordinate, up to 5.7 cm per joint, x sqrt 3)
-/// and is 0.094 at step 5000, the shipped one. 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
+/// was 0.094 at step 5000 and is 0.088 at step 7000, the shipped one. 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
 /// does not see), and margin; it is 12% of the 122 cm the actor covers in these 30 frames, where holding
 /// the last context pose would be 122 cm off. The run is deterministic (seed 0), so no margin is needed for
 /// noise.
@@ -253,11 +253,11 @@ fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() 
 /// The same on the paper's single chain (`Edits::coupled`): the edited phases reach the whole body through
 /// the sampler, and on this model the arms move about as much as the legs.
 #[test]
-#[ignore = "fails on the shipped sampler (step 5000) with coupled edits: the knee-height range is monotonic \
-            (8.23 < 8.52 < 16.30 cm) but the arm joints' rotation range changes about as much (31.1, 34.1, 61.2 \
-            deg: relative change 0.89 against the knees' 0.95); the coupling is the sampler's (feeding the edited \
-            phase to the BPMoE gate alone moves the knees 0.14 and the arms 0.42; feeding it to the sampler alone \
-            0.97 and 0.78), see docs/API.md, Edits"]
+#[ignore = "fails on the shipped sampler (step 7000) with coupled edits: the knee-height range is monotonic \
+            (9.04 < 9.67 < 15.07 cm) but the arm joints' rotation range changes more (27.9, 27.4, 59.7 deg: \
+            relative change 1.16 against the knees' 0.62); the coupling is the sampler's (at step 5000, feeding \
+            the edited phase to the BPMoE gate alone moved the knees 0.14 and the arms 0.42; feeding it to the \
+            sampler alone 0.97 and 0.78), see docs/API.md, Edits"]
 fn coupled_leg_amplitude_leaves_the_arms_little_changed() {
     leg_amplitude_case(false);
 }
@@ -404,11 +404,11 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 }
 
 #[test]
-#[ignore = "fails on the shipped sampler (step 5000): the leg part's phase turns 1.61, 1.97, 3.25 cycles at \
-            x0.5, x1, x2, but the left ankle crosses its mean 2, 3, 3 times. Neither network turns a faster phase \
-            into faster steps: with the edited phase advanced unblended (1.08, 1.97, 4.13 cycles) the ankle \
-            crosses 2, 3, 2 times, and an edited phase fed to the BPMoE gate alone changes nothing (3, 3, 1); \
-            see docs/API.md, Edits. Issue 6 stays open until it passes"]
+#[ignore = "fails on the shipped sampler (step 7000): the leg part's phase turns 1.61, 1.96, 3.27 cycles at \
+            x0.5, x1, x2, but the left ankle crosses its mean 2, 3, 2 times. Neither network turns a faster phase \
+            into faster steps (at step 5000: with the edited phase advanced unblended, 1.08, 1.97, 4.13 cycles, \
+            the ankle crossed 2, 3, 2 times, and an edited phase fed to the BPMoE gate alone changed nothing: \
+            3, 3, 1); see docs/API.md, Edits. Issue 6 stays open until it passes"]
 fn leg_frequency_scale_changes_the_number_of_foot_cycles() {
     let Some(model) = model() else { return };
     let lm = landmarks(model, &clip(WALK));

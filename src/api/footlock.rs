@@ -49,7 +49,8 @@ use crate::models::moe::PoseLayout;
 pub const CONTACT_HEIGHT_CM: f64 = 2.5;
 /// ... and moving less than this horizontally per frame (cm; 1.8 m/s at 30 fps: a generated planted foot
 /// slides at up to a few cm a frame, a swing near the ground faster. On the shipped clips an earlier version
-/// of the release removed the same slide at 3 and at 6: 603 and 602 of 642 cm, `tests/api_trained.rs`).
+/// of the release removed the same slide at 3 and at 6: 603 and 602 of 642 cm with the step-5000 sampler,
+/// `tests/api_trained.rs`).
 pub const CONTACT_SPEED_CM: f64 = 6.0;
 /// Frames over which an opened lock's offset decays while the joint is in the air.
 pub const RELEASE_FRAMES: usize = 5;
