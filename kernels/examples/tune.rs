@@ -10,16 +10,29 @@ use phasewise_kernels::bench::thread_cpu_seconds as thread_cpu;
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     if a[1] == "ukernel" {
+        // The microkernel alone on L1-resident panels, in alternation with a register-only FMA probe (24
+        // independent chains, the bench's), both by thread CPU time on this thread: "% of probe" compares like
+        // with like under the same load and clock.
         let k: usize = a[2].parse().unwrap();
+        let v: u32 = a.get(3).map(|s| s.parse().unwrap()).unwrap_or(99);
         use phasewise_kernels::gemm::params::{AVX512_MR as MR, AVX512_NR as NR};
-        let reps = 200_000_000 / (k * MR * NR);
-        let mut best = f64::INFINITY;
-        for _ in 0..20 {
+        let reps = 100_000_000 / (k * MR * NR);
+        let probe_iters = 1u64 << 17;
+        let (mut best, mut best_p) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..30 {
             let c0 = thread_cpu();
-            std::hint::black_box(phasewise_kernels::gemm::microkernel_only_avx512(k, reps));
+            std::hint::black_box(phasewise_kernels::gemm::microkernel_variant_avx512(v, k, reps));
             best = best.min(thread_cpu() - c0);
+            let c0 = thread_cpu();
+            std::hint::black_box(unsafe { fma_probe_avx512(probe_iters) });
+            best_p = best_p.min(thread_cpu() - c0);
         }
-        println!("microkernel {MR}x{NR} k={k}: {:.1} GFLOP/s", 2.0 * (MR * NR * k * reps) as f64 / best / 1e9);
+        let g = 2.0 * (MR * NR * k * reps) as f64 / best / 1e9;
+        let gp = probe_iters as f64 * 24.0 * 32.0 / best_p / 1e9;
+        println!(
+            "microkernel {MR}x{NR} variant {v} k={k}: {g:.1} GFLOP/s, probe {gp:.1}: {:.0}% of probe",
+            100.0 * g / gp
+        );
         return;
     }
     if a[1] == "peak" {
@@ -71,5 +84,21 @@ fn main() {
         s.flops() / best_mm / 1e9
     );
 }
-#[allow(dead_code)]
-fn peak() {}
+/// The register-only FMA probe of `phasewise_kernels::bench` (24 independent chains of 512-bit FMAs).
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_probe_avx512(iters: u64) -> f32 {
+    use std::arch::x86_64::*;
+    let mut acc = [_mm512_set1_ps(1.0); 24];
+    let m = _mm512_set1_ps(std::hint::black_box(0.999_999_9));
+    let c = _mm512_set1_ps(std::hint::black_box(1e-7));
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm512_fmadd_ps(*v, m, c);
+        }
+    }
+    let mut s = _mm512_setzero_ps();
+    for v in acc {
+        s = _mm512_add_ps(s, v);
+    }
+    _mm512_reduce_add_ps(s)
+}

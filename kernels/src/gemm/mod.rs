@@ -18,6 +18,8 @@ pub mod params;
 pub mod prepacked;
 pub mod reference;
 mod ukernel;
+#[cfg(target_arch = "x86_64")]
+mod ukernel_avx512;
 
 pub use pack::transpose_block_for_test;
 pub use params::Blocking;
@@ -358,7 +360,7 @@ pub fn microkernel_only_avx512(k: usize, reps: usize) -> f32 {
         #[target_feature(enable = "avx512f")]
         unsafe fn go(k: usize, reps: usize, pa: &[f32], pb: &[f32], c: &mut [f32]) {
             for _ in 0..reps {
-                microkernel::<crate::simd::Avx512, { params::AVX512_MR }, { params::AVX512_NV }>(
+                ukernel::microkernel_generic::<crate::simd::Avx512, { params::AVX512_MR }, { params::AVX512_NV }>(
                     k,
                     pa.as_ptr(),
                     pb.as_ptr(),
@@ -376,5 +378,50 @@ pub fn microkernel_only_avx512(k: usize, reps: usize) -> f32 {
         return c[0];
     }
     let _ = (k, reps);
+    0.0
+}
+
+/// Developer hook (experiment): the asm 12 x 32 kernel variant `v` (see `ukernel_avx512`), as
+/// [`microkernel_only_avx512`]. `v = 99` runs the generic kernel.
+#[doc(hidden)]
+pub fn microkernel_variant_avx512(v: u32, k: usize, reps: usize) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if Isa::Avx512.available() {
+        if v == 99 {
+            return microkernel_only_avx512(k, reps);
+        }
+        let pa = vec![0.5f32; params::AVX512_MR * k];
+        let pb = vec![0.25f32; params::AVX512_NR * k];
+        let mut c = vec![0.0f32; params::AVX512_MR * params::AVX512_NR];
+        #[target_feature(enable = "avx512f")]
+        unsafe fn go<const V: u32>(k: usize, reps: usize, pa: &[f32], pb: &[f32], c: &mut [f32]) {
+            for _ in 0..reps {
+                ukernel_avx512::kernel_12x32::<V>(
+                    k,
+                    pa.as_ptr(),
+                    pb.as_ptr(),
+                    c.as_mut_ptr(),
+                    params::AVX512_NR,
+                    1.0,
+                    1.0,
+                    params::AVX512_MR,
+                    params::AVX512_NR,
+                    c.as_ptr(),
+                );
+            }
+        }
+        unsafe {
+            match v {
+                0 => go::<0>(k, reps, &pa, &pb, &mut c),
+                1 => go::<1>(k, reps, &pa, &pb, &mut c),
+                2 => go::<2>(k, reps, &pa, &pb, &mut c),
+                4 => go::<4>(k, reps, &pa, &pb, &mut c),
+                5 => go::<5>(k, reps, &pa, &pb, &mut c),
+                _ => go::<3>(k, reps, &pa, &pb, &mut c),
+            }
+        }
+        return c[0];
+    }
+    let _ = (v, k, reps);
     0.0
 }

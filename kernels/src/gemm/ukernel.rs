@@ -38,6 +38,24 @@ pub(crate) unsafe fn microkernel<S: Simd, const MR: usize, const NV: usize>(
     k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
     c_next: *const f32,
 ) {
+    // AVX-512 12 x 32: the hand-scheduled kernel (`ukernel_avx512`). `S::LANES == 16` is AVX-512 only, and the
+    // condition is a constant of the instantiation, so the other paths never see the branch.
+    #[cfg(target_arch = "x86_64")]
+    if S::LANES == 16 && MR == super::ukernel_avx512::MR && NV * S::LANES == super::ukernel_avx512::NR {
+        return super::ukernel_avx512::kernel_12x32::<{ super::ukernel_avx512::DEFAULT }>(
+            k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next,
+        );
+    }
+    microkernel_generic::<S, MR, NV>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next)
+}
+
+/// The generic body (every ISA; AVX-512 uses it only for comparison, through `microkernel_variant_avx512`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn microkernel_generic<S: Simd, const MR: usize, const NV: usize>(
+    k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
+    c_next: *const f32,
+) {
     let lanes = S::LANES;
     let nr_full = NV * lanes;
     // Ask for the *next* tile's C now (`c_next`, same stride): C rows are ldc apart and often in L3 or DRAM,
