@@ -348,7 +348,7 @@ unsafe fn blocked<S: Simd, const MR: usize, const NV: usize>(
     }
 }
 
-/// Developer hook (the `tune` example): run the AVX-512 microkernel `reps` times over the same L1-resident
+/// Developer hook (the `tune` example): run the generic AVX-512 microkernel body `reps` times over the same L1-resident
 /// panels of depth `k`, so its speed can be told apart from packing and cache effects. Returns a checksum.
 #[doc(hidden)]
 pub fn microkernel_only_avx512(k: usize, reps: usize) -> f32 {
@@ -381,8 +381,9 @@ pub fn microkernel_only_avx512(k: usize, reps: usize) -> f32 {
     0.0
 }
 
-/// Developer hook (experiment): the asm 12 x 32 kernel variant `v` (see `ukernel_avx512`), as
-/// [`microkernel_only_avx512`]. `v = 99` runs the generic kernel.
+/// Developer hook (the `tune` example): as [`microkernel_only_avx512`], on a chosen AVX-512 kernel: `v = 1` the
+/// asm kernel every product uses, `v = 0` its variant with separate broadcasts, `v = 99` the generic body
+/// (see `ukernel_avx512` for what they measured).
 #[doc(hidden)]
 pub fn microkernel_variant_avx512(v: u32, k: usize, reps: usize) -> f32 {
     #[cfg(target_arch = "x86_64")]
@@ -413,11 +414,7 @@ pub fn microkernel_variant_avx512(v: u32, k: usize, reps: usize) -> f32 {
         unsafe {
             match v {
                 0 => go::<0>(k, reps, &pa, &pb, &mut c),
-                1 => go::<1>(k, reps, &pa, &pb, &mut c),
-                2 => go::<2>(k, reps, &pa, &pb, &mut c),
-                4 => go::<4>(k, reps, &pa, &pb, &mut c),
-                5 => go::<5>(k, reps, &pa, &pb, &mut c),
-                _ => go::<3>(k, reps, &pa, &pb, &mut c),
+                _ => go::<1>(k, reps, &pa, &pb, &mut c),
             }
         }
         return c[0];

@@ -1,4 +1,24 @@
-//! The AVX-512 12 x 32 microkernel written out in `asm!` (experiment variants while measuring).
+//! The AVX-512 microkernel, 12 x 32, written out in `asm!` (the generic `microkernel::<Avx512, 12, 2>` body is
+//! kept for the other ISAs and as the comparison, [`super::microkernel_variant_avx512`]).
+//!
+//! Why asm: the generic body compiles to one depth step per loop iteration with a separate `vbroadcastss` per
+//! A value, 2 B loads + 12 broadcasts + 24 FMAs per step (38 instructions for 24 FMAs). Measured on L1-resident
+//! panels (k = 192, `tune ukernel`, alternating with the register-only FMA probe by thread CPU time) that
+//! reaches 62-80% of the probe (median ~75%); the same schedule written here with the loop unrolled by 4
+//! (variant 0) measured the same, so neither the loop overhead nor the code generation of the FMAs is the
+//! cost: the separate broadcasts are. Folding each broadcast into the FMA's memory operand,
+//! `vfmadd231ps zmm, zmm, dword ptr [a]{1to16}` (variant 1, the kernel used), leaves 26 loads and 26 fused
+//! instructions per 24 FMAs and measured 80-92% (median ~88%) in the same runs.
+//!
+//! Registers: accumulators zmm0..zmm23 (row `i` in zmm(2i), zmm(2i+1): columns 0..16 and 16..32), B row in
+//! zmm24/zmm25; the folded broadcasts need no register. The depth loop runs 4 steps per iteration (A advances
+//! 4 * 48 bytes, B 4 * 128), then the `k % 4` rest one step at a time.
+//!
+//! Row edges: a tile of `mr <= 8` (or `<= 4`) rows runs an 8-row (4-row) copy of the loop that skips the FMAs of
+//! the zero-padded rows, reading the same MR = 12 packed A panel: at batch 64 the sixth tile of every column
+//! has 4 rows, and computing it as a full 12-row tile was 1/9 of the work for nothing (1/9 at batch 32,
+//! 3 + 8 rows). Column edges (`nr < 32`) compute the full width on the zero-padded B panel and store masked.
+//! C outside the tile is never touched; `beta == 0` stores `alpha * acc` without reading C.
 
 #![cfg(target_arch = "x86_64")]
 
@@ -7,145 +27,70 @@ use std::arch::x86_64::*;
 
 pub(crate) const MR: usize = 12;
 pub(crate) const NR: usize = 32;
-pub(crate) const DEFAULT: u32 = 1;
 
-// One row `i` of step `s`, broadcast into a register `t` then two FMAs.
-macro_rules! row_bc {
-    ($s:literal, $i:literal, $lo:literal, $hi:literal, $t:literal) => {
-        concat!(
-            "vbroadcastss zmm",
-            $t,
-            ", dword ptr [{pa} + 48*",
-            $s,
-            " + 4*",
-            $i,
-            "]\n",
-            "vfmadd231ps zmm",
-            $lo,
-            ", zmm24, zmm",
-            $t,
-            "\n",
-            "vfmadd231ps zmm",
-            $hi,
-            ", zmm25, zmm",
-            $t,
-            "\n",
-        )
-    };
-}
-// One row `i` of step `s`, the broadcast folded into both FMAs' memory operand.
+// One row `i` of step `s`, the broadcast folded into both FMAs' memory operand (`{{1to16}}` is `{1to16}` once
+// asm! has read its template).
+#[rustfmt::skip]
 macro_rules! row_emb {
-    ($s:literal, $i:literal, $lo:literal, $hi:literal, $t:literal) => {
-        concat!(
-            "vfmadd231ps zmm",
-            $lo,
-            ", zmm24, dword ptr [{pa} + 48*",
-            $s,
-            " + 4*",
-            $i,
-            "]{{1to16}}\n",
-            "vfmadd231ps zmm",
-            $hi,
-            ", zmm25, dword ptr [{pa} + 48*",
-            $s,
-            " + 4*",
-            $i,
-            "]{{1to16}}\n",
-        )
-    };
+    ($s:literal, $i:literal, $lo:literal, $hi:literal, $t:literal) => { concat!(
+        "vfmadd231ps zmm", $lo, ", zmm24, dword ptr [{pa} + 48*", $s, " + 4*", $i, "]{{1to16}}\n",
+        "vfmadd231ps zmm", $hi, ", zmm25, dword ptr [{pa} + 48*", $s, " + 4*", $i, "]{{1to16}}\n",
+    ) };
 }
-// Rows 0..6 with separate broadcasts, 6..12 folded.
-macro_rules! row_mix {
-    ($s:literal, 0, $lo:literal, $hi:literal, $t:literal) => {
-        row_bc!($s, 0, $lo, $hi, $t)
-    };
-    ($s:literal, 2, $lo:literal, $hi:literal, $t:literal) => {
-        row_bc!($s, 2, $lo, $hi, $t)
-    };
-    ($s:literal, 4, $lo:literal, $hi:literal, $t:literal) => {
-        row_bc!($s, 4, $lo, $hi, $t)
-    };
-    ($s:literal, 6, $lo:literal, $hi:literal, $t:literal) => {
-        row_bc!($s, 6, $lo, $hi, $t)
-    };
-    ($s:literal, 8, $lo:literal, $hi:literal, $t:literal) => {
-        row_bc!($s, 8, $lo, $hi, $t)
-    };
-    ($s:literal, 10, $lo:literal, $hi:literal, $t:literal) => {
-        row_bc!($s, 10, $lo, $hi, $t)
-    };
-    ($s:literal, $i:literal, $lo:literal, $hi:literal, $t:literal) => {
-        row_emb!($s, $i, $lo, $hi, $t)
-    };
+// The same row with a separate broadcast into register `t` (what the generic body compiles to; variant 0).
+#[rustfmt::skip]
+macro_rules! row_bc {
+    ($s:literal, $i:literal, $lo:literal, $hi:literal, $t:literal) => { concat!(
+        "vbroadcastss zmm", $t, ", dword ptr [{pa} + 48*", $s, " + 4*", $i, "]\n",
+        "vfmadd231ps zmm", $lo, ", zmm24, zmm", $t, "\n",
+        "vfmadd231ps zmm", $hi, ", zmm25, zmm", $t, "\n",
+    ) };
 }
+// Depth step `s` of the unrolled loop over the first 4, 8 or 12 rows.
+#[rustfmt::skip]
 macro_rules! step {
-    ($row:ident, $s:literal) => {
-        concat!(
-            "vmovups zmm24, zmmword ptr [{pb} + 128*",
-            $s,
-            "]\n",
-            "vmovups zmm25, zmmword ptr [{pb} + 128*",
-            $s,
-            " + 64]\n",
-            $row!($s, 0, 0, 1, 26),
-            $row!($s, 1, 2, 3, 27),
-            $row!($s, 2, 4, 5, 28),
-            $row!($s, 3, 6, 7, 29),
-            $row!($s, 4, 8, 9, 26),
-            $row!($s, 5, 10, 11, 27),
-            $row!($s, 6, 12, 13, 28),
-            $row!($s, 7, 14, 15, 29),
-            $row!($s, 8, 16, 17, 26),
-            $row!($s, 9, 18, 19, 27),
-            $row!($s, 10, 20, 21, 28),
-            $row!($s, 11, 22, 23, 29),
-        )
-    };
+    ($row:ident, $s:literal, 4) => { concat!(
+        "vmovups zmm24, zmmword ptr [{pb} + 128*", $s, "]\n",
+        "vmovups zmm25, zmmword ptr [{pb} + 128*", $s, " + 64]\n",
+        $row!($s, 0, 0, 1, 26), $row!($s, 1, 2, 3, 27), $row!($s, 2, 4, 5, 28), $row!($s, 3, 6, 7, 29),
+    ) };
+    ($row:ident, $s:literal, 8) => { concat!(
+        step!($row, $s, 4),
+        $row!($s, 4, 8, 9, 26), $row!($s, 5, 10, 11, 27), $row!($s, 6, 12, 13, 28), $row!($s, 7, 14, 15, 29),
+    ) };
+    ($row:ident, $s:literal, 12) => { concat!(
+        step!($row, $s, 8),
+        $row!($s, 8, 16, 17, 26), $row!($s, 9, 18, 19, 27), $row!($s, 10, 20, 21, 28), $row!($s, 11, 22, 23, 29),
+    ) };
 }
+#[rustfmt::skip]
 macro_rules! zero_acc {
-    () => {
-        concat!(
-            "vxorps xmm0, xmm0, xmm0\n",
-            "vxorps xmm1, xmm1, xmm1\n",
-            "vxorps xmm2, xmm2, xmm2\n",
-            "vxorps xmm3, xmm3, xmm3\n",
-            "vxorps xmm4, xmm4, xmm4\n",
-            "vxorps xmm5, xmm5, xmm5\n",
-            "vxorps xmm6, xmm6, xmm6\n",
-            "vxorps xmm7, xmm7, xmm7\n",
-            "vxorps xmm8, xmm8, xmm8\n",
-            "vxorps xmm9, xmm9, xmm9\n",
-            "vxorps xmm10, xmm10, xmm10\n",
-            "vxorps xmm11, xmm11, xmm11\n",
-            "vxorps xmm12, xmm12, xmm12\n",
-            "vxorps xmm13, xmm13, xmm13\n",
-            "vxorps xmm14, xmm14, xmm14\n",
-            "vxorps xmm15, xmm15, xmm15\n",
-            "vpxord zmm16, zmm16, zmm16\n",
-            "vpxord zmm17, zmm17, zmm17\n",
-            "vpxord zmm18, zmm18, zmm18\n",
-            "vpxord zmm19, zmm19, zmm19\n",
-            "vpxord zmm20, zmm20, zmm20\n",
-            "vpxord zmm21, zmm21, zmm21\n",
-            "vpxord zmm22, zmm22, zmm22\n",
-            "vpxord zmm23, zmm23, zmm23\n",
-        )
-    };
+    () => { concat!(
+        "vxorps xmm0, xmm0, xmm0\n", "vxorps xmm1, xmm1, xmm1\n", "vxorps xmm2, xmm2, xmm2\n",
+        "vxorps xmm3, xmm3, xmm3\n", "vxorps xmm4, xmm4, xmm4\n", "vxorps xmm5, xmm5, xmm5\n",
+        "vxorps xmm6, xmm6, xmm6\n", "vxorps xmm7, xmm7, xmm7\n", "vxorps xmm8, xmm8, xmm8\n",
+        "vxorps xmm9, xmm9, xmm9\n", "vxorps xmm10, xmm10, xmm10\n", "vxorps xmm11, xmm11, xmm11\n",
+        "vxorps xmm12, xmm12, xmm12\n", "vxorps xmm13, xmm13, xmm13\n", "vxorps xmm14, xmm14, xmm14\n",
+        "vxorps xmm15, xmm15, xmm15\n", "vpxord zmm16, zmm16, zmm16\n", "vpxord zmm17, zmm17, zmm17\n",
+        "vpxord zmm18, zmm18, zmm18\n", "vpxord zmm19, zmm19, zmm19\n", "vpxord zmm20, zmm20, zmm20\n",
+        "vpxord zmm21, zmm21, zmm21\n", "vpxord zmm22, zmm22, zmm22\n", "vpxord zmm23, zmm23, zmm23\n",
+    ) };
 }
 
-macro_rules! kernel_asm {
-    ($row:ident, $pf:literal, $k4:ident, $kr:ident, $pa:ident, $pb:ident, $acc:ident) => {
+// The whole depth loop: zero the 24 accumulators (all of them, so every output register is written), `k4`
+// iterations of 4 steps, then `kr` single steps. Reads memory only.
+macro_rules! depth_loop {
+    ($row:ident, $rows:tt, $k4:ident, $kr:ident, $pa:ident, $pb:ident, $acc:ident) => {
         asm!(
             zero_acc!(),
             "test {k4}, {k4}",
             "jz 3f",
             ".p2align 5",
             "2:",
-            $pf,
-            step!($row, 0),
-            step!($row, 1),
-            step!($row, 2),
-            step!($row, 3),
+            step!($row, 0, $rows),
+            step!($row, 1, $rows),
+            step!($row, 2, $rows),
+            step!($row, 3, $rows),
             "add {pa}, 192",
             "add {pb}, 512",
             "dec {k4}",
@@ -154,7 +99,7 @@ macro_rules! kernel_asm {
             "test {kr}, {kr}",
             "jz 5f",
             "4:",
-            step!($row, 0),
+            step!($row, 0, $rows),
             "add {pa}, 48",
             "add {pb}, 128",
             "dec {kr}",
@@ -176,8 +121,9 @@ macro_rules! kernel_asm {
     };
 }
 
-/// `C[0..mr, 0..nr] = alpha * Apanel * Bpanel + beta * C` (see `ukernel.rs`). `VARIANT`: 0 = separate
-/// broadcasts, 1 = folded broadcasts, 2 = separate + A prefetch, 3 = folded + A prefetch.
+/// `C[0..mr, 0..nr] = alpha * Apanel * Bpanel + beta * C` for one 12 x 32 tile, with the contract of
+/// [`super::ukernel::microkernel`] (`pa`: packed `12 x k`, `pb`: packed `k x 32`, both zero-padded).
+/// `VARIANT` 1 is the kernel; 0 (separate broadcasts) exists for the measurement in the module docs.
 #[target_feature(enable = "avx512f")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
@@ -185,6 +131,8 @@ pub(crate) unsafe fn kernel_12x32<const VARIANT: u32>(
     k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
     c_next: *const f32,
 ) {
+    debug_assert!(mr >= 1 && mr <= MR && nr >= 1 && nr <= NR);
+    // Ask for the next tile's C now (see `microkernel_generic`): prefetches never fault.
     for i in 0..MR {
         let row = c_next.wrapping_add(i * ldc) as *const i8;
         _mm_prefetch::<_MM_HINT_T0>(row);
@@ -192,40 +140,18 @@ pub(crate) unsafe fn kernel_12x32<const VARIANT: u32>(
     }
     let mut acc = [_mm512_setzero_ps(); 24];
     let (k4, kr) = (k / 4, k % 4);
-    match VARIANT {
-        0 => kernel_asm!(row_bc, "", k4, kr, pa, pb, acc),
-        1 => kernel_asm!(row_emb, "", k4, kr, pa, pb, acc),
-        4 => kernel_asm!(row_mix, "", k4, kr, pa, pb, acc),
-        5 => kernel_asm!(
-            row_emb,
-            "prefetcht0 [{pa} + 1536]\nprefetcht0 [{pa} + 1600]\nprefetcht0 [{pa} + 1664]",
-            k4,
-            kr,
-            pa,
-            pb,
-            acc
-        ),
-        2 => kernel_asm!(
-            row_bc,
-            "prefetcht0 [{pa} + 768]\nprefetcht0 [{pa} + 832]\nprefetcht0 [{pa} + 896]",
-            k4,
-            kr,
-            pa,
-            pb,
-            acc
-        ),
-        _ => kernel_asm!(
-            row_emb,
-            "prefetcht0 [{pa} + 768]\nprefetcht0 [{pa} + 832]\nprefetcht0 [{pa} + 896]",
-            k4,
-            kr,
-            pa,
-            pb,
-            acc
-        ),
+    if VARIANT == 0 {
+        depth_loop!(row_bc, 12, k4, kr, pa, pb, acc);
+    } else if mr > 8 {
+        depth_loop!(row_emb, 12, k4, kr, pa, pb, acc);
+    } else if mr > 4 {
+        depth_loop!(row_emb, 8, k4, kr, pa, pb, acc);
+    } else {
+        depth_loop!(row_emb, 4, k4, kr, pa, pb, acc);
     }
     let va = _mm512_set1_ps(alpha);
     if mr == MR && nr == NR {
+        // Full tile: constant indices, so the accumulators stay in their registers.
         if beta == 0.0 {
             for i in 0..MR {
                 let crow = c.add(i * ldc);
@@ -244,22 +170,22 @@ pub(crate) unsafe fn kernel_12x32<const VARIANT: u32>(
         }
         return;
     }
-    // Edge tile: rows beyond `mr` skipped, the columns masked.
+    // Edge tile: rows from `mr` on are not stored; columns from `nr` on are masked off (a masked-off lane is
+    // neither read nor written, and faults are suppressed for it).
     let vb = _mm512_set1_ps(beta);
-    let m0 = ((1u64 << nr.min(16)) - 1) as u16;
-    let m1 = ((1u64 << nr.saturating_sub(16)) - 1) as u16;
+    let m0 = ((1u32 << nr.min(16)) - 1) as u16;
+    let m1 = ((1u32 << (nr.max(16) - 16)) - 1) as u16;
     for i in 0..mr {
-        let crow = c.add(i * ldc);
+        let c0 = c.add(i * ldc);
+        let c1 = c0.wrapping_add(16);
         let x0 = _mm512_mul_ps(acc[2 * i], va);
         let x1 = _mm512_mul_ps(acc[2 * i + 1], va);
         if beta == 0.0 {
-            _mm512_mask_storeu_ps(crow, m0, x0);
-            _mm512_mask_storeu_ps(crow.add(16), m1, x1);
+            _mm512_mask_storeu_ps(c0, m0, x0);
+            _mm512_mask_storeu_ps(c1, m1, x1);
         } else {
-            let c0 = _mm512_maskz_loadu_ps(m0, crow);
-            let c1 = _mm512_maskz_loadu_ps(m1, crow.wrapping_add(16));
-            _mm512_mask_storeu_ps(crow, m0, _mm512_fmadd_ps(c0, vb, x0));
-            _mm512_mask_storeu_ps(crow.wrapping_add(16), m1, _mm512_fmadd_ps(c1, vb, x1));
+            _mm512_mask_storeu_ps(c0, m0, _mm512_fmadd_ps(_mm512_maskz_loadu_ps(m0, c0), vb, x0));
+            _mm512_mask_storeu_ps(c1, m1, _mm512_fmadd_ps(_mm512_maskz_loadu_ps(m1, c1), vb, x1));
         }
     }
 }
