@@ -1,6 +1,8 @@
 //! Developer tool: single-thread GFLOP/s of one path on given shapes, timed by *thread CPU time* (so other
 //! processes sharing the cores do not count), best of many calls. Usage:
-//! `cargo run --release -p phasewise-kernels --example tune -- avx512 NT 64 4096 1024 [kc mc]`
+//! `cargo run --release -p phasewise-kernels --example tune -- avx512 NT 64 4096 1024 [kc mc [nc]]`;
+//! `... tune -- ukernel K [variant]` times the AVX-512 microkernel alone (variant 1 = the kernel used, 0 = separate
+//! broadcasts, 99 = the generic body) against the FMA probe.
 use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
 use phasewise_kernels::{Isa, Par};
@@ -52,7 +54,8 @@ fn main() {
     let (m, n, k): (usize, usize, usize) = (a[3].parse().unwrap(), a[4].parse().unwrap(), a[5].parse().unwrap());
     let mut blk = params::blocking(isa);
     if a.len() > 7 {
-        blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc: blk.nc };
+        let nc = a.get(8).map(|s| s.parse().unwrap()).unwrap_or(blk.nc);
+        blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc };
     }
     let s = Shape { name: "tune".into(), ta, tb, m, n, k };
     let mut o = Operands::new(&s);
@@ -74,12 +77,13 @@ fn main() {
         best_mm = best_mm.min(thread_cpu() - c0);
     }
     println!(
-        "{} {:?}{:?} {m}x{n}x{k} kc {} mc {}: {:.1} GFLOP/s, matrixmultiply {:.1} (thread CPU time)",
+        "{} {:?}{:?} {m}x{n}x{k} kc {} mc {} nc {}: {:.1} GFLOP/s, matrixmultiply {:.1} (thread CPU time)",
         isa.name(),
         ta,
         tb,
         blk.kc,
         blk.mc,
+        blk.nc,
         s.flops() / best / 1e9,
         s.flops() / best_mm / 1e9
     );

@@ -235,10 +235,12 @@ fn small_shapes_all_transposes_alpha_beta() {
 }
 
 /// Shapes above the threading threshold (4 MFLOP), so `Par::Rayon(2)` really splits: rows (m >= n) and
-/// columns (n > m), with parts that are not multiples of the tiles, and one shape crossing MC (840).
+/// columns (n > m), with parts that are not multiples of the tiles, one shape crossing MC (840) and one
+/// crossing both MC and the AVX-512 NC (1024), whose row and column blocks the macrokernel balances.
 #[test]
 fn threaded_split_shapes() {
-    let shapes: &[(usize, usize, usize)] = &[(150, 70, 250), (100, 130, 200), (851, 9, 300), (5, 4100, 120)];
+    let shapes: &[(usize, usize, usize)] =
+        &[(150, 70, 250), (100, 130, 200), (851, 9, 300), (5, 4100, 120), (1703, 1060, 40)];
     let isas = host_isas("threaded_split_shapes");
     let mut rng = Rng::new(2);
     for &(m, n, k) in shapes {

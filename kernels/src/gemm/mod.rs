@@ -249,10 +249,14 @@ unsafe fn blocked<S: Simd, const MR: usize, const NV: usize>(
     transpose: Option<(usize, pack::Transpose)>, transpose_rows: Option<pack::TransposeRows>,
 ) {
     let nr = NV * S::LANES;
+    // Balance the row and column blocks: m = 1024 with MC = 840 would be blocks of 840 and 184 rows, and the
+    // small one streams every packed B panel again for a fifth of the work; two blocks of 516 do not.
+    let balance = |len: usize, blk_len: usize, unit: usize| len.div_ceil(len.div_ceil(blk_len)).div_ceil(unit) * unit;
+    let blk = Blocking { mc: balance(m, blk.mc, MR), kc: blk.kc, nc: balance(n, blk.nc, nr) };
     let kc_max = blk.kc.min(k);
     // With a single MC block (m <= MC: every batch-32..256 layer), each packed B micro-panel is used by that
     // block only, so it is packed right before use into one L1-sized slot and consumed while hot; packing the
-    // whole KC x NC block first would send it through L3 (3 MiB > L2) and back.
+    // whole KC x NC block first would send it through L2 or L3 (768 KiB to 4 MiB) and back.
     let one_mc_block = m <= blk.mc;
     let pa_len = blk.mc.min(m.div_ceil(MR) * MR) * kc_max;
     let pb_len = if one_mc_block { nr * kc_max } else { blk.nc.min(n.div_ceil(nr) * nr) * kc_max };

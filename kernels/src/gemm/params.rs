@@ -11,22 +11,29 @@
 //! * the packed B block, `KC x NC`, is reused by every MC block: it lives in L2/L3 (here L3 is huge; what
 //!   matters is that it is packed once per KC step, so NC large amortises the A packing).
 //!
-//! AVX-512 (MR = 12, NR = 32: 24 zmm accumulators + 2 for B + 1 broadcast = 27 of 32 registers). 14 x 32 (31
-//! registers) was the first choice; measured side by side (alternating runs, ratio to matrixmultiply timed in
-//! the same process) 12 x 32 was as fast on squares and faster at batch 32-64, where 14-row tiles waste more
-//! rows (m = 32: 3 tiles of 14 = 42 rows computed, 76% useful; 3 of 12 = 36, 89%; m = 64: 91% vs 89%, but
-//! m = 32 and 64 measured 1.4-1.9x vs 1.2-1.6x matrixmultiply).
+//! AVX-512 (MR = 12, NR = 32: 24 zmm accumulators + 2 for B; the broadcasts of A are folded into the FMAs'
+//! memory operands, see `ukernel_avx512.rs`). 14 x 32 (31 registers) was the first choice; measured side by
+//! side (alternating runs, ratio to matrixmultiply timed in the same process) 12 x 32 was as fast on squares
+//! and faster at batch 32-64, where 14-row tiles waste more rows. The row-edge tiles (4 rows of the sixth
+//! tile at batch 64, 8 at batch 32) run 4- and 8-row copies of the kernel's loop, so MR = 12 costs nothing
+//! there either. 8 x 48 and 6 x 64 (also 24 accumulators, other panel widths) were not tried.
 //! * KC = 192: B micro-panel 192 * 32 * 4 B = 24 KiB (half of L1d) + A micro-panel 12 * 192 * 4 B = 9 KiB:
 //!   33 KiB < 48 KiB, leaving room for the C tile lines and the next A panel's prefetch. (KC 128..384 measured
-//!   within noise of each other on this shared machine; 192 keeps the L1 budget with margin.)
+//!   within noise of each other on this shared machine, again with the asm kernel at 2048^3; 192 keeps the
+//!   L1 budget with margin.)
 //! * MC = 840 (= 70 * MR): A block 840 * 192 * 4 B = 630 KiB, about a third of the 2 MiB L2, so the B block's
-//!   current panels and C tiles do not evict it.
-//! * NC = 4096 (= 128 * NR): B block 192 * 4096 * 4 B = 3 MiB; covers the widest model layer (4096) in one
-//!   block, so A is packed once per KC step.
+//!   current panels and C tiles do not evict it. The macrokernel balances the blocks of a call (m = 1024: two
+//!   of 516 rows, not 840 + 184, whose small block would stream every B panel again for a fifth of the work).
+//! * NC = 1024 (= 32 * NR): B block 192 * 1024 * 4 B = 768 KiB, under [`B_BLOCK_L2_BYTES`], so with more than
+//!   one MC block (large squares, `dW` with m = 4096) the B block stays in L2 next to the A block and C is
+//!   walked by row strips of 12 rows (each tile's C rows on the same pages as the previous tile's). With
+//!   NC = 4096 the 2048^3 square had a 1.5 MiB B block, walked C down 840-row columns (12 new pages per tile)
+//!   and ran 3-19% slower (thread CPU time, alternating runs). Layers with m <= MC (every batch-32..256
+//!   product) pack A once per KC step and NC block: at n = 4096 four times a 64 x 192 block, nothing.
 //!
 //! AVX2 (MR = 6, NR = 16: 12 ymm accumulators + 2 for B + 1 broadcast = 15 of 16 registers):
 //! * KC = 256: B micro-panel 256 * 16 * 4 B = 16 KiB + A micro-panel 6 KiB = 22 KiB < 48 KiB.
-//! * MC = 720 (= 120 * MR): A block 720 KiB. NC = 4096 as above (4 MiB).
+//! * MC = 720 (= 120 * MR): A block 720 KiB. NC = 4096 (B block 4 MiB).
 //!
 //! Scalar (MR = 4, NR = 4: 16 accumulators the compiler keeps in registers): KC = 256, MC = 256, NC = 4096.
 //!
@@ -74,7 +81,7 @@ pub fn tile(isa: Isa) -> (usize, usize) {
 /// The default cache blocking of an ISA (derivation in the module docs).
 pub fn blocking(isa: Isa) -> Blocking {
     match isa {
-        Isa::Avx512 => Blocking { mc: 70 * AVX512_MR, kc: 192, nc: 128 * AVX512_NR },
+        Isa::Avx512 => Blocking { mc: 70 * AVX512_MR, kc: 192, nc: 32 * AVX512_NR },
         Isa::Avx2 => Blocking { mc: 120 * AVX2_MR, kc: 256, nc: 256 * AVX2_NR },
         Isa::Scalar => Blocking { mc: 64 * SCALAR_MR, kc: 256, nc: 1024 * SCALAR_NR },
     }
