@@ -2,7 +2,8 @@
 //! processes sharing the cores do not count), best of many calls. Usage:
 //! `cargo run --release -p phasewise-kernels --example tune -- avx512 NT 64 4096 1024 [kc mc [nc]]`;
 //! `... tune -- ukernel K [variant]` times the AVX-512 microkernel alone (variant 1 = the kernel used, 0 = separate
-//! broadcasts, 99 = the generic body) against the FMA probe.
+//! broadcasts, 99 = the generic body) against the FMA probe; `... tune -- ukernel-ab K [rounds]` alternates the
+//! generic body and the asm kernel in one process.
 use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
 use phasewise_kernels::{Isa, Par};
@@ -34,6 +35,58 @@ fn main() {
         println!(
             "microkernel {MR}x{NR} variant {v} k={k}: {g:.1} GFLOP/s, probe {gp:.1}: {:.0}% of probe",
             100.0 * g / gp
+        );
+        return;
+    }
+    if a[1] == "ukernel-ab" {
+        // The generic body (99) and the asm kernel (1) in alternation in one process, with the probe: best of
+        // each, and the median over rounds of the per-round speed ratio asm / generic.
+        let k: usize = a[2].parse().unwrap();
+        let rounds: usize = a.get(3).map(|s| s.parse().unwrap()).unwrap_or(40);
+        use phasewise_kernels::gemm::params::{AVX512_MR as MR, AVX512_NR as NR};
+        let reps = 50_000_000 / (k * MR * NR);
+        let probe_iters = 1u64 << 16;
+        let time = |f: &mut dyn FnMut()| {
+            let c0 = thread_cpu();
+            f();
+            thread_cpu() - c0
+        };
+        let (mut bg, mut ba, mut bp) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let (mut ratios, mut fg, mut fa) = (Vec::new(), Vec::new(), Vec::new());
+        let flops = 2.0 * (MR * NR * k * reps) as f64;
+        let pflops = probe_iters as f64 * 24.0 * 32.0;
+        for _ in 0..rounds {
+            let tg = time(&mut || {
+                std::hint::black_box(phasewise_kernels::gemm::microkernel_variant_avx512(99, k, reps));
+            });
+            let ta = time(&mut || {
+                std::hint::black_box(phasewise_kernels::gemm::microkernel_variant_avx512(1, k, reps));
+            });
+            let tp = time(&mut || {
+                std::hint::black_box(unsafe { fma_probe_avx512(probe_iters) });
+            });
+            (bg, ba, bp) = (bg.min(tg), ba.min(ta), bp.min(tp));
+            ratios.push(tg / ta);
+            fg.push((flops / tg) / (pflops / tp));
+            fa.push((flops / ta) / (pflops / tp));
+        }
+        for v in [&mut ratios, &mut fg, &mut fa] {
+            v.sort_by(f64::total_cmp);
+        }
+        let g = |t: f64| 2.0 * (MR * NR * k * reps) as f64 / t / 1e9;
+        let gp = probe_iters as f64 * 24.0 * 32.0 / bp / 1e9;
+        println!(
+            "k={k}, {rounds} rounds: generic {:.1} GFLOP/s ({:.0}% of probe), asm {:.1} ({:.0}%), probe {gp:.1}; \
+             per round (median): generic {:.0}% of that round's probe, asm {:.0}%, asm / generic {:.2} (range {:.2}-{:.2})",
+            g(bg),
+            100.0 * g(bg) / gp,
+            g(ba),
+            100.0 * g(ba) / gp,
+            100.0 * fg[rounds / 2],
+            100.0 * fa[rounds / 2],
+            ratios[rounds / 2],
+            ratios[0],
+            ratios[rounds - 1]
         );
         return;
     }

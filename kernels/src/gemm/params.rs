@@ -16,7 +16,8 @@
 //! side (alternating runs, ratio to matrixmultiply timed in the same process) 12 x 32 was as fast on squares
 //! and faster at batch 32-64, where 14-row tiles waste more rows. The row-edge tiles (4 rows of the sixth
 //! tile at batch 64, 8 at batch 32) run 4- and 8-row copies of the kernel's loop, so MR = 12 costs nothing
-//! there either. 8 x 48 and 6 x 64 (also 24 accumulators, other panel widths) were not tried.
+//! there either. 8 x 48 and 6 x 64 (also 24 accumulators) were tried with the generic body (perf64 session, root
+//! BENCHMARKS.md) and were within noise of 12 x 32; not retried with the asm kernel.
 //! * KC = 192: B micro-panel 192 * 32 * 4 B = 24 KiB (half of L1d) + A micro-panel 12 * 192 * 4 B = 9 KiB:
 //!   33 KiB < 48 KiB, leaving room for the C tile lines and the next A panel's prefetch. (KC 128..384 measured
 //!   within noise of each other on this shared machine, again with the asm kernel at 2048^3; 192 keeps the

@@ -2,11 +2,15 @@
 //! `MR x NR` tile, where `Apanel` is a packed `MR x k` micro-panel (`pa[p*MR + i]`) and `Bpanel` a packed
 //! `k x NR` micro-panel (`pb[p*NR + j]`), both zero-padded to full size by the packing routines.
 //!
-//! One generic body serves every ISA: `MR` rows by `NV` vectors of `S::LANES` lanes. Per step `p` it loads the
-//! `NV` vectors of B row `p`, broadcasts each of the `MR` values of A column `p` and does `MR * NV` fused
-//! multiply-adds into accumulators that never leave the registers until the tile is stored.
+//! One generic body ([`microkernel_generic`]) serves AVX2 and scalar: `MR` rows by `NV` vectors of `S::LANES`
+//! lanes. Per step `p` it loads the `NV` vectors of B row `p`, broadcasts each of the `MR` values of A column
+//! `p` and does `MR * NV` fused multiply-adds into accumulators that never leave the registers until the tile
+//! is stored. AVX-512 runs the same tile from hand-scheduled `asm!` ([`super::ukernel_avx512`]): compiled from
+//! this body, 12 separate broadcasts per 24 FMAs held it to 67-71% of the FMA probe in the median round on the
+//! loaded machine; folded into the FMAs' memory operands, 77-83% (both 90-98% in their best rounds).
 //!
-//! AVX-512, 12 x 32 (`S = Avx512`, `MR = 12`, `NV = 2`), 27 of the 32 zmm registers:
+//! AVX-512, 12 x 32 (`S = Avx512`, `MR = 12`, `NV = 2`), the layout both kernels use (the asm folds the
+//! broadcasts, so it needs 26 registers):
 //! ```text
 //!                   pb[p*32 + 0..16]  pb[p*32 + 16..32]
 //!                   +----------------+----------------+

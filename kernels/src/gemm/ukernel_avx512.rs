@@ -1,14 +1,23 @@
 //! The AVX-512 microkernel, 12 x 32, written out in `asm!` (the generic `microkernel::<Avx512, 12, 2>` body is
 //! kept for the other ISAs and as the comparison, [`super::microkernel_variant_avx512`]).
 //!
-//! Why asm: the generic body compiles to one depth step per loop iteration with a separate `vbroadcastss` per
-//! A value, 2 B loads + 12 broadcasts + 24 FMAs per step (38 instructions for 24 FMAs). Measured on L1-resident
-//! panels (k = 192, `tune ukernel`, alternating with the register-only FMA probe by thread CPU time) that
-//! reaches 62-80% of the probe (median ~75%); the same schedule written here with the loop unrolled by 4
-//! (variant 0) measured the same, so neither the loop overhead nor the code generation of the FMAs is the
-//! cost: the separate broadcasts are. Folding each broadcast into the FMA's memory operand,
-//! `vfmadd231ps zmm, zmm, dword ptr [a]{1to16}` (variant 1, the kernel used), leaves 26 loads and 26 fused
-//! instructions per 24 FMAs and measured 80-92% (median ~88%) in the same runs.
+//! Why asm. The generic body compiles (objdump of the `tune` example) to a depth loop of one step per
+//! iteration, accumulators in registers and no spills: 2 `vmovups` of B, 12 `vbroadcastss zmm, [a]`, 24
+//! register-only `vfmadd231ps`, 2 pointer increments and the loop branch, 41 instructions and 38 fused-domain
+//! uops per 24 FMAs. Here each broadcast is folded into the FMA's memory operand,
+//! `vfmadd231ps zmm, zmm, dword ptr [a]{1to16}`: 2 loads + 24 micro-fused FMAs per step, 26 uops per 24 FMAs
+//! (the minimum for this tile), the loop unrolled by 4.
+//!
+//! Measured on L1-resident panels (k = 192, `tune ukernel-ab`: generic body and this kernel alternating in one
+//! process with the register-only FMA probe, thread CPU time, 40 rounds, 4 runs, load average 4-5): in the
+//! best round both reach 90-98% of the probe, so on a quiet core the generic body was not far off; in the
+//! median round the generic body ran at 67-71% of that round's probe and this kernel at 77-83%, 1.12-1.18x
+//! faster. This VM has no hardware counters (`perf stat`: cycles not supported), so the reason the extra
+//! uops cost that much when the machine is busy is not measured; the figures are consistent with the core's
+//! issue slots (or the host's other hyperthread) being shared. A variant with the broadcasts separate
+//! (variant 0, the generic schedule in this asm, unrolled) measured like the generic body (70-82%), so the
+//! unrolling is not what helps: the folded broadcasts are. Software prefetch of the A panel 1 KiB ahead (3
+//! `prefetcht0` per iteration) measured within noise on the GEMM shapes and was left out.
 //!
 //! Registers: accumulators zmm0..zmm23 (row `i` in zmm(2i), zmm(2i+1): columns 0..16 and 16..32), B row in
 //! zmm24/zmm25; the folded broadcasts need no register. The depth loop runs 4 steps per iteration (A advances
@@ -131,7 +140,7 @@ pub(crate) unsafe fn kernel_12x32<const VARIANT: u32>(
     k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
     c_next: *const f32,
 ) {
-    debug_assert!(mr >= 1 && mr <= MR && nr >= 1 && nr <= NR);
+    debug_assert!((1..=MR).contains(&mr) && (1..=NR).contains(&nr));
     // Ask for the next tile's C now (see `microkernel_generic`): prefetches never fault.
     for i in 0..MR {
         let row = c_next.wrapping_add(i * ldc) as *const i8;
