@@ -12,6 +12,10 @@ use phasewise_kernels::bench::thread_cpu_seconds as thread_cpu;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
+    if a[1].starts_with("ukernel") && !Isa::Avx512.available() {
+        eprintln!("tune {}: this CPU has no AVX-512; the microkernel modes time the AVX-512 kernels only", a[1]);
+        std::process::exit(1);
+    }
     if a[1] == "ukernel" {
         // The microkernel alone on L1-resident panels, in alternation with a register-only FMA probe (24
         // independent chains, the bench's), both by thread CPU time on this thread: "% of probe" compares like
@@ -77,7 +81,8 @@ fn main() {
         let gp = probe_iters as f64 * 24.0 * 32.0 / bp / 1e9;
         println!(
             "k={k}, {rounds} rounds: generic {:.1} GFLOP/s ({:.0}% of probe), asm {:.1} ({:.0}%), probe {gp:.1}; \
-             per round (median): generic {:.0}% of that round's probe, asm {:.0}%, asm / generic {:.2} (range {:.2}-{:.2})",
+             per round (median): generic {:.0}% of that round's probe, asm {:.0}%, \
+             asm / generic {:.2} (range {:.2}-{:.2})",
             g(bg),
             100.0 * g(bg) / gp,
             g(ba),
@@ -142,6 +147,7 @@ fn main() {
     );
 }
 /// The register-only FMA probe of `phasewise_kernels::bench` (24 independent chains of 512-bit FMAs).
+#[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 unsafe fn fma_probe_avx512(iters: u64) -> f32 {
     use std::arch::x86_64::*;
@@ -158,4 +164,9 @@ unsafe fn fma_probe_avx512(iters: u64) -> f32 {
         s = _mm512_add_ps(s, v);
     }
     _mm512_reduce_add_ps(s)
+}
+/// No AVX-512 probe off x86-64 (the `ukernel` modes then time nothing: their hooks return at once).
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn fma_probe_avx512(_iters: u64) -> f32 {
+    0.0
 }
