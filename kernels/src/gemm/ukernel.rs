@@ -6,8 +6,8 @@
 //! lanes. Per step `p` it loads the `NV` vectors of B row `p`, broadcasts each of the `MR` values of A column
 //! `p` and does `MR * NV` fused multiply-adds into accumulators that never leave the registers until the tile
 //! is stored. AVX-512 runs the same tile from hand-scheduled `asm!` ([`super::ukernel_avx512`]): compiled from
-//! this body, 12 separate broadcasts per 24 FMAs held it to 67-71% of the FMA probe in the median round on the
-//! loaded machine; folded into the FMAs' memory operands, 77-83% (both 90-98% in their best rounds).
+//! this body, 12 separate broadcasts per 24 FMAs held it to ~71% of the FMA probe in the median round on the
+//! loaded machine; folded into the FMAs' memory operands, ~80% (details and ranges there).
 //!
 //! AVX-512, 12 x 32 (`S = Avx512`, `MR = 12`, `NV = 2`), the layout both kernels use (the asm folds the
 //! broadcasts, so it needs 26 registers):

@@ -9,10 +9,10 @@
 //! (the minimum for this tile), the loop unrolled by 4.
 //!
 //! Measured on L1-resident panels (k = 192, `tune ukernel-ab`: generic body and this kernel alternating in one
-//! process with the register-only FMA probe, thread CPU time, 40 rounds, 4 runs, load average 4-5): in the
-//! best round both reach 90-98% of the probe, so on a quiet core the generic body was not far off; in the
-//! median round the generic body ran at 67-71% of that round's probe and this kernel at 77-83%, 1.12-1.18x
-//! faster. This VM has no hardware counters (`perf stat`: cycles not supported), so the reason the extra
+//! process with the register-only FMA probe, thread CPU time, 9 runs of 20-40 rounds, load average 3.8-5): in
+//! the median round the generic body ran at 67-84% of that round's probe (median of the runs 71%) and this
+//! kernel at 77-93% (80%), 1.10-1.22x faster (1.14x). In the best round of a run the generic body reached
+//! 70-98% and this kernel 79-99%: on a quiet core the generic body is not far off. This VM has no hardware counters (`perf stat`: cycles not supported), so the reason the extra
 //! uops cost that much when the machine is busy is not measured; the figures are consistent with the core's
 //! issue slots (or the host's other hyperthread) being shared. A variant with the broadcasts separate
 //! (variant 0, the generic schedule in this asm, unrolled) measured like the generic body (70-82%), so the
