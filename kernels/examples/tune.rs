@@ -1,6 +1,9 @@
 //! Developer tool: single-thread GFLOP/s of one path on given shapes, timed by *thread CPU time* (so other
 //! processes sharing the cores do not count), best of many calls. Usage:
-//! `cargo run --release -p phasewise-kernels --example tune -- avx512 NT 64 4096 1024 [kc mc]`
+//! `cargo run --release -p phasewise-kernels --example tune -- avx512 NT 64 4096 1024 [kc mc [nc]]`;
+//! `... tune -- ukernel K [variant]` times the AVX-512 microkernel alone (variant 1 = the kernel used, 0 = separate
+//! broadcasts, 99 = the generic body) against the FMA probe; `... tune -- ukernel-ab K [rounds]` alternates the
+//! generic body and the asm kernel in one process.
 use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
 use phasewise_kernels::{Isa, Par};
@@ -9,17 +12,87 @@ use phasewise_kernels::bench::thread_cpu_seconds as thread_cpu;
 
 fn main() {
     let a: Vec<String> = std::env::args().collect();
+    if a[1].starts_with("ukernel") && !Isa::Avx512.available() {
+        eprintln!("tune {}: this CPU has no AVX-512; the microkernel modes time the AVX-512 kernels only", a[1]);
+        std::process::exit(1);
+    }
     if a[1] == "ukernel" {
+        // The microkernel alone on L1-resident panels, in alternation with a register-only FMA probe (24
+        // independent chains, the bench's), both by thread CPU time on this thread: "% of probe" compares like
+        // with like under the same load and clock.
         let k: usize = a[2].parse().unwrap();
+        let v: u32 = a.get(3).map(|s| s.parse().unwrap()).unwrap_or(99);
         use phasewise_kernels::gemm::params::{AVX512_MR as MR, AVX512_NR as NR};
-        let reps = 200_000_000 / (k * MR * NR);
-        let mut best = f64::INFINITY;
-        for _ in 0..20 {
+        let reps = 100_000_000 / (k * MR * NR);
+        let probe_iters = 1u64 << 17;
+        let (mut best, mut best_p) = (f64::INFINITY, f64::INFINITY);
+        for _ in 0..30 {
             let c0 = thread_cpu();
-            std::hint::black_box(phasewise_kernels::gemm::microkernel_only_avx512(k, reps));
+            std::hint::black_box(phasewise_kernels::gemm::microkernel_variant_avx512(v, k, reps));
             best = best.min(thread_cpu() - c0);
+            let c0 = thread_cpu();
+            std::hint::black_box(unsafe { fma_probe_avx512(probe_iters) });
+            best_p = best_p.min(thread_cpu() - c0);
         }
-        println!("microkernel {MR}x{NR} k={k}: {:.1} GFLOP/s", 2.0 * (MR * NR * k * reps) as f64 / best / 1e9);
+        let g = 2.0 * (MR * NR * k * reps) as f64 / best / 1e9;
+        let gp = probe_iters as f64 * 24.0 * 32.0 / best_p / 1e9;
+        println!(
+            "microkernel {MR}x{NR} variant {v} k={k}: {g:.1} GFLOP/s, probe {gp:.1}: {:.0}% of probe",
+            100.0 * g / gp
+        );
+        return;
+    }
+    if a[1] == "ukernel-ab" {
+        // The generic body (99) and the asm kernel (1) in alternation in one process, with the probe: best of
+        // each, and the median over rounds of the per-round speed ratio asm / generic.
+        let k: usize = a[2].parse().unwrap();
+        let rounds: usize = a.get(3).map(|s| s.parse().unwrap()).unwrap_or(40);
+        use phasewise_kernels::gemm::params::{AVX512_MR as MR, AVX512_NR as NR};
+        let reps = 50_000_000 / (k * MR * NR);
+        let probe_iters = 1u64 << 16;
+        let time = |f: &mut dyn FnMut()| {
+            let c0 = thread_cpu();
+            f();
+            thread_cpu() - c0
+        };
+        let (mut bg, mut ba, mut bp) = (f64::INFINITY, f64::INFINITY, f64::INFINITY);
+        let (mut ratios, mut fg, mut fa) = (Vec::new(), Vec::new(), Vec::new());
+        let flops = 2.0 * (MR * NR * k * reps) as f64;
+        let pflops = probe_iters as f64 * 24.0 * 32.0;
+        for _ in 0..rounds {
+            let tg = time(&mut || {
+                std::hint::black_box(phasewise_kernels::gemm::microkernel_variant_avx512(99, k, reps));
+            });
+            let ta = time(&mut || {
+                std::hint::black_box(phasewise_kernels::gemm::microkernel_variant_avx512(1, k, reps));
+            });
+            let tp = time(&mut || {
+                std::hint::black_box(unsafe { fma_probe_avx512(probe_iters) });
+            });
+            (bg, ba, bp) = (bg.min(tg), ba.min(ta), bp.min(tp));
+            ratios.push(tg / ta);
+            fg.push((flops / tg) / (pflops / tp));
+            fa.push((flops / ta) / (pflops / tp));
+        }
+        for v in [&mut ratios, &mut fg, &mut fa] {
+            v.sort_by(f64::total_cmp);
+        }
+        let g = |t: f64| 2.0 * (MR * NR * k * reps) as f64 / t / 1e9;
+        let gp = probe_iters as f64 * 24.0 * 32.0 / bp / 1e9;
+        println!(
+            "k={k}, {rounds} rounds: generic {:.1} GFLOP/s ({:.0}% of probe), asm {:.1} ({:.0}%), probe {gp:.1}; \
+             per round (median): generic {:.0}% of that round's probe, asm {:.0}%, \
+             asm / generic {:.2} (range {:.2}-{:.2})",
+            g(bg),
+            100.0 * g(bg) / gp,
+            g(ba),
+            100.0 * g(ba) / gp,
+            100.0 * fg[rounds / 2],
+            100.0 * fa[rounds / 2],
+            ratios[rounds / 2],
+            ratios[0],
+            ratios[rounds - 1]
+        );
         return;
     }
     if a[1] == "peak" {
@@ -39,7 +112,8 @@ fn main() {
     let (m, n, k): (usize, usize, usize) = (a[3].parse().unwrap(), a[4].parse().unwrap(), a[5].parse().unwrap());
     let mut blk = params::blocking(isa);
     if a.len() > 7 {
-        blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc: blk.nc };
+        let nc = a.get(8).map(|s| s.parse().unwrap()).unwrap_or(blk.nc);
+        blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc };
     }
     let s = Shape { name: "tune".into(), ta, tb, m, n, k };
     let mut o = Operands::new(&s);
@@ -61,15 +135,38 @@ fn main() {
         best_mm = best_mm.min(thread_cpu() - c0);
     }
     println!(
-        "{} {:?}{:?} {m}x{n}x{k} kc {} mc {}: {:.1} GFLOP/s, matrixmultiply {:.1} (thread CPU time)",
+        "{} {:?}{:?} {m}x{n}x{k} kc {} mc {} nc {}: {:.1} GFLOP/s, matrixmultiply {:.1} (thread CPU time)",
         isa.name(),
         ta,
         tb,
         blk.kc,
         blk.mc,
+        blk.nc,
         s.flops() / best / 1e9,
         s.flops() / best_mm / 1e9
     );
 }
-#[allow(dead_code)]
-fn peak() {}
+/// The register-only FMA probe of `phasewise_kernels::bench` (24 independent chains of 512-bit FMAs).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn fma_probe_avx512(iters: u64) -> f32 {
+    use std::arch::x86_64::*;
+    let mut acc = [_mm512_set1_ps(1.0); 24];
+    let m = _mm512_set1_ps(std::hint::black_box(0.999_999_9));
+    let c = _mm512_set1_ps(std::hint::black_box(1e-7));
+    for _ in 0..iters {
+        for v in acc.iter_mut() {
+            *v = _mm512_fmadd_ps(*v, m, c);
+        }
+    }
+    let mut s = _mm512_setzero_ps();
+    for v in acc {
+        s = _mm512_add_ps(s, v);
+    }
+    _mm512_reduce_add_ps(s)
+}
+/// No AVX-512 probe off x86-64 (the `ukernel` modes then time nothing: their hooks return at once).
+#[cfg(not(target_arch = "x86_64"))]
+unsafe fn fma_probe_avx512(_iters: u64) -> f32 {
+    0.0
+}

@@ -18,6 +18,8 @@ pub mod params;
 pub mod prepacked;
 pub mod reference;
 mod ukernel;
+#[cfg(target_arch = "x86_64")]
+mod ukernel_avx512;
 
 pub use pack::transpose_block_for_test;
 pub use params::Blocking;
@@ -247,10 +249,14 @@ unsafe fn blocked<S: Simd, const MR: usize, const NV: usize>(
     transpose: Option<(usize, pack::Transpose)>, transpose_rows: Option<pack::TransposeRows>,
 ) {
     let nr = NV * S::LANES;
+    // Balance the row and column blocks: m = 1024 with MC = 840 would be blocks of 840 and 184 rows, and the
+    // small one streams every packed B panel again for a fifth of the work; two blocks of 516 do not.
+    let balance = |len: usize, blk_len: usize, unit: usize| len.div_ceil(len.div_ceil(blk_len)).div_ceil(unit) * unit;
+    let blk = Blocking { mc: balance(m, blk.mc, MR), kc: blk.kc, nc: balance(n, blk.nc, nr) };
     let kc_max = blk.kc.min(k);
     // With a single MC block (m <= MC: every batch-32..256 layer), each packed B micro-panel is used by that
     // block only, so it is packed right before use into one L1-sized slot and consumed while hot; packing the
-    // whole KC x NC block first would send it through L3 (3 MiB > L2) and back.
+    // whole KC x NC block first would send it through L2 or L3 (768 KiB to 4 MiB) and back.
     let one_mc_block = m <= blk.mc;
     let pa_len = blk.mc.min(m.div_ceil(MR) * MR) * kc_max;
     let pb_len = if one_mc_block { nr * kc_max } else { blk.nc.min(n.div_ceil(nr) * nr) * kc_max };
@@ -346,7 +352,7 @@ unsafe fn blocked<S: Simd, const MR: usize, const NV: usize>(
     }
 }
 
-/// Developer hook (the `tune` example): run the AVX-512 microkernel `reps` times over the same L1-resident
+/// Developer hook (the `tune` example): run the generic AVX-512 microkernel body `reps` times over the same L1-resident
 /// panels of depth `k`, so its speed can be told apart from packing and cache effects. Returns a checksum.
 #[doc(hidden)]
 pub fn microkernel_only_avx512(k: usize, reps: usize) -> f32 {
@@ -358,7 +364,7 @@ pub fn microkernel_only_avx512(k: usize, reps: usize) -> f32 {
         #[target_feature(enable = "avx512f")]
         unsafe fn go(k: usize, reps: usize, pa: &[f32], pb: &[f32], c: &mut [f32]) {
             for _ in 0..reps {
-                microkernel::<crate::simd::Avx512, { params::AVX512_MR }, { params::AVX512_NV }>(
+                ukernel::microkernel_generic::<crate::simd::Avx512, { params::AVX512_MR }, { params::AVX512_NV }>(
                     k,
                     pa.as_ptr(),
                     pb.as_ptr(),
@@ -376,5 +382,47 @@ pub fn microkernel_only_avx512(k: usize, reps: usize) -> f32 {
         return c[0];
     }
     let _ = (k, reps);
+    0.0
+}
+
+/// Developer hook (the `tune` example): as [`microkernel_only_avx512`], on a chosen AVX-512 kernel: `v = 1` the
+/// asm kernel every product uses, `v = 0` its variant with separate broadcasts, `v = 99` the generic body
+/// (see `ukernel_avx512` for what they measured).
+#[doc(hidden)]
+pub fn microkernel_variant_avx512(v: u32, k: usize, reps: usize) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if Isa::Avx512.available() {
+        if v == 99 {
+            return microkernel_only_avx512(k, reps);
+        }
+        let pa = vec![0.5f32; params::AVX512_MR * k];
+        let pb = vec![0.25f32; params::AVX512_NR * k];
+        let mut c = vec![0.0f32; params::AVX512_MR * params::AVX512_NR];
+        #[target_feature(enable = "avx512f")]
+        unsafe fn go<const V: u32>(k: usize, reps: usize, pa: &[f32], pb: &[f32], c: &mut [f32]) {
+            for _ in 0..reps {
+                ukernel_avx512::kernel_12x32::<V>(
+                    k,
+                    pa.as_ptr(),
+                    pb.as_ptr(),
+                    c.as_mut_ptr(),
+                    params::AVX512_NR,
+                    1.0,
+                    1.0,
+                    params::AVX512_MR,
+                    params::AVX512_NR,
+                    c.as_ptr(),
+                );
+            }
+        }
+        unsafe {
+            match v {
+                0 => go::<0>(k, reps, &pa, &pb, &mut c),
+                _ => go::<1>(k, reps, &pa, &pb, &mut c),
+            }
+        }
+        return c[0];
+    }
+    let _ = (v, k, reps);
     0.0
 }

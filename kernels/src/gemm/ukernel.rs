@@ -2,11 +2,15 @@
 //! `MR x NR` tile, where `Apanel` is a packed `MR x k` micro-panel (`pa[p*MR + i]`) and `Bpanel` a packed
 //! `k x NR` micro-panel (`pb[p*NR + j]`), both zero-padded to full size by the packing routines.
 //!
-//! One generic body serves every ISA: `MR` rows by `NV` vectors of `S::LANES` lanes. Per step `p` it loads the
-//! `NV` vectors of B row `p`, broadcasts each of the `MR` values of A column `p` and does `MR * NV` fused
-//! multiply-adds into accumulators that never leave the registers until the tile is stored.
+//! One generic body ([`microkernel_generic`]) serves AVX2 and scalar: `MR` rows by `NV` vectors of `S::LANES`
+//! lanes. Per step `p` it loads the `NV` vectors of B row `p`, broadcasts each of the `MR` values of A column
+//! `p` and does `MR * NV` fused multiply-adds into accumulators that never leave the registers until the tile
+//! is stored. AVX-512 runs the same tile from hand-scheduled `asm!` ([`super::ukernel_avx512`]): compiled from
+//! this body, 12 separate broadcasts per 24 FMAs held it to ~71% of the FMA probe in the median round on the
+//! loaded machine; folded into the FMAs' memory operands, ~80% (details and ranges there).
 //!
-//! AVX-512, 12 x 32 (`S = Avx512`, `MR = 12`, `NV = 2`), 27 of the 32 zmm registers:
+//! AVX-512, 12 x 32 (`S = Avx512`, `MR = 12`, `NV = 2`), the layout both kernels use (the asm folds the
+//! broadcasts, so it needs 26 registers):
 //! ```text
 //!                   pb[p*32 + 0..16]  pb[p*32 + 16..32]
 //!                   +----------------+----------------+
@@ -35,6 +39,22 @@ use crate::simd::Simd;
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn microkernel<S: Simd, const MR: usize, const NV: usize>(
+    k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
+    c_next: *const f32,
+) {
+    // AVX-512 12 x 32: the hand-scheduled kernel (`ukernel_avx512`). `S::LANES == 16` is AVX-512 only, and the
+    // condition is a constant of the instantiation, so the other paths never see the branch.
+    #[cfg(target_arch = "x86_64")]
+    if S::LANES == 16 && MR == super::ukernel_avx512::MR && NV * S::LANES == super::ukernel_avx512::NR {
+        return super::ukernel_avx512::kernel_12x32::<1>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next);
+    }
+    microkernel_generic::<S, MR, NV>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next)
+}
+
+/// The generic body (every ISA; AVX-512 uses it only for comparison, through `microkernel_variant_avx512`).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn microkernel_generic<S: Simd, const MR: usize, const NV: usize>(
     k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
     c_next: *const f32,
 ) {
