@@ -31,7 +31,7 @@ fn main() {
             std::hint::black_box(phasewise_kernels::gemm::microkernel_variant_avx512(v, k, reps));
             best = best.min(thread_cpu() - c0);
             let c0 = thread_cpu();
-            std::hint::black_box(unsafe { fma_probe_avx512(probe_iters) });
+            std::hint::black_box(phasewise_kernels::bench::fma_probe_avx512_once(probe_iters));
             best_p = best_p.min(thread_cpu() - c0);
         }
         let g = 2.0 * (MR * NR * k * reps) as f64 / best / 1e9;
@@ -67,7 +67,7 @@ fn main() {
                 std::hint::black_box(phasewise_kernels::gemm::microkernel_variant_avx512(1, k, reps));
             });
             let tp = time(&mut || {
-                std::hint::black_box(unsafe { fma_probe_avx512(probe_iters) });
+                std::hint::black_box(phasewise_kernels::bench::fma_probe_avx512_once(probe_iters));
             });
             (bg, ba, bp) = (bg.min(tg), ba.min(ta), bp.min(tp));
             ratios.push(tg / ta);
@@ -145,28 +145,4 @@ fn main() {
         s.flops() / best / 1e9,
         s.flops() / best_mm / 1e9
     );
-}
-/// The register-only FMA probe of `phasewise_kernels::bench` (24 independent chains of 512-bit FMAs).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn fma_probe_avx512(iters: u64) -> f32 {
-    use std::arch::x86_64::*;
-    let mut acc = [_mm512_set1_ps(1.0); 24];
-    let m = _mm512_set1_ps(std::hint::black_box(0.999_999_9));
-    let c = _mm512_set1_ps(std::hint::black_box(1e-7));
-    for _ in 0..iters {
-        for v in acc.iter_mut() {
-            *v = _mm512_fmadd_ps(*v, m, c);
-        }
-    }
-    let mut s = _mm512_setzero_ps();
-    for v in acc {
-        s = _mm512_add_ps(s, v);
-    }
-    _mm512_reduce_add_ps(s)
-}
-/// No AVX-512 probe off x86-64 (the `ukernel` modes then time nothing: their hooks return at once).
-#[cfg(not(target_arch = "x86_64"))]
-unsafe fn fma_probe_avx512(_iters: u64) -> f32 {
-    0.0
 }

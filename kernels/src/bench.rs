@@ -406,6 +406,20 @@ pub fn read_bandwidth_gbps(bytes: usize, threads: usize, seconds: f64) -> f64 {
     best
 }
 
+/// One call of the AVX-512 FMA probe loop of [`fma_peak_gflops`] (24 independent chains, `iters` steps of
+/// 2 x 16 x 24 flops), for tools that time it against their own kernels on one thread (the `tune` example).
+/// Returns 0 at once where the CPU has no AVX-512.
+#[doc(hidden)]
+pub fn fma_probe_avx512_once(iters: u64) -> f32 {
+    #[cfg(target_arch = "x86_64")]
+    if Isa::Avx512.available() {
+        // SAFETY: the CPU has AVX-512F (checked just above).
+        return unsafe { probes::fma_avx512(iters) };
+    }
+    let _ = iters;
+    0.0
+}
+
 #[cfg(target_arch = "x86_64")]
 mod probes {
     use std::arch::x86_64::*;
