@@ -207,11 +207,18 @@ fn every_bad_input_gets_its_error() {
     let mut r = request(5);
     r.swaps = vec![StyleSwap { part: "wings".into(), clip: f.walk.clone(), start: 0 }];
     assert!(matches!(err(r), ApiError::UnknownPart { .. }));
-    for bad in [f32::NAN, f32::INFINITY, -1.0] {
+    // Beyond MAX_EDIT_SCALE too: a scale of 1e30 made every frame of the shipped model NaN.
+    for bad in [f32::NAN, f32::INFINITY, -1.0, phasewise::api::MAX_EDIT_SCALE * 1.01, 1e30] {
         let mut r = request(5);
         r.edits = Edits::none().frequency("arms", bad);
         assert!(matches!(err(r), ApiError::BadEdit { .. }), "scale {bad} accepted");
+        let mut r = request(5);
+        r.edits = Edits::none().amplitude("arms", bad);
+        assert!(matches!(err(r), ApiError::BadEdit { .. }), "amplitude {bad} accepted");
     }
+    let mut r = request(5);
+    r.edits = Edits::none().amplitude("arms", phasewise::api::MAX_EDIT_SCALE);
+    assert!(Transition::start(&f.model, r).is_ok(), "the largest allowed scale is refused");
     // A clip of another skeleton: one joint renamed, or removed.
     let mut other = f.walk.clone();
     other.skeleton.joints[5].name = "Tail".into();

@@ -38,6 +38,11 @@ pub use transition::{BatchTransition, Edits, PartEdit, Request, StyleSwap, Trans
 /// running for hours.
 pub const MAX_LENGTH: usize = 10_000;
 
+/// The largest amplitude or frequency scale an edit may ask for. The paper shows 0.5 to 2.5; at 10 the shipped
+/// model's frames are still finite (if far from anything it has seen: the last frame 70 cm off the target),
+/// while a scale of 1e30 turns every frame into NaN, so larger scales are refused rather than passed on.
+pub const MAX_EDIT_SCALE: f32 = 10.0;
+
 /// Everything that can go wrong between a caller and a generated frame.
 #[derive(Debug, thiserror::Error)]
 pub enum ApiError {

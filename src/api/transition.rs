@@ -34,13 +34,13 @@ use super::bridge::{self, BoundClip, Frame, PhaseWindow};
 use super::bundle::Model;
 use super::engine::{Engine, EngineInputs};
 use super::footlock::FootLock;
-use super::{ApiError, MAX_LENGTH};
+use super::{ApiError, MAX_EDIT_SCALE, MAX_LENGTH};
 use crate::data::features::FacingFrame;
 use crate::models::sampler::PartEdits;
 use crate::motion::Clip;
 use crate::rng::Rng;
 
-/// One part's edit. Scales are finite and >= 0; 1 leaves the part as the model generates it.
+/// One part's edit. Scales are finite, from 0 to [`MAX_EDIT_SCALE`]; 1 leaves the part as the model generates it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PartEdit {
     pub part: String,
@@ -117,10 +117,12 @@ impl Edits {
             }
             seen[k] = true;
             for (what, v) in [("amplitude", e.amplitude), ("frequency", e.frequency)] {
-                if !(v.is_finite() && v >= 0.0) {
+                if !(v.is_finite() && (0.0..=MAX_EDIT_SCALE).contains(&v)) {
                     return Err(ApiError::BadEdit {
                         part: e.part.clone(),
-                        what: format!("the {what} scale {v} must be a finite number >= 0 (1 = unchanged)"),
+                        what: format!(
+                            "the {what} scale {v} must be a finite number from 0 to {MAX_EDIT_SCALE} (1 = unchanged)"
+                        ),
                     });
                 }
             }

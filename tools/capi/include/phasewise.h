@@ -272,8 +272,8 @@ PwStatus pw_inbetweener_clear_style_swaps(PwInbetweener *inbetweener, size_t cha
 // generates it (e.g. 2.5 and 1 for the paper's exaggerated arms). Applies from the next step of a running
 // transition, and to every later `pw_inbetweener_start`.
 //
-// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_INVALID_ARGUMENT` (a scale that is negative or not finite,
-// no such character), `PW_STATUS_UNKNOWN_PART`.
+// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_INVALID_ARGUMENT` (a scale that is not a finite number from
+// 0 to 10, no such character), `PW_STATUS_UNKNOWN_PART`.
 //
 // # Safety
 // `inbetweener` a live handle; `part` a NUL-terminated string.

@@ -259,10 +259,11 @@ impl Inbetweener {
         self.setup(character)?;
         self.part_known(character, part)?;
         for (what, v) in [("amplitude", amplitude), ("frequency", frequency)] {
-            if !(v.is_finite() && v >= 0.0 && v <= f64::from(f32::MAX)) {
+            if !(v.is_finite() && (0.0..=f64::from(phasewise::api::MAX_EDIT_SCALE)).contains(&v)) {
                 return Err(Failure::invalid(format!(
-                    "character {character}: the {what} scale of part `{part}` is {v}; pass a finite number >= 0 (1 \
-                     leaves the part unchanged)"
+                    "character {character}: the {what} scale of part `{part}` is {v}; pass a finite number from 0 \
+                     to {} (1 leaves the part unchanged)",
+                    phasewise::api::MAX_EDIT_SCALE
                 )));
             }
         }
@@ -816,8 +817,8 @@ pub unsafe extern "C" fn pw_inbetweener_clear_style_swaps(
 /// generates it (e.g. 2.5 and 1 for the paper's exaggerated arms). Applies from the next step of a running
 /// transition, and to every later `pw_inbetweener_start`.
 ///
-/// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_INVALID_ARGUMENT` (a scale that is negative or not finite,
-/// no such character), `PW_STATUS_UNKNOWN_PART`.
+/// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_INVALID_ARGUMENT` (a scale that is not a finite number from
+/// 0 to 10, no such character), `PW_STATUS_UNKNOWN_PART`.
 ///
 /// # Safety
 /// `inbetweener` a live handle; `part` a NUL-terminated string.

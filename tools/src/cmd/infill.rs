@@ -32,9 +32,8 @@ use serde_json::json;
 
 use super::inspect::print_out;
 
-/// Largest amplitude or frequency scale accepted (the paper shows 0.5 to 2.5; 10 keeps a typo from
-/// producing poses far outside anything the model has seen).
-pub const MAX_SCALE: f32 = 10.0;
+/// Largest amplitude or frequency scale accepted: the library's bound (`api::MAX_EDIT_SCALE`).
+pub const MAX_SCALE: f32 = phasewise::api::MAX_EDIT_SCALE;
 
 /// The arguments as clap parses them; [`Args`] adds the `--part` groups, which need the order of the flags.
 #[derive(clap::Args, Debug)]

@@ -270,6 +270,8 @@ static void setters(PwModel *m) {
     CHECK_STATUS(s, PW_STATUS_INVALID_ARGUMENT, pw_inbetweener_last_error(ib), "frequency");
     s = pw_inbetweener_set_edit(ib, 0, "arms", 1e300, 1.0);
     CHECK_STATUS(s, PW_STATUS_INVALID_ARGUMENT, pw_inbetweener_last_error(ib), "amplitude");
+    s = pw_inbetweener_set_edit(ib, 0, "arms", 1.0, 11.0);
+    CHECK_STATUS(s, PW_STATUS_INVALID_ARGUMENT, pw_inbetweener_last_error(ib), "from 0 to 10");
     s = pw_inbetweener_set_edit(ib, 0, NULL, 1.0, 1.0);
     CHECK_STATUS(s, PW_STATUS_NULL_ARGUMENT, pw_inbetweener_last_error(ib), "part");
     s = pw_inbetweener_set_edit(ib, 0, "\xc3\x28", 1.0, 1.0);
