@@ -10,7 +10,8 @@
 //! behaviour). Every test prints what it measured.
 //!
 //! The bundle ships in the repository, so a missing bundle fails every test (a broken checkout is not a pass).
-//! `PHASEWISE_BUNDLE=DIR` points them at another bundle (e.g. a candidate before it is shipped).
+//! `PHASEWISE_BUNDLE=DIR` points them at another bundle (e.g. a candidate before it is shipped); its figures then go
+//! to `target/edit-figures/`, never over the committed ones.
 //!
 //! Edits are isolated by default (the parts not edited keep their unedited motion exactly; docs/API.md,
 //! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. Two
@@ -494,7 +495,12 @@ fn write_edit_figures() {
     let walk = clip(WALK);
     let lm = landmarks(model, &walk);
     let (legs, arms) = (part_of(model, lm.knees[0]), part_of(model, lm.hands[0]));
-    let out = repo().join("docs/figures/edits");
+    // The committed figures are the shipped bundle's: another bundle's go to target/ instead.
+    let out = if std::env::var_os("PHASEWISE_BUNDLE").is_some() {
+        repo().join("target/edit-figures")
+    } else {
+        repo().join("docs/figures/edits")
+    };
     std::fs::create_dir_all(&out).unwrap();
     let n = 40;
     for (file, what, scales) in
