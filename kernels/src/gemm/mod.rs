@@ -352,75 +352,33 @@ unsafe fn blocked<S: Simd, const MR: usize, const NV: usize>(
     }
 }
 
-/// Developer hook (the `tune` example): run the generic AVX-512 microkernel body `reps` times over the same L1-resident
-/// panels of depth `k`, so its speed can be told apart from packing and cache effects. Returns a checksum.
-#[doc(hidden)]
-pub fn microkernel_only_avx512(k: usize, reps: usize) -> f32 {
-    #[cfg(target_arch = "x86_64")]
-    if Isa::Avx512.available() {
-        let pa = vec![0.5f32; params::AVX512_MR * k];
-        let pb = vec![0.25f32; params::AVX512_NR * k];
-        let mut c = vec![0.0f32; params::AVX512_MR * params::AVX512_NR];
-        #[target_feature(enable = "avx512f")]
-        unsafe fn go(k: usize, reps: usize, pa: &[f32], pb: &[f32], c: &mut [f32]) {
-            for _ in 0..reps {
-                ukernel::microkernel_generic::<crate::simd::Avx512, { params::AVX512_MR }, { params::AVX512_NV }>(
-                    k,
-                    pa.as_ptr(),
-                    pb.as_ptr(),
-                    c.as_mut_ptr(),
-                    params::AVX512_NR,
-                    1.0,
-                    1.0,
-                    params::AVX512_MR,
-                    params::AVX512_NR,
-                    c.as_ptr(),
-                );
-            }
-        }
-        unsafe { go(k, reps, &pa, &pb, &mut c) };
-        return c[0];
-    }
-    let _ = (k, reps);
-    0.0
-}
-
-/// Developer hook (the `tune` example): as [`microkernel_only_avx512`], on a chosen AVX-512 kernel: `v = 1` the
-/// asm kernel every product uses, `v = 0` its variant with separate broadcasts, `v = 99` the generic body
-/// (see `ukernel_avx512` for what they measured).
+/// Developer hook (the `tune` example): run one AVX-512 microkernel `reps` times over the same L1-resident
+/// panels of depth `k`, so its speed can be told apart from packing and cache effects: `v = 1` the asm kernel
+/// every product uses, `v = 0` its variant with separate broadcasts, `v = 99` the generic body (see
+/// `ukernel_avx512` for what they measured). Returns a checksum; 0 at once without AVX-512.
 #[doc(hidden)]
 pub fn microkernel_variant_avx512(v: u32, k: usize, reps: usize) -> f32 {
     #[cfg(target_arch = "x86_64")]
     if Isa::Avx512.available() {
-        if v == 99 {
-            return microkernel_only_avx512(k, reps);
-        }
-        let pa = vec![0.5f32; params::AVX512_MR * k];
-        let pb = vec![0.25f32; params::AVX512_NR * k];
-        let mut c = vec![0.0f32; params::AVX512_MR * params::AVX512_NR];
+        use params::{AVX512_MR as MR, AVX512_NR as NR, AVX512_NV as NV};
+        let pa = vec![0.5f32; MR * k];
+        let pb = vec![0.25f32; NR * k];
+        let mut c = vec![0.0f32; MR * NR];
         #[target_feature(enable = "avx512f")]
-        unsafe fn go<const V: u32>(k: usize, reps: usize, pa: &[f32], pb: &[f32], c: &mut [f32]) {
+        unsafe fn go(v: u32, k: usize, reps: usize, pa: &[f32], pb: &[f32], c: &mut [f32]) {
+            let (pa, pb, cp) = (pa.as_ptr(), pb.as_ptr(), c.as_mut_ptr());
             for _ in 0..reps {
-                ukernel_avx512::kernel_12x32::<V>(
-                    k,
-                    pa.as_ptr(),
-                    pb.as_ptr(),
-                    c.as_mut_ptr(),
-                    params::AVX512_NR,
-                    1.0,
-                    1.0,
-                    params::AVX512_MR,
-                    params::AVX512_NR,
-                    c.as_ptr(),
-                );
+                match v {
+                    99 => ukernel::microkernel_generic::<crate::simd::Avx512, MR, NV>(
+                        k, pa, pb, cp, NR, 1.0, 1.0, MR, NR, cp,
+                    ),
+                    0 => ukernel_avx512::kernel_12x32::<0>(k, pa, pb, cp, NR, 1.0, 1.0, MR, NR, cp),
+                    _ => ukernel_avx512::kernel_12x32::<1>(k, pa, pb, cp, NR, 1.0, 1.0, MR, NR, cp),
+                }
             }
         }
-        unsafe {
-            match v {
-                0 => go::<0>(k, reps, &pa, &pb, &mut c),
-                _ => go::<1>(k, reps, &pa, &pb, &mut c),
-            }
-        }
+        // SAFETY: the CPU has AVX-512F (checked above); the panels hold MR*k and NR*k floats, C one MR x NR tile.
+        unsafe { go(v, k, reps, &pa, &pb, &mut c) };
         return c[0];
     }
     let _ = (v, k, reps);
