@@ -16,8 +16,8 @@
 //! Edits are isolated by default (the parts not edited keep their unedited motion exactly; docs/API.md,
 //! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. Two
 //! behaviours do not hold on the shipped sampler (step 7000 of its run): the arms staying put when
-//! the legs' amplitude is scaled on the single chain, and the feet's cycles following the legs' frequency
-//! scale (the hands' do follow the arms'). Their tests are `#[ignore]`d with the measured numbers as the
+//! the legs' amplitude is scaled on the single chain, and the feet's steps following the legs' frequency
+//! scale (the knees' lift does, as in the paper's Fig. 5 (g), and the hands follow the arms'). Their tests are `#[ignore]`d with the measured numbers as the
 //! reason and their assertions unchanged; `cargo test --release --test edit_behaviour -- --ignored
 //! --nocapture` runs them (and prints what they measure). `cargo test --release --test edit_behaviour --
 //! --ignored write_edit_figures` writes the edit
@@ -406,15 +406,92 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 
 #[test]
 #[ignore = "fails on the shipped sampler (step 7000): the leg part's phase turns 1.61, 1.96, 3.27 cycles at \
-            x0.5, x1, x2, but the left ankle crosses its mean 2, 3, 2 times. Neither network turns a faster phase \
-            into faster steps (at step 5000: with the edited phase advanced unblended, 1.08, 1.97, 4.13 cycles, \
-            the ankle crossed 2, 3, 2 times, and an edited phase fed to the BPMoE gate alone changed nothing: \
-            3, 3, 1); see docs/API.md, Edits. Issue 6 stays open until it passes"]
+            x0.5, x1, x2 and the knee follows (3, 3, 9 mean crossings, its first lift peak at frame 21, 17, 7; \
+            the two tests above), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step \
+            faster. The step rate of a walk between two keyframes is held by the distance and the time between \
+            them: the style clip's part phases swapped for the walk's own played x0.5 or x1.6 left the ankle at \
+            3 crossings, and whole transitions of 20 or 80 frames (the walk retimed) missed the 40-frame target \
+            by 63 and 68 cm, i.e. the sampler keeps its data's walking pace (session 6). See docs/API.md, Edits"]
 fn leg_frequency_scale_changes_the_number_of_foot_cycles() {
     let Some(model) = model() else { return };
     let lm = landmarks(model, &clip(WALK));
     let legs = part_of(model, lm.knees[0]);
     frequency_case(model, &legs, "left ankle height", &|m: &Measures| &m.ankle_height[0]);
+}
+
+/// The legs' frequency scales how often the knee goes up and down (the lift the paper plots in Fig. 5 (g)).
+#[test]
+fn leg_frequency_scale_changes_the_number_of_knee_cycles() {
+    let Some(model) = model() else { return };
+    let lm = landmarks(model, &clip(WALK));
+    let legs = part_of(model, lm.knees[0]);
+    frequency_case(model, &legs, "left knee height", &|m: &Measures| &m.knee_height[0]);
+}
+
+/// The paper's Fig. 5 (g) in its own words: a higher leg frequency "results in the knee reaching its peak
+/// height significantly faster", a lower one later. The frame of the left knee's first lift peak
+/// ([`first_lift_peak`]) over a 40-frame walk at x0.5 / x1 / x2 / x2.5 must come no later as the scale grows,
+/// and sooner at x2 than at x1.
+#[test]
+fn leg_frequency_scale_brings_the_knee_peak_sooner() {
+    let Some(model) = model() else { return };
+    let ctx = model.context_frames();
+    let walk = clip(WALK);
+    let lm = landmarks(model, &walk);
+    let legs = part_of(model, lm.knees[0]);
+    let source = Measures::of(&points(&kinematics::forward_all(&walk).1), walk.joints(), &lm);
+    // A lift is a rise of a third of the knee's range in the source walk (over the 40 frames before the
+    // transition, more than a gait cycle); its peak ends where the knee falls back by a tenth of it.
+    let range = range_of(&source.knee_height[0], FROM - 40..FROM + 1);
+    let n = 40;
+    let mut peaks = Vec::new();
+    for s in [0.5f32, 1.0, 2.0, 2.5] {
+        let r = generate(model, n, Edits::none().frequency(&legs, s), 0);
+        let knee = &r.m.knee_height[0][ctx..ctx + n];
+        let peak = first_lift_peak(knee, range / 3.0, range / 10.0);
+        eprintln!("{legs} freq x{s}: the left knee's first lift peaks at generated frame {peak:?} of {n}");
+        peaks.push(peak.unwrap_or(n));
+    }
+    assert!(peaks.windows(2).all(|w| w[1] <= w[0]), "the knee peak does not come sooner with the scale: {peaks:?}");
+    assert!(peaks[2] < peaks[1], "x2 does not bring the knee peak sooner than x1: {peaks:?}");
+}
+
+/// The frame of the first peak of a lift in `v`: the signal first rises `rise` above its lowest value so far,
+/// and the peak is the highest point from there until it falls `fall` below it (or the end). None: no lift.
+fn first_lift_peak(v: &[f64], rise: f64, fall: f64) -> Option<usize> {
+    let mut low = f64::INFINITY;
+    let mut peak: Option<usize> = None;
+    for (t, &x) in v.iter().enumerate() {
+        match peak {
+            None => {
+                low = low.min(x);
+                if x - low >= rise {
+                    peak = Some(t);
+                }
+            }
+            Some(p) => {
+                if x > v[p] {
+                    peak = Some(t);
+                } else if v[p] - x >= fall {
+                    return peak;
+                }
+            }
+        }
+    }
+    peak
+}
+
+#[test]
+fn first_lift_peak_finds_the_lift_and_not_the_jitter() {
+    // Jitter of 0.5 at the start, a dip, then a lift to 9 at frame 7 and a fall.
+    let v = [5.0, 5.5, 5.0, 5.5, 3.0, 4.0, 8.0, 9.0, 8.9, 6.0, 2.0];
+    assert_eq!(first_lift_peak(&v, 3.0, 1.0), Some(7));
+    // Without the fall the peak is the highest point after the rise.
+    assert_eq!(first_lift_peak(&v[..9], 3.0, 1.0), Some(7));
+    // No rise of 10 anywhere.
+    assert_eq!(first_lift_peak(&v, 10.0, 1.0), None);
+    // A planted bug (the peak taken where the rise is first seen) would give 6.
+    assert_ne!(first_lift_peak(&v, 3.0, 1.0), Some(6));
 }
 
 /// The paper's Fig. 5 (i): the arms' frequency scales how often the hand goes up and down.
