@@ -406,8 +406,8 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 
 #[test]
 #[ignore = "fails on the shipped sampler (step 7000): the leg part's phase turns 1.61, 1.96, 3.27 cycles at \
-            x0.5, x1, x2 and the knee follows (3, 3, 9 mean crossings, its first lift peak at frame 21, 17, 7; \
-            the two tests above), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step \
+            x0.5, x1, x2 and the knee follows (3, 3, 9 mean crossings, its first lift peak at frame 21, 17, 7: the two knee tests \
+            below), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step \
             faster. The step rate of a walk between two keyframes is held by the distance and the time between \
             them: the style clip's part phases swapped for the walk's own played x0.5 or x1.6 left the ankle at \
             3 crossings, and whole transitions of 20 or 80 frames (the walk retimed) missed the 40-frame target \
