@@ -57,7 +57,7 @@ pub struct RawArgs {
     /// Amplitude scale of the --part before it (1 = unchanged; 0.5 halves, 2.5 enlarges the motion).
     #[arg(long = "amp", value_name = "X", action = clap::ArgAction::Append, allow_hyphen_values = true)]
     pub amp: Vec<String>,
-    /// Frequency scale of the --part before it (1 = unchanged; 2 moves that part twice as fast).
+    /// Frequency scale of the --part before it (1 = unchanged; 2 turns its phase twice as fast: hands and knees cycle faster, a walk keeps the step rate its keyframes set).
     #[arg(long = "freq", value_name = "Y", action = clap::ArgAction::Append, allow_hyphen_values = true)]
     pub freq: Vec<String>,
     /// Take body part PART's phases from clip T.bvh (or T.bvh:START) instead of the style clip (repeatable).
