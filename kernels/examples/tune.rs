@@ -3,7 +3,8 @@
 //! `cargo run --release -p phasewise-kernels --example tune -- avx512 NT 64 4096 1024 [kc mc [nc]]`;
 //! `... tune -- ukernel K [variant]` times the AVX-512 microkernel alone (variant 1 = the kernel used, 0 = separate
 //! broadcasts, 99 = the generic body) against the FMA probe; `... tune -- ukernel-ab K [rounds]` alternates the
-//! generic body and the asm kernel in one process.
+//! generic body and the asm kernel in one process; `... tune -- scale NN 1024 1024 1024 [kc mc [nc]]` times 1 against 2
+//! threads by wall time.
 use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
 use phasewise_kernels::{Isa, Par};
@@ -103,6 +104,53 @@ fn main() {
             "avx512 fma peak (wall, best) {g:.1} GFLOP/s; cpu {:.2}s of wall {:.2}s",
             thread_cpu() - c0,
             w0.elapsed().as_secs_f64()
+        );
+        return;
+    }
+    if a[1] == "scale" {
+        // `tune scale TT M N K [kc mc nc]`: one thread against two on the best path, by wall time (two threads
+        // share nothing but the caches and memory, so thread CPU time would hide what this asks), alternating,
+        // best of each over ~3 s; prints both rates and 2t / 1t.
+        let isa = phasewise_kernels::isa();
+        let tr = |c: u8| if c == b'N' { Trans::N } else { Trans::T };
+        let (ta, tb) = (tr(a[2].as_bytes()[0]), tr(a[2].as_bytes()[1]));
+        let (m, n, k): (usize, usize, usize) = (a[3].parse().unwrap(), a[4].parse().unwrap(), a[5].parse().unwrap());
+        let mut blk = params::blocking(isa);
+        if a.len() > 7 {
+            let nc = a.get(8).map(|s| s.parse().unwrap()).unwrap_or(blk.nc);
+            blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc };
+        }
+        let s = Shape { name: "scale".into(), ta, tb, m, n, k };
+        let mut o = Operands::new(&s);
+        let run = |o: &mut Operands, par: Par| {
+            sgemm_with(isa, blk, par, ta, tb, m, n, k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc)
+        };
+        for par in [Par::Seq, Par::Rayon(2)] {
+            run(&mut o, par);
+            validate(&s, &o, &o.c).unwrap();
+        }
+        let (mut b1, mut b2) = (f64::INFINITY, f64::INFINITY);
+        let t0 = std::time::Instant::now();
+        while t0.elapsed().as_secs_f64() < 3.0 {
+            let w = std::time::Instant::now();
+            run(&mut o, Par::Seq);
+            b1 = b1.min(w.elapsed().as_secs_f64());
+            let w = std::time::Instant::now();
+            run(&mut o, Par::Rayon(2));
+            b2 = b2.min(w.elapsed().as_secs_f64());
+        }
+        let g = |t: f64| 2.0 * (m * n * k) as f64 / t / 1e9;
+        println!(
+            "{} {:?}{:?} {m}x{n}x{k} kc {} mc {} nc {}: 1 thread {:.1} GFLOP/s, 2 threads {:.1}: {:.2}x (wall time)",
+            isa.name(),
+            ta,
+            tb,
+            blk.kc,
+            blk.mc,
+            blk.nc,
+            g(b1),
+            g(b2),
+            b1 / b2
         );
         return;
     }
