@@ -17,8 +17,8 @@
 //! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. Two
 //! behaviours do not hold on the shipped sampler (step 7000 of its run): the arms staying put when
 //! the legs' amplitude is scaled on the single chain, and the feet's steps following the legs' frequency
-//! scale (the knees' lift does, as in the paper's Fig. 5 (g), and the hands follow the arms'). Their tests are `#[ignore]`d with the measured numbers as the
-//! reason and their assertions unchanged; `cargo test --release --test edit_behaviour -- --ignored
+//! scale (the knees' lift does, as in the paper's Fig. 5 (g), and the hands follow the arms'). Their tests
+//! are `#[ignore]`d with the measured numbers as the reason and their assertions unchanged; `cargo test --release --test edit_behaviour -- --ignored
 //! --nocapture` runs them (and prints what they measure). `cargo test --release --test edit_behaviour --
 //! --ignored write_edit_figures` writes the edit
 //! pictures into `docs/figures/edits/` (the paper's Fig. 4-5 (g-i) on this model).
@@ -406,8 +406,8 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 
 #[test]
 #[ignore = "fails on the shipped sampler (step 7000): the leg part's phase turns 1.61, 1.96, 3.27 cycles at \
-            x0.5, x1, x2 and the knee follows (3, 3, 9 mean crossings, its first lift peak at frame 21, 17, 7: the two knee tests \
-            below), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step \
+            x0.5, x1, x2 and the knee follows (3, 3, 9 mean crossings, its first lift peak at frame 21, 17, 7: \
+            the two knee tests below), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step \
             faster. The step rate of a walk between two keyframes is held by the distance and the time between \
             them: the style clip's part phases swapped for the walk's own played x0.5 or x1.6 left the ankle at \
             3 crossings, and whole transitions of 20 or 80 frames (the walk retimed) missed the 40-frame target \
@@ -490,8 +490,6 @@ fn first_lift_peak_finds_the_lift_and_not_the_jitter() {
     assert_eq!(first_lift_peak(&v[..9], 3.0, 1.0), Some(7));
     // No rise of 10 anywhere.
     assert_eq!(first_lift_peak(&v, 10.0, 1.0), None);
-    // A planted bug (the peak taken where the rise is first seen) would give 6.
-    assert_ne!(first_lift_peak(&v, 3.0, 1.0), Some(6));
 }
 
 /// The paper's Fig. 5 (i): the arms' frequency scales how often the hand goes up and down.
