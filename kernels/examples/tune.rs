@@ -11,6 +11,24 @@ use phasewise_kernels::{Isa, Par};
 
 use phasewise_kernels::bench::thread_cpu_seconds as thread_cpu;
 
+/// `a[2..]` = `TT M N K [kc mc [nc]]`: the product's shape and the blocking (the ISA's default unless given).
+fn shape_args(a: &[String], isa: Isa, name: &str) -> (Shape, Blocking) {
+    let tr = |c: u8| if c == b'N' { Trans::N } else { Trans::T };
+    let (ta, tb) = (tr(a[2].as_bytes()[0]), tr(a[2].as_bytes()[1]));
+    let (m, n, k): (usize, usize, usize) = (a[3].parse().unwrap(), a[4].parse().unwrap(), a[5].parse().unwrap());
+    let mut blk = params::blocking(isa);
+    if a.len() > 7 {
+        let nc = a.get(8).map(|s| s.parse().unwrap()).unwrap_or(blk.nc);
+        blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc };
+    }
+    (Shape { name: name.into(), ta, tb, m, n, k }, blk)
+}
+
+/// `avx512 NT 64x4096x1024 kc 192 mc 840 nc 1024`: what a line measured.
+fn label(isa: Isa, s: &Shape, blk: Blocking) -> String {
+    format!("{} {:?}{:?} {}x{}x{} kc {} mc {} nc {}", isa.name(), s.ta, s.tb, s.m, s.n, s.k, blk.kc, blk.mc, blk.nc)
+}
+
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     if a[1].starts_with("ukernel") && !Isa::Avx512.available() {
@@ -112,15 +130,8 @@ fn main() {
         // share nothing but the caches and memory, so thread CPU time would hide what this asks), alternating,
         // best of each over ~3 s; prints both rates and 2t / 1t.
         let isa = phasewise_kernels::isa();
-        let tr = |c: u8| if c == b'N' { Trans::N } else { Trans::T };
-        let (ta, tb) = (tr(a[2].as_bytes()[0]), tr(a[2].as_bytes()[1]));
-        let (m, n, k): (usize, usize, usize) = (a[3].parse().unwrap(), a[4].parse().unwrap(), a[5].parse().unwrap());
-        let mut blk = params::blocking(isa);
-        if a.len() > 7 {
-            let nc = a.get(8).map(|s| s.parse().unwrap()).unwrap_or(blk.nc);
-            blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc };
-        }
-        let s = Shape { name: "scale".into(), ta, tb, m, n, k };
+        let (s, blk) = shape_args(&a, isa, "scale");
+        let (ta, tb, m, n, k) = (s.ta, s.tb, s.m, s.n, s.k);
         let mut o = Operands::new(&s);
         let run = |o: &mut Operands, par: Par| {
             sgemm_with(isa, blk, par, ta, tb, m, n, k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc)
@@ -141,13 +152,8 @@ fn main() {
         }
         let g = |t: f64| 2.0 * (m * n * k) as f64 / t / 1e9;
         println!(
-            "{} {:?}{:?} {m}x{n}x{k} kc {} mc {} nc {}: 1 thread {:.1} GFLOP/s, 2 threads {:.1}: {:.2}x (wall time)",
-            isa.name(),
-            ta,
-            tb,
-            blk.kc,
-            blk.mc,
-            blk.nc,
+            "{}: 1 thread {:.1} GFLOP/s, 2 threads {:.1}: {:.2}x (wall time)",
+            label(isa, &s, blk),
             g(b1),
             g(b2),
             b1 / b2
@@ -155,15 +161,8 @@ fn main() {
         return;
     }
     let isa = Isa::parse(&a[1]).expect("isa");
-    let tr = |c: u8| if c == b'N' { Trans::N } else { Trans::T };
-    let (ta, tb) = (tr(a[2].as_bytes()[0]), tr(a[2].as_bytes()[1]));
-    let (m, n, k): (usize, usize, usize) = (a[3].parse().unwrap(), a[4].parse().unwrap(), a[5].parse().unwrap());
-    let mut blk = params::blocking(isa);
-    if a.len() > 7 {
-        let nc = a.get(8).map(|s| s.parse().unwrap()).unwrap_or(blk.nc);
-        blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc };
-    }
-    let s = Shape { name: "tune".into(), ta, tb, m, n, k };
+    let (s, blk) = shape_args(&a, isa, "tune");
+    let (ta, tb, m, n, k) = (s.ta, s.tb, s.m, s.n, s.k);
     let mut o = Operands::new(&s);
     let run = |o: &mut Operands| {
         sgemm_with(isa, blk, Par::Seq, ta, tb, m, n, k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc)
@@ -183,13 +182,8 @@ fn main() {
         best_mm = best_mm.min(thread_cpu() - c0);
     }
     println!(
-        "{} {:?}{:?} {m}x{n}x{k} kc {} mc {} nc {}: {:.1} GFLOP/s, matrixmultiply {:.1} (thread CPU time)",
-        isa.name(),
-        ta,
-        tb,
-        blk.kc,
-        blk.mc,
-        blk.nc,
+        "{}: {:.1} GFLOP/s, matrixmultiply {:.1} (thread CPU time)",
+        label(isa, &s, blk),
         s.flops() / best / 1e9,
         s.flops() / best_mm / 1e9
     );
