@@ -125,6 +125,44 @@ fn main() {
         );
         return;
     }
+    if a[1] == "packed" {
+        // `tune packed TT M N K`: the product with op(B) packed on every call against op(B) packed once
+        // (`PackedB`, what a weight reused over many calls could use), one thread, thread CPU time, alternating.
+        let isa = phasewise_kernels::isa();
+        let (s, blk) = shape_args(&a, isa, "packed");
+        let (ta, tb, m, n, k) = (s.ta, s.tb, s.m, s.n, s.k);
+        let mut o = Operands::new(&s);
+        let bp = phasewise_kernels::gemm::PackedB::pack_isa(isa, tb, k, n, &o.b, o.ldb);
+        let run = |o: &mut Operands| {
+            sgemm_with(isa, blk, Par::Seq, ta, tb, m, n, k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc)
+        };
+        let run_packed = |o: &mut Operands| {
+            phasewise_kernels::gemm::sgemm_packed_isa(isa, Par::Seq, ta, m, 1.0, &o.a, o.lda, &bp, 0.0, &mut o.c, o.ldc)
+        };
+        run(&mut o);
+        validate(&s, &o, &o.c).unwrap();
+        run_packed(&mut o);
+        validate(&s, &o, &o.c).unwrap();
+        let (mut b1, mut b2) = (f64::INFINITY, f64::INFINITY);
+        let t0 = std::time::Instant::now();
+        while t0.elapsed().as_secs_f64() < 3.0 {
+            let c = thread_cpu();
+            run(&mut o);
+            b1 = b1.min(thread_cpu() - c);
+            let c = thread_cpu();
+            run_packed(&mut o);
+            b2 = b2.min(thread_cpu() - c);
+        }
+        let g = |t: f64| 2.0 * (m * n * k) as f64 / t / 1e9;
+        println!(
+            "{}: packed per call {:.1} GFLOP/s, prepacked {:.1}: {:.2}x",
+            label(isa, &s, blk),
+            g(b1),
+            g(b2),
+            b1 / b2
+        );
+        return;
+    }
     if a[1] == "scale" {
         // `tune scale TT M N K [kc mc nc]`: one thread against two on the best path, by wall time (two threads
         // share nothing but the caches and memory, so thread CPU time would hide what this asks), alternating,

@@ -37,6 +37,7 @@
 pub mod bench;
 pub mod bf16;
 pub mod dispatch;
+pub mod fpenv;
 pub mod fused;
 pub mod gemm;
 pub mod im2col;

@@ -142,6 +142,8 @@ pub fn evaluate_workers(
                     .map(|(w, m)| {
                         let cos = &cos;
                         scope.spawn(move || {
+                            // As in training: subnormals cost a microcode assist each (`fpenv`).
+                            let _flush = crate::kernels::fpenv::FlushDenormals::new();
                             (w..samples.len())
                                 .step_by(n)
                                 .map(|i| {

@@ -39,7 +39,7 @@ use serde::{Deserialize, Serialize};
 
 pub use layout::{position_represented, LayoutError, PoseLayout, HIP_NEXT_DIM};
 
-use crate::kernels::vec as kv;
+use crate::kernels::{vec as kv, Par};
 use crate::nn::activation::{Act, ActCache};
 use crate::nn::expert_linear::{ExpertLinear, ExpertLinearCache};
 use crate::nn::fk::{Fk, FkCache};
@@ -478,6 +478,16 @@ pub(crate) fn residual_update_row(
 }
 
 impl MoeDecoder {
+    /// Run every GEMM of the decoder (gate and experts) under `par`.
+    pub fn set_par(&mut self, par: Par) {
+        for l in self.gate.layers.iter_mut() {
+            l.par = par;
+        }
+        for e in [&mut self.e1, &mut self.e2, &mut self.e3] {
+            e.par = par;
+        }
+    }
+
     pub fn new(p: &mut Params, name: &str, layout: &PoseLayout, cfg: &MoeConfig, rng: &mut Rng) -> Self {
         let (k, h, z, gh) = (cfg.experts, cfg.hidden, cfg.z_dim, cfg.gate_hidden);
         let gate = Mlp::new(p, &format!("{name}.gate"), &[cfg.phase_dim + z, gh, gh, k], rng);

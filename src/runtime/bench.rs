@@ -9,7 +9,7 @@ use std::time::Instant;
 use super::{InferState, Precision, Runtime, RuntimeOptions};
 use crate::kernels::Par;
 use crate::models::moe::rollout::{contact_count, LossSettings, Rollout, RolloutData};
-use crate::models::moe::{Moe, MoeConfig, MoeStepCache, PoseLayout};
+use crate::models::moe::{Moe, MoeConfig, MoeDecoder, MoeStepCache, PoseLayout};
 use crate::models::sampler::moe_step::MoeStep;
 use crate::models::sampler::{
     rollout_loss, LossWeights, PartEdits, Sampler, SamplerConfig, SamplerState, SeqCache, StepGrads,
@@ -211,6 +211,9 @@ fn chunks(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
 pub struct SamplerTrainStep {
     pub batch: usize,
     pub len: usize,
+    /// The column split: one worker with the whole batch, and copies of the sampler and the decoder whose
+    /// GEMMs split their columns over the threads (`None`: the batch split).
+    columns: Option<Box<(Sampler, MoeDecoder)>>,
     workers: Vec<SamplerWorkerBufs>,
     total: Grads,
     adam: Adam,
@@ -236,7 +239,20 @@ fn take_rows(src: &[f32], t: usize, b: usize, dim: usize, r: &std::ops::Range<us
 }
 
 impl SamplerTrainStep {
+    /// The step with the batch split over `threads` workers.
     pub fn new(m: &Model, batch: usize, len: usize, threads: usize, seed: u64) -> Self {
+        Self::with_split(m, batch, len, threads, seed, false)
+    }
+
+    /// `columns`: one worker, every GEMM split by columns over `threads` (the batch is drawn the same).
+    pub fn with_split(m: &Model, batch: usize, len: usize, threads: usize, seed: u64, columns: bool) -> Self {
+        let cols = (columns && threads > 1).then(|| {
+            let (mut s, mut d) = (m.sampler.clone(), m.moe.decoder.clone());
+            s.set_par(par_of(threads));
+            d.set_par(par_of(threads));
+            Box::new((s, d))
+        });
+        let threads = if cols.is_some() { 1 } else { threads };
         let cfg = &m.sampler.config;
         let (s, p, t, e2) = (cfg.state_dim, cfg.phase_channels(), cfg.context + len, 2 * cfg.enc_out);
         let mut rng = Rng::new(seed);
@@ -268,6 +284,7 @@ impl SamplerTrainStep {
         SamplerTrainStep {
             batch,
             len,
+            columns: cols,
             workers,
             total: m.params.new_grads(),
             adam: Adam::new(AdamConfig::paper(), &m.params),
@@ -280,16 +297,20 @@ impl SamplerTrainStep {
         let cfg = &m.sampler.config;
         let (b, len) = (self.batch, self.len);
         let p_ref: &Params = params;
+        let (sampler, decoder) = match self.columns.as_deref() {
+            Some((s, d)) => (s, d),
+            None => (&m.sampler, &m.moe.decoder),
+        };
         let losses = on_threads(self.workers.iter_mut(), |w| {
             let tr = w.batch.transition(w.rows, len, STYLE_FRAMES);
-            let dec = MoeStep::new(&m.moe.decoder, &m.pose);
-            m.sampler.rollout_forward(p_ref, &dec, &m.moe_params, &tr, &mut w.seq);
+            let dec = MoeStep::new(decoder, &m.pose);
+            sampler.rollout_forward(p_ref, &dec, &m.moe_params, &tr, &mut w.seq);
             let gt = w.batch.targets();
             let lp = rollout_loss(cfg, &dec.layout, &LossWeights::default(), &tr, &gt, &w.seq, &mut w.dout);
             let scale = w.rows as f32 / b as f32;
             scale_output_grads(&mut w.dout, scale);
             w.grads.zero();
-            m.sampler.rollout_backward(p_ref, &mut w.grads, &dec, &m.moe_params, &mut w.moe_grads, &mut w.seq, &w.dout);
+            sampler.rollout_backward(p_ref, &mut w.grads, &dec, &m.moe_params, &mut w.moe_grads, &mut w.seq, &w.dout);
             lp.total() * scale as f64
         });
         reduce_and_update(&mut self.total, self.workers.iter().map(|w| &w.grads), &mut self.adam, params, update);
@@ -316,11 +337,19 @@ impl SamplerTrainStep {
     }
 }
 
-/// `f` of each worker on a thread of its own; the results in worker order.
+/// `f` of each worker on a thread of its own, flushing subnormals as the training loop's workers do; the
+/// results in worker order.
 fn on_threads<W: Send>(workers: impl Iterator<Item = W>, f: impl Fn(W) -> f64 + Sync) -> Vec<f64> {
     let f = &f;
     std::thread::scope(|sc| {
-        let handles: Vec<_> = workers.map(|w| sc.spawn(move || f(w))).collect();
+        let handles: Vec<_> = workers
+            .map(|w| {
+                sc.spawn(move || {
+                    let _flush = crate::kernels::fpenv::FlushDenormals::new();
+                    f(w)
+                })
+            })
+            .collect();
         handles.into_iter().map(|h| h.join().expect("a benchmark worker panicked")).collect()
     })
 }

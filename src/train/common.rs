@@ -43,6 +43,7 @@ use crate::io::checkpoint::{self, CheckpointError, TrainState};
 use crate::optim::{Adam, AdamConfig, OptimStateError, Schedule};
 use crate::params::{Grads, Params};
 use crate::rng::Rng;
+use phasewise_kernels::fpenv::FlushDenormals;
 
 /// Mixes the epoch number into the permutation seed.
 const EPOCH_SALT: u64 = 0x9E37_79B9_7F4A_7C15;
@@ -359,13 +360,26 @@ pub fn epoch_permutation(seed: u64, epoch: u64, n: usize) -> Vec<usize> {
 
 /// `f(item)` for each item on its own scoped thread, results in item order (one item runs on the calling
 /// thread). Workers never share state, so the results do not depend on scheduling.
+///
+/// Every worker flushes subnormals to zero (`fpenv`): a trained network's gradients hold enough of them that
+/// a sampler step on the shipped model took 0.95 s without and 0.53 s with the flush (session 7, the same
+/// checkpoint, 100 steps each, machine otherwise idle); random weights (the benchmarks) hardly have any.
 fn par_map<T: Send, R: Send>(items: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
+    let _flush = FlushDenormals::new();
     if items.len() == 1 {
         return items.into_iter().map(f).collect();
     }
     std::thread::scope(|s| {
         let f = &f;
-        let handles: Vec<_> = items.into_iter().map(|it| s.spawn(move || f(it))).collect();
+        let handles: Vec<_> = items
+            .into_iter()
+            .map(|it| {
+                s.spawn(move || {
+                    let _flush = FlushDenormals::new();
+                    f(it)
+                })
+            })
+            .collect();
         handles.into_iter().map(|h| h.join().expect("a training worker panicked")).collect()
     })
 }

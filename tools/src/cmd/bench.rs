@@ -496,12 +496,12 @@ enum Step {
 }
 
 impl Step {
-    /// `stage`: "bpmoe" or "sampler".
-    fn new(stage: &str, m: &Model, batch: usize, frames: usize, threads: usize) -> Step {
+    /// `stage`: "bpmoe" or "sampler"; `columns`: the sampler's column split (one worker, split GEMMs).
+    fn new(stage: &str, m: &Model, batch: usize, frames: usize, threads: usize, columns: bool) -> Step {
         if stage == "bpmoe" {
             Step::Moe(MoeTrainStep::new(m, batch, frames, threads, 3))
         } else {
-            Step::Sampler(SamplerTrainStep::new(m, batch, frames, threads, 3))
+            Step::Sampler(SamplerTrainStep::with_split(m, batch, frames, threads, 3, columns))
         }
     }
 
@@ -553,10 +553,15 @@ fn train(a: ModelArgs) -> Result<()> {
                 } else {
                     (m.params.clone(), m.params.clone())
                 };
-                for threads in [1usize, 2] {
-                    let what = format!("{stage} {config} batch {b} threads {threads}");
-                    let mut one = Step::new(stage, &m, b, frames, 1);
-                    let mut split = Step::new(stage, &m, b, frames, threads);
+                let splits: &[(usize, &str)] = if stage == "sampler" {
+                    &[(1, "batch"), (2, "batch"), (2, "columns")]
+                } else {
+                    &[(1, "batch"), (2, "batch")]
+                };
+                for &(threads, how) in splits {
+                    let what = format!("{stage} {config} batch {b} threads {threads} ({how} split)");
+                    let mut one = Step::new(stage, &m, b, frames, 1, false);
+                    let mut split = Step::new(stage, &m, b, frames, threads, how == "columns");
                     let l1 = one.run(&m, &mut p1, false);
                     let l2 = split.run(&m, &mut p2, false);
                     rb::validate_train(&what, (l1, one.grad_norm()), (l2, split.grad_norm()))
@@ -572,7 +577,7 @@ fn train(a: ModelArgs) -> Result<()> {
                         }
                     }
                     let flops = split.flops(&m);
-                    rows.push((config.clone(), stage, b, threads, frames, best, cpu, flops));
+                    rows.push((config.clone(), stage, b, threads, how, frames, best, cpu, flops));
                     if !out.json {
                         eprintln!("  measured {what}: {best:.3} s");
                     }
@@ -582,16 +587,16 @@ fn train(a: ModelArgs) -> Result<()> {
     }
     let p2 = probe_peak(&Out { json: true }, if a.quick { 0.3 } else { 1.5 });
     peak = [peak[0].max(p2[0]), peak[1].max(p2[1])];
-    for (config, stage, b, threads, frames, best, cpu, flops) in rows {
+    for (config, stage, b, threads, how, frames, best, cpu, flops) in rows {
         let roof = flops / (peak[threads - 1] * 1e9);
         let frac = roof / best;
         out.emit(
-            json!({"what": "train", "stage": stage, "config": config, "batch": b, "threads": threads, "dtype": "f32",
+            json!({"what": "train", "stage": stage, "config": config, "batch": b, "threads": threads, "split": how, "dtype": "f32",
                 "frames": frames, "s_per_step": best, "flops_per_step": flops, "roofline_s": roof,
                 "roofline_fraction": frac, "gflops": flops / best / 1e9, "gflops_peak": peak[threads - 1],
                 "cpu_s_per_step": cpu}),
             format!(
-                "train {stage:<7} {config:<5} B={b:<3} thr {threads} {frames} frames: {best:8.3} s/step ({:6.2} CPU s)  {:7.1} GFLOP/s  roofline {roof:.3} s = {:5.1}% of peak",
+                "train {stage:<7} {config:<5} B={b:<3} thr {threads} {how:<7} {frames} frames: {best:8.3} s/step ({:6.2} CPU s)  {:7.1} GFLOP/s  roofline {roof:.3} s = {:5.1}% of peak",
                 cpu.unwrap_or(f64::NAN),
                 flops / best / 1e9,
                 frac * 100.0
