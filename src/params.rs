@@ -12,6 +12,9 @@
 
 use std::collections::HashMap;
 
+use phasewise_kernels::gemm::PackedB;
+use phasewise_kernels::Trans;
+
 use crate::rng::Rng;
 
 /// Index of a slot in its [`Params`] (only meaningful for the arena that issued it).
@@ -83,6 +86,23 @@ pub struct Params {
     values: Vec<f32>,
     slots: Vec<Slot>,
     by_name: HashMap<String, ParamId>,
+    /// Prepacked GEMM operands of weight matrices, by slot ([`Params::prepack_matrix`]). Every mutable access
+    /// to the values drops all of them, so a pack can never be older than its weights.
+    packs: Vec<Option<Box<MatrixPacks>>>,
+}
+
+/// A weight matrix `W (rows, cols)` (row-major, PyTorch's `(out, in)`) packed once as both B operands the
+/// layers multiply by: `Wᵀ` for `y = x Wᵀ` and `W` for `dx = dY W` (see `nn::matmul`). A training step
+/// runs each product once per rollout step and worker: packing once per update instead of on every call
+/// measured 1.2-1.35x on the sampler's 16-row products (session 7, `tune packed`).
+#[derive(Clone, Debug)]
+pub struct MatrixPacks {
+    pub rows: usize,
+    pub cols: usize,
+    /// op(B) = Wᵀ, `cols x rows`.
+    pub wt: PackedB,
+    /// op(B) = W, `rows x cols`.
+    pub w: PackedB,
 }
 
 impl Params {
@@ -155,6 +175,7 @@ impl Params {
     }
 
     pub fn value_mut(&mut self, id: ParamId) -> &mut [f32] {
+        self.packs.clear();
         let s = &self.slots[id.0];
         &mut self.values[s.offset..s.offset + s.len]
     }
@@ -190,7 +211,35 @@ impl Params {
     }
 
     pub fn as_mut_slice(&mut self) -> &mut [f32] {
+        self.packs.clear();
         &mut self.values
+    }
+
+    /// Packs slot `id`, a `rows x cols` matrix, as both GEMM B operands ([`MatrixPacks`]) until the next
+    /// mutable access to the values. Panics if the slot does not hold `rows * cols` floats.
+    pub fn prepack_matrix(&mut self, id: ParamId, rows: usize, cols: usize) {
+        let w = self.value(id);
+        assert_eq!(w.len(), rows * cols, "prepack_matrix: slot {} is not {rows} x {cols}", self.slots[id.0].name);
+        let packs = MatrixPacks {
+            rows,
+            cols,
+            wt: PackedB::pack(Trans::T, cols, rows, w, cols),
+            w: PackedB::pack(Trans::N, rows, cols, w, cols),
+        };
+        if self.packs.len() < self.slots.len() {
+            self.packs.resize_with(self.slots.len(), || None);
+        }
+        self.packs[id.0] = Some(Box::new(packs));
+    }
+
+    /// The packs of slot `id` if it was prepacked since the last change of the values.
+    pub fn packs(&self, id: ParamId) -> Option<&MatrixPacks> {
+        self.packs.get(id.0).and_then(|p| p.as_deref())
+    }
+
+    /// Drops every pack (they are also dropped by any mutable access to the values).
+    pub fn drop_packs(&mut self) {
+        self.packs.clear();
     }
 
     /// A zeroed gradient arena with this layout.

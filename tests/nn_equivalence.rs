@@ -398,3 +398,91 @@ fn phase_heads_singular_points_are_finite() {
     phase_angle_backward(&[0.0, 0.0], &[1.0], &mut dsxy);
     assert_eq!((s[0], dsxy), (0.0, [0.0, 0.0]));
 }
+
+/// Outputs and every gradient of a layer run twice on the same inputs: once with plain GEMMs (`plain`) and
+/// once after `prepack` (`packed`).
+fn run_both<F: FnMut(&Params) -> Vec<Vec<f32>>>(p: &Params, prepack: impl Fn(&mut Params), mut run: F) {
+    let plain = run(p);
+    let mut pp = p.clone();
+    prepack(&mut pp);
+    let packed = run(&pp);
+    for (k, (a, b)) in packed.iter().zip(&plain).enumerate() {
+        assert!(!a.is_empty());
+        // Both add the same products over the same KC blocks, but fold them into an accumulating C (beta = 1)
+        // at different points, so the last bits may differ: measured 1.2e-6 at most (the LSTM's dx, 1024-term
+        // sums starting from a non-zero dx). 1e-5 is about 8x that; a wrong operand, a dropped
+        // beta or a stale pack is off by O(1) (the planted bugs gave 2.0 and a shape panic).
+        let e = max_rel(a, b);
+        assert!(e <= 1e-5, "output {k}: prepacked and plain products differ by {e:.2e}");
+    }
+}
+
+/// `Params::prepack_matrix` changes how the weight products run, not what they compute: Linear, the LSTM
+/// step and the blended experts (forward, weight and input gradients) agree with and without packs, at a
+/// training batch (16 rows) and at the edge shapes (1 row, sizes that are not multiples of the tile).
+#[test]
+fn prepacked_weights_give_the_same_products() {
+    use phasewise::nn::linear::{Linear, LinearCache};
+    use phasewise::nn::lstm::LstmSeqCache;
+    for &(bsz, i, o) in &[(16usize, 256usize, 256usize), (1, 37, 70), (13, 100, 33)] {
+        let mut rng = Rng::new(11 + bsz as u64);
+        let mut p = Params::new();
+        let lin = Linear::new(&mut p, "lin", i, o, &mut rng);
+        let cell = LstmCell::new(&mut p, "lstm", i, o, &mut rng);
+        let moe = ExpertLinear::new(&mut p, "moe", 4, i, o, &mut rng);
+        let x = randn(&mut rng, bsz * i);
+        let dy = randn(&mut rng, bsz * o);
+        let (h0, c0) = (randn(&mut rng, bsz * o), randn(&mut rng, bsz * o));
+        let omega: Vec<f32> = (0..bsz * 4).map(|_| 0.25).collect();
+        // Backward accumulates: the input gradients start non-zero, so a product that overwrote them would show.
+        let (dx0, dxo0) = (randn(&mut rng, bsz * i), randn(&mut rng, bsz * o));
+        run_both(
+            &p,
+            |pp| {
+                lin.prepack(pp);
+                cell.prepack(pp);
+                moe.prepack(pp);
+            },
+            |pp| {
+                let mut g = pp.new_grads();
+                let (mut y, mut dx, mut c) = (vec![0.0; bsz * o], dx0.clone(), LinearCache::default());
+                lin.forward(pp, &x, bsz, &mut y, &mut c, Mode::Train);
+                lin.backward(pp, &mut g, &c, &dy, &mut dx);
+                let mut seq = LstmSeqCache::default();
+                let (mut h, mut cc) = (vec![0.0; bsz * o], vec![0.0; bsz * o]);
+                cell.step_forward(pp, &x, bsz, &h0, &c0, &mut h, &mut cc, seq.step(0));
+                let (mut dxl, mut dh0, mut dc0) = (dx0.clone(), dxo0.clone(), vec![0.0; bsz * o]);
+                cell.step_backward(pp, &mut g, seq.step(0), &dy, &dy, &mut dxl, &mut dh0, &mut dc0);
+                let (mut ye, mut dxe, mut dom) = (vec![0.0; bsz * o], dx0.clone(), vec![0.0; bsz * 4]);
+                let mut ec = ExpertLinearCache::default();
+                moe.forward(pp, &x, &omega, bsz, &mut ye, &mut ec, Mode::Train);
+                moe.backward(pp, &mut g, &mut ec, &dy, &mut dxe, &mut dom);
+                vec![y, dx, h, cc, dxl, dh0, ye, dxe, dom, g.as_slice().to_vec()]
+            },
+        );
+    }
+}
+
+/// A pack never outlives its weights: any mutable access to the values drops every pack, so a layer reads the
+/// new weights (here: a Linear whose weights are zeroed after packing outputs its bias only).
+#[test]
+fn changing_the_weights_drops_their_packs() {
+    use phasewise::nn::linear::{Linear, LinearCache};
+    let mut rng = Rng::new(5);
+    let mut p = Params::new();
+    let lin = Linear::new(&mut p, "lin", 40, 24, &mut rng);
+    lin.prepack(&mut p);
+    assert!(p.packs(lin.w).is_some());
+    p.value_mut(lin.w).fill(0.0);
+    assert!(p.packs(lin.w).is_none(), "value_mut kept a stale pack");
+    let x = randn(&mut rng, 3 * 40);
+    let mut y = vec![0.0; 3 * 24];
+    lin.forward(&p, &x, 3, &mut y, &mut LinearCache::default(), Mode::Eval);
+    let bias = p.value(lin.b.expect("a bias")).to_vec();
+    for row in y.chunks_exact(24) {
+        assert_eq!(row, &bias[..]);
+    }
+    lin.prepack(&mut p);
+    p.as_mut_slice()[0] = 1.0;
+    assert!(p.packs(lin.w).is_none(), "as_mut_slice kept a stale pack");
+}

@@ -488,6 +488,17 @@ impl MoeDecoder {
         }
     }
 
+    /// Packs the gate's and the experts' weights for their products until they next change
+    /// (`Params::prepack_matrix`): once for a frozen decoder, after every update when training it.
+    pub fn prepack(&self, p: &mut Params) {
+        for l in &self.gate.layers {
+            l.prepack(p);
+        }
+        for e in [&self.e1, &self.e2, &self.e3] {
+            e.prepack(p);
+        }
+    }
+
     pub fn new(p: &mut Params, name: &str, layout: &PoseLayout, cfg: &MoeConfig, rng: &mut Rng) -> Self {
         let (k, h, z, gh) = (cfg.experts, cfg.hidden, cfg.z_dim, cfg.gate_hidden);
         let gate = Mlp::new(p, &format!("{name}.gate"), &[cfg.phase_dim + z, gh, gh, k], rng);

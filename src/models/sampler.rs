@@ -461,6 +461,28 @@ impl Sampler {
         }
     }
 
+    /// Packs every weight of the per-frame products (encoders, embedding, LSTM, decoder, style blocks) for
+    /// both of its products until the weights next change (`Params::prepack_matrix`; the training loop calls
+    /// this after every update through `Model::prepare_params`). The style CNN runs once per transition on
+    /// B * T rows and keeps packing on the call.
+    pub fn prepack(&self, p: &mut Params) {
+        for e in [&self.state_enc, &self.offset_enc, &self.target_enc] {
+            e.prepack(p);
+        }
+        self.embed_lin.prepack(p);
+        self.embed_style.prepack(p);
+        self.lstm.prepack(p);
+        self.decoder.l1.prepack(p);
+        self.decoder.l2.prepack(p);
+        self.decoder.head.prepack(p);
+        if let Some(l) = self.decoder.l3.as_ref() {
+            l.prepack(p);
+        }
+        if let Some(s) = self.decoder.style.as_ref() {
+            s.prepack(p);
+        }
+    }
+
     /// Noise width 2E.
     pub fn noise_dim(&self) -> usize {
         2 * self.config.enc_out

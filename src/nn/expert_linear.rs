@@ -17,7 +17,7 @@
 
 use crate::kernels::gemm::sgemm;
 use crate::kernels::{vec as kv, Par, Trans};
-use crate::nn::{reuse, Mode};
+use crate::nn::{matmul, reuse, Mode};
 use crate::params::{Grads, Init, ParamId, Params};
 use crate::rng::Rng;
 
@@ -91,22 +91,7 @@ impl ExpertLinear {
         cache.x.copy_from_slice(x);
         cache.omega.copy_from_slice(omega);
         // U (B, K*Out) = x (B, In) · Wᵀ (In, K*Out), then + b on every row.
-        sgemm(
-            self.par,
-            Trans::N,
-            Trans::T,
-            bsz,
-            ko,
-            self.input,
-            1.0,
-            x,
-            self.input,
-            p.value(self.w),
-            self.input,
-            0.0,
-            &mut cache.u,
-            ko,
-        );
+        matmul::x_wt(self.par, p, self.w, bsz, ko, self.input, x, 0.0, &mut cache.u);
         kv::add_bias_rows(&mut cache.u, p.value(self.b));
         y.fill(0.0);
         for s in 0..bsz {
@@ -182,22 +167,12 @@ impl ExpertLinear {
             return;
         }
         // dx (B, In) += S (B, K*Out) · W (K*Out, In)
-        sgemm(
-            self.par,
-            Trans::N,
-            Trans::N,
-            bsz,
-            self.input,
-            ko,
-            1.0,
-            &cache.scaled,
-            ko,
-            p.value(self.w),
-            self.input,
-            1.0,
-            dx,
-            self.input,
-        );
+        matmul::dy_w(self.par, p, self.w, bsz, ko, self.input, &cache.scaled, 1.0, dx);
+    }
+
+    /// Packs the stacked expert weights `(K*Out, In)` for both products until they next change.
+    pub fn prepack(&self, p: &mut Params) {
+        p.prepack_matrix(self.w, self.experts * self.output, self.input);
     }
 
     /// Weight-blended batch-1 inference: `x (In)`, `omega (K)` -> `y (Out)`. No cache, no backward.

@@ -15,7 +15,7 @@
 use phasewise_kernels::gemm::sgemm;
 use phasewise_kernels::{vec, Par, Trans};
 
-use super::{reuse, Mode};
+use super::{matmul, reuse, Mode};
 use crate::params::{Grads, Init, ParamId, Params};
 use crate::rng::Rng;
 
@@ -75,9 +75,8 @@ impl Linear {
             y.len(),
             self.out_dim
         );
-        let (m, n, k) = (batch, self.out_dim, self.in_dim);
         // Y (B x out) = X (B x in) * op(W) where W is stored out x in, so op = T.
-        sgemm(self.par, Trans::N, Trans::T, m, n, k, 1.0, x, k, p.value(self.w), k, 0.0, y, n);
+        matmul::x_wt(self.par, p, self.w, batch, self.out_dim, self.in_dim, x, 0.0, y);
         if let Some(b) = self.b {
             vec::add_bias_rows(y, p.value(b));
         }
@@ -108,7 +107,7 @@ impl Linear {
         }
         if !dx.is_empty() {
             // dX (B x in) += dY (B x out) * W (out x in).
-            sgemm(self.par, Trans::N, Trans::N, bsz, i, o, 1.0, dy, o, p.value(self.w), i, 1.0, dx, i);
+            matmul::dy_w(self.par, p, self.w, bsz, o, i, dy, 1.0, dx);
         }
     }
 
@@ -118,6 +117,11 @@ impl Linear {
         let (bsz, o, i) = (cache.batch, self.out_dim, self.in_dim);
         assert_eq!(dy.len(), bsz * o, "Linear backward_input: dy is {} floats, expected B={bsz} x out={o}", dy.len());
         assert_eq!(dx.len(), bsz * i, "Linear backward_input: dx is {} floats, expected B={bsz} x in={i}", dx.len());
-        sgemm(self.par, Trans::N, Trans::N, bsz, i, o, 1.0, dy, o, p.value(self.w), i, 1.0, dx, i);
+        matmul::dy_w(self.par, p, self.w, bsz, o, i, dy, 1.0, dx);
+    }
+
+    /// Packs W for both of its products until the weights next change (`Params::prepack_matrix`).
+    pub fn prepack(&self, p: &mut Params) {
+        p.prepack_matrix(self.w, self.out_dim, self.in_dim);
     }
 }

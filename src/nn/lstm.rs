@@ -23,7 +23,7 @@
 
 use crate::kernels::gemm::sgemm;
 use crate::kernels::{Par, Trans};
-use crate::nn::reuse;
+use crate::nn::{matmul, reuse};
 use crate::params::{Grads, Init, ParamId, Params};
 use crate::rng::Rng;
 
@@ -124,6 +124,12 @@ impl LstmCell {
     }
 
     /// The same cell with its GEMMs run under `par`.
+    /// Packs both weight matrices for their products until the weights next change.
+    pub fn prepack(&self, p: &mut Params) {
+        p.prepack_matrix(self.w_ih, 4 * self.hidden, self.input);
+        p.prepack_matrix(self.w_hh, 4 * self.hidden, self.hidden);
+    }
+
     pub fn with_par(mut self, par: Par) -> Self {
         self.par = par;
         self
@@ -134,22 +140,7 @@ impl LstmCell {
     fn finish_step(&self, p: &Params, cache: &mut LstmStepCache) {
         let (b, hd) = (cache.batch, self.hidden);
         let h4 = 4 * hd;
-        sgemm(
-            self.par,
-            Trans::N,
-            Trans::T,
-            b,
-            h4,
-            hd,
-            1.0,
-            &cache.h_prev,
-            hd,
-            p.value(self.w_hh),
-            hd,
-            1.0,
-            &mut cache.gates,
-            h4,
-        );
+        matmul::x_wt(self.par, p, self.w_hh, b, h4, hd, &cache.h_prev, 1.0, &mut cache.gates);
         let (bih, bhh) = (p.value(self.b_ih), p.value(self.b_hh));
         for s in 0..b {
             let a = &mut cache.gates[s * h4..(s + 1) * h4];
@@ -185,22 +176,7 @@ impl LstmCell {
         cache.x.copy_from_slice(x);
         cache.h_prev.copy_from_slice(h_prev);
         cache.c_prev.copy_from_slice(c_prev);
-        sgemm(
-            self.par,
-            Trans::N,
-            Trans::T,
-            b,
-            4 * hd,
-            i,
-            1.0,
-            x,
-            i,
-            p.value(self.w_ih),
-            i,
-            0.0,
-            &mut cache.gates,
-            4 * hd,
-        );
+        matmul::x_wt(self.par, p, self.w_ih, b, 4 * hd, i, x, 0.0, &mut cache.gates);
         self.finish_step(p, cache);
         h.copy_from_slice(&cache.h);
         c.copy_from_slice(&cache.c);
@@ -255,7 +231,7 @@ impl LstmCell {
                 *d += v;
             }
         }
-        sgemm(self.par, Trans::N, Trans::N, b, hd, h4, 1.0, &cache.da, h4, p.value(self.w_hh), hd, 1.0, dh_prev, hd);
+        matmul::dy_w(self.par, p, self.w_hh, b, h4, hd, &cache.da, 1.0, dh_prev);
     }
 
     /// One step's backward. `dh, dc (B, H)` are the total gradients reaching this step's h', c';
@@ -272,7 +248,7 @@ impl LstmCell {
         self.gate_grads(cache, dh, dc, dc_prev);
         let h4 = 4 * hd;
         sgemm(self.par, Trans::T, Trans::N, h4, i, b, 1.0, &cache.da, h4, &cache.x, i, 1.0, g.get_mut(self.w_ih), i);
-        sgemm(self.par, Trans::N, Trans::N, b, i, h4, 1.0, &cache.da, h4, p.value(self.w_ih), i, 1.0, dx, i);
+        matmul::dy_w(self.par, p, self.w_ih, b, h4, i, &cache.da, 1.0, dx);
         self.recurrent_grads(p, g, cache, dh_prev);
     }
 

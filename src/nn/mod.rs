@@ -31,6 +31,7 @@
 pub mod activation;
 pub mod linear;
 pub mod loss;
+pub mod matmul;
 pub mod softmax;
 
 // layers the three networks need

@@ -156,10 +156,10 @@ impl Adam {
             let (th, g, m, v) = (&mut theta[r.clone()], &g[r.clone()], &mut st.m[r.clone()], &mut st.v[r.clone()]);
             // One monomorphised loop per variant keeps the branches out of the element loop so it vectorises.
             match (c.decay, c.amsgrad) {
-                (DecayMode::Coupled, true) => update::<true, true>(&k, lambda, th, g, m, v, &mut st.v_max[r]),
-                (DecayMode::Coupled, false) => update::<true, false>(&k, lambda, th, g, m, v, &mut []),
-                (DecayMode::Decoupled, true) => update::<false, true>(&k, lambda, th, g, m, v, &mut st.v_max[r]),
-                (DecayMode::Decoupled, false) => update::<false, false>(&k, lambda, th, g, m, v, &mut []),
+                (DecayMode::Coupled, true) => update_best::<true, true>(&k, lambda, th, g, m, v, &mut st.v_max[r]),
+                (DecayMode::Coupled, false) => update_best::<true, false>(&k, lambda, th, g, m, v, &mut []),
+                (DecayMode::Decoupled, true) => update_best::<false, true>(&k, lambda, th, g, m, v, &mut st.v_max[r]),
+                (DecayMode::Decoupled, false) => update_best::<false, false>(&k, lambda, th, g, m, v, &mut []),
             }
         }
     }
@@ -175,8 +175,33 @@ struct Coeffs {
     inv_bc2_sqrt: f32,
 }
 
+/// [`update`] compiled for AVX-512 when the CPU has it (the crate's baseline is SSE2, whose 4-wide square
+/// roots and divisions made this loop 14 ms of a training step for 3 M parameters), else as built. The
+/// same operations in the same order per element: the results do not depend on the path.
+#[allow(clippy::too_many_arguments)]
+fn update_best<const COUPLED: bool, const AMS: bool>(
+    k: &Coeffs, lambda: f32, theta: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], v_max: &mut [f32],
+) {
+    #[cfg(target_arch = "x86_64")]
+    if crate::kernels::isa() == crate::kernels::Isa::Avx512 {
+        // SAFETY: the CPU has AVX-512F (the kernels' run-time detection).
+        return unsafe { update_avx512::<COUPLED, AMS>(k, lambda, theta, g, m, v, v_max) };
+    }
+    update::<COUPLED, AMS>(k, lambda, theta, g, m, v, v_max)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn update_avx512<const COUPLED: bool, const AMS: bool>(
+    k: &Coeffs, lambda: f32, theta: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], v_max: &mut [f32],
+) {
+    update::<COUPLED, AMS>(k, lambda, theta, g, m, v, v_max)
+}
+
 /// The element loop of one slot (see the module docs for the equations). `v_max` is empty unless `AMS`.
 #[allow(clippy::too_many_arguments)]
+#[inline(always)]
 fn update<const COUPLED: bool, const AMS: bool>(
     k: &Coeffs, lambda: f32, theta: &mut [f32], g: &[f32], m: &mut [f32], v: &mut [f32], v_max: &mut [f32],
 ) {

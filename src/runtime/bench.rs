@@ -66,6 +66,8 @@ impl Model {
         };
         let mut params = Params::new();
         let sampler = Sampler::new(&mut params, cfg, &mut rng);
+        // The sampler stage's frozen decoder, packed once as `SamplerWorker::new` does.
+        moe.decoder.prepack(&mut moe_params);
         Some(Model { config: config.to_string(), pose, moe_cfg, moe, moe_params, sampler, params })
     }
 
@@ -296,6 +298,8 @@ impl SamplerTrainStep {
     pub fn run(&mut self, m: &Model, params: &mut Params, update: bool) -> f64 {
         let cfg = &m.sampler.config;
         let (b, len) = (self.batch, self.len);
+        // As the training loop does after every update (`Model::prepare_params`): timed with the step.
+        m.sampler.prepack(params);
         let p_ref: &Params = params;
         let (sampler, decoder) = match self.columns.as_deref() {
             Some((s, d)) => (s, d),
@@ -436,6 +440,10 @@ impl MoeTrainStep {
     /// Returns the loss; `update` also runs the optimizer on `params` (a copy of the model's).
     pub fn run(&mut self, m: &Model, params: &mut Params, update: bool) -> f64 {
         let (data, ls) = (&self.data, self.settings);
+        for l in &m.moe.encoder.mlp.layers {
+            l.prepack(params);
+        }
+        m.moe.decoder.prepack(params);
         let p_ref: &Params = params;
         let losses = on_threads(self.workers.iter_mut().zip(data), |((roll, g), d)| {
             g.zero();

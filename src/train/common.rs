@@ -108,6 +108,9 @@ pub trait Model: Clone + Send {
     /// After the optimizer update, with every worker (in thread order) as it was after its forward/backward:
     /// fold state that is not learned by gradient (batch-norm running statistics) into `p`. Default: nothing.
     fn after_update(_workers: &[Self], _p: &mut Params) {}
+    /// Before the first step and after every update (after `after_update`): derived, read-only forms of the
+    /// weights the workers use, such as prepacked GEMM operands (`Params::prepack_matrix`). Default: nothing.
+    fn prepare_params(&self, _p: &mut Params) {}
 }
 
 /// The training hyper-parameters (saved in the checkpoint; a resume must use the same ones).
@@ -595,6 +598,10 @@ pub fn train<M: Model>(
         log = rows.into_iter().map(LogRow::from).collect();
     }
 
+    // The reduction, clipping and optimizer run on this thread: the moments of AMSGrad fill with subnormals
+    // (v = β₂ v + (1 - β₂) g² of tiny gradients), and the update of the shipped sampler's 3 M parameters took
+    // 46 ms of a 0.4 s step without the flush (session 7). The workers set their own (`par_map`).
+    let _flush = FlushDenormals::new();
     let mut workers: Vec<M> = (0..cfg.threads).map(|_| model.clone()).collect();
     let mut grads: Vec<Grads> = (0..cfg.threads).map(|_| params.new_grads()).collect();
     let mut total = params.new_grads();
@@ -606,6 +613,7 @@ pub fn train<M: Model>(
     let chunks = split_ranges(cfg.batch_size, threads);
     let n = cfg.batch_size as f64;
 
+    model.prepare_params(params);
     while step < end {
         if cursor + cfg.batch_size > n_train {
             epoch += 1;
@@ -644,6 +652,7 @@ pub fn train<M: Model>(
         let lr = cfg.schedule.lr(step);
         optimizer.step(params, &total, lr);
         M::after_update(&workers[..threads], params);
+        model.prepare_params(params);
         if let Some((slot, i)) = params.first_non_finite(params.as_slice()) {
             return Err(TrainError::NonFinite {
                 step: step + 1,

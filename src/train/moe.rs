@@ -294,6 +294,13 @@ impl Model for MoeTrainer {
         self.val_windows.min(self.data.val.len())
     }
 
+    fn prepare_params(&self, p: &mut Params) {
+        for l in &self.moe.encoder.mlp.layers {
+            l.prepack(p);
+        }
+        self.moe.decoder.prepack(p);
+    }
+
     fn batch_loss_and_grads(
         &mut self, p: &Params, g: &mut Grads, batch: &[usize], rng: &mut Rng, info: StepInfo,
     ) -> Loss {

@@ -248,9 +248,11 @@ pub(crate) fn scale_output_grads(dout: &mut [StepGrads], scale: f32) {
 
 impl SamplerWorker {
     pub fn new(
-        sampler: Arc<Sampler>, moe: Arc<Moe>, moe_params: Arc<Params>, pose: Arc<PoseLayout>, data: Arc<SamplerData>,
-        curriculum_steps: u64,
+        sampler: Arc<Sampler>, moe: Arc<Moe>, mut moe_params: Arc<Params>, pose: Arc<PoseLayout>,
+        data: Arc<SamplerData>, curriculum_steps: u64,
     ) -> Self {
+        // The decoder is frozen: its weights are packed once, here (a copy if `moe_params` is shared).
+        moe.decoder.prepack(Arc::make_mut(&mut moe_params));
         SamplerWorker {
             sampler,
             moe,
@@ -357,6 +359,9 @@ impl Model for SamplerWorker {
             parts.push((scale as f64, self.chunk_loss(p, Some((&mut *g, scale)), &chunk, len, rng, true)));
         }
         to_loss(&parts)
+    }
+    fn prepare_params(&self, p: &mut Params) {
+        self.sampler.prepack(p);
     }
     fn val_loss(&mut self, p: &Params, items: &[usize]) -> Loss {
         let mut rng = Rng::new(0);

@@ -59,6 +59,12 @@ impl Encoder {
         self.l2.par = par;
     }
 
+    /// Packs the weights for their products until they next change (`Params::prepack_matrix`).
+    pub fn prepack(&self, p: &mut Params) {
+        self.l1.prepack(p);
+        self.l2.prepack(p);
+    }
+
     pub fn out_dim(&self) -> usize {
         self.l2.out_dim
     }
@@ -143,6 +149,14 @@ impl StyleBlock {
         self.mlp_b.par = par;
         for l in [&mut self.atn.f, &mut self.atn.g, &mut self.atn.h, &mut self.atn.k] {
             l.par = par;
+        }
+    }
+
+    /// Packs the weights for their products until they next change. g and h run once per sequence on
+    /// B * N rows, where packing on the call costs little; f and k run every frame.
+    pub fn prepack(&self, p: &mut Params) {
+        for l in [&self.mlp_a, &self.mlp_b, &self.atn.f, &self.atn.k] {
+            l.prepack(p);
         }
     }
 
