@@ -15,13 +15,18 @@
 //!   `da[b,n] = H[b,n] · dc[b]`, `dH[b,n] += a[b,n] dc[b]`;
 //!   `dz = a ⊙ (da - <da, a>)` (softmax), then with `dz' = dz / sqrt(D)`:
 //!   `dG[b,n] += dz'[b,n] q[b]`, `dq[b] = Σ_n dz'[b,n] G[b,n]`; `dx̂` from f's backward; `dx` += norm backward.
-//! The frame backward only accumulates into the sequence's `dG`, `dH` (held in the sequence cache); after every
-//! frame of the sequence is done, [`StyleAttention::seq_backward`] sends them back once:
+//! The frame backward does not touch `dG`, `dH` itself: it appends its factors `a_b`, `dc_b`, `dz'_b`, `q_b`
+//! to the sequence cache, and after every frame of the sequence is done [`StyleAttention::seq_backward`] sums
+//! them per sample with two GEMMs over the F frames, `dH_b = A_bᵀ DC_b` and `dG_b = DZ'_bᵀ Q_b`
+//! (`(N, F) x (F, D)`), then sends them back once:
 //!   `ds += h-backward(dH)`, `dŝ = g-backward(dG)`, `ds += norm_all-backward(dŝ)`.
+//! (Accumulating `dG`, `dH` frame by frame read and wrote all `2 N D` of them per sample and frame, about as
+//! much memory traffic as the rest of the attention's backward; the GEMMs read only `2 F (N + D)` per sample.)
 //! This split is what makes the sampler cheap: g and h (2 * N * D² MACs) run once per sequence, and only f, k
 //! and the N-token attention run every frame.
 
-use crate::kernels::{vec as kv, Par};
+use crate::kernels::gemm::sgemm;
+use crate::kernels::{vec as kv, Par, Trans};
 use crate::nn::linear::{Linear, LinearCache};
 use crate::nn::norm::{row_norm_backward, row_norm_forward, RowNormCache};
 use crate::nn::{reuse, Mode};
@@ -56,9 +61,16 @@ pub struct AttnSeqCache {
     /// `(B, N, D)` keys and values.
     pub keys: Vec<f32>,
     pub values: Vec<f32>,
-    /// `(B, N, D)` dL/dG and dL/dH summed over the frames run so far (zeroed by `prepare`).
+    /// `(B, N, D)` dL/dG and dL/dH over the sequence (computed by `seq_backward`).
     dkeys: Vec<f32>,
     dvalues: Vec<f32>,
+    /// Frames whose backward has run since `prepare`, and their factors, frame-major: `(F, B, N)` a and dz'
+    /// (the scaled logit gradients), `(F, B, D)` dc and q.
+    frames_done: usize,
+    stack_a: Vec<f32>,
+    stack_dz: Vec<f32>,
+    stack_dc: Vec<f32>,
+    stack_q: Vec<f32>,
     /// `(B, N, D)` scratch for dŝ.
     ds_norm: Vec<f32>,
 }
@@ -112,8 +124,10 @@ impl StyleAttention {
         for v in [&mut seq.s_norm, &mut seq.keys, &mut seq.values, &mut seq.dkeys, &mut seq.dvalues, &mut seq.ds_norm] {
             reuse(v, batch * n * d);
         }
-        seq.dkeys.fill(0.0);
-        seq.dvalues.fill(0.0);
+        seq.frames_done = 0;
+        for v in [&mut seq.stack_a, &mut seq.stack_dz, &mut seq.stack_dc, &mut seq.stack_q] {
+            v.clear();
+        }
         row_norm_forward(s, n * d, &mut seq.s_norm, &mut seq.norm);
         self.g.forward(p, &seq.s_norm, batch * n, &mut seq.keys, &mut seq.g_cache, mode);
         self.h.forward(p, s, batch * n, &mut seq.values, &mut seq.h_cache, mode);
@@ -165,8 +179,9 @@ impl StyleAttention {
         kv::axpy(1.0, x, y);
     }
 
-    /// One frame's backward: accumulates f's and k's gradients into `g`, `dx (B, D)`, and the sequence's
-    /// dG, dH (sent on by [`seq_backward`](Self::seq_backward)). Run frames in any order, each once.
+    /// One frame's backward: accumulates f's and k's gradients into `g` and `dx (B, D)`, and appends the
+    /// frame's share of dG, dH to the sequence (summed and sent on by [`seq_backward`](Self::seq_backward)).
+    /// Run frames in any order, each once.
     pub fn frame_backward(
         &self, p: &Params, g: &mut Grads, seq: &mut AttnSeqCache, fc: &mut AttnFrameCache, dy: &[f32], dx: &mut [f32],
     ) {
@@ -185,22 +200,22 @@ impl StyleAttention {
             let (rn, rd) = (b * n..(b + 1) * n, b * d..(b + 1) * d);
             let dc = &fc.dctx[rd.clone()];
             for j in 0..n {
-                let row = (b * n + j) * d..(b * n + j + 1) * d;
-                // da_j = H_j · dc;  dH_j += a_j dc
-                fc.dattn[b * n + j] = kv::dot(&seq.values[row.clone()], dc);
-                kv::axpy(fc.attn[b * n + j], dc, &mut seq.dvalues[row]);
+                // da_j = H_j · dc  (dH_j += a_j dc is summed over the frames in seq_backward)
+                fc.dattn[b * n + j] = kv::dot(&seq.values[(b * n + j) * d..(b * n + j + 1) * d], dc);
             }
-            kv::softmax_rows_bwd(&fc.attn[rn.clone()], &fc.dattn[rn.clone()], &mut fc.dlogits[rn], n);
-            let q = &fc.q[rd.clone()];
+            kv::softmax_rows_bwd(&fc.attn[rn.clone()], &fc.dattn[rn.clone()], &mut fc.dlogits[rn.clone()], n);
+            // dz' = dz / sqrt(D), kept in dlogits;  dq += Σ_j dz'_j G_j  (dG_j += dz'_j q: in seq_backward)
+            fc.dlogits[rn].iter_mut().for_each(|z| *z *= scale);
             let dq = &mut fc.dq[rd];
             for j in 0..n {
-                // dz'_j = dz_j / sqrt(D);  dG_j += dz'_j q;  dq += dz'_j G_j
-                let dz = scale * fc.dlogits[b * n + j];
-                let row = (b * n + j) * d..(b * n + j + 1) * d;
-                kv::axpy(dz, q, &mut seq.dkeys[row.clone()]);
-                kv::axpy(dz, &seq.keys[row], dq);
+                kv::axpy(fc.dlogits[b * n + j], &seq.keys[(b * n + j) * d..(b * n + j + 1) * d], dq);
             }
         }
+        seq.stack_a.extend_from_slice(&fc.attn);
+        seq.stack_dz.extend_from_slice(&fc.dlogits);
+        seq.stack_dc.extend_from_slice(&fc.dctx);
+        seq.stack_q.extend_from_slice(&fc.q);
+        seq.frames_done += 1;
         fc.dx_norm.fill(0.0);
         self.f.backward(p, g, &fc.f_cache, &fc.dq, &mut fc.dx_norm);
         row_norm_backward(&fc.norm, &fc.dx_norm, dx);
@@ -216,6 +231,33 @@ impl StyleAttention {
             seq.n,
             self.d
         );
+        let (b, n, d, f) = (seq.batch, seq.n, self.d, seq.frames_done);
+        // Per sample: dH_b (N, D) = A_bᵀ DC_b and dG_b = DZ'_bᵀ Q_b over the F frames; sample b's rows of
+        // the frame-major stacks are B rows apart (lda = B * N, ldb = B * D). With no frame run, both are 0.
+        for bi in 0..b {
+            let (rows, out) = (bi * n..(bi + 1) * n, bi * n * d..(bi + 1) * n * d);
+            for (fa, fb, dst) in [
+                (&seq.stack_a, &seq.stack_dc, &mut seq.dvalues[out.clone()]),
+                (&seq.stack_dz, &seq.stack_q, &mut seq.dkeys[out.clone()]),
+            ] {
+                sgemm(
+                    Par::Seq,
+                    Trans::T,
+                    Trans::N,
+                    n,
+                    d,
+                    f,
+                    1.0,
+                    &fa[rows.start.min(fa.len())..],
+                    b * n,
+                    &fb[(bi * d).min(fb.len())..],
+                    b * d,
+                    0.0,
+                    dst,
+                    d,
+                );
+            }
+        }
         self.h.backward(p, g, &seq.h_cache, &seq.dvalues, ds);
         seq.ds_norm.fill(0.0);
         self.g.backward(p, g, &seq.g_cache, &seq.dkeys, &mut seq.ds_norm);
