@@ -29,6 +29,25 @@ fn label(isa: Isa, s: &Shape, blk: Blocking) -> String {
     format!("{} {:?}{:?} {}x{}x{} kc {} mc {} nc {}", isa.name(), s.ta, s.tb, s.m, s.n, s.k, blk.kc, blk.mc, blk.nc)
 }
 
+/// `first` and `second` run in turn for about 3 s (so both see the same machine load); the best time of
+/// each by `clock` (seconds).
+fn best_alternating(
+    o: &mut Operands, clock: impl Fn() -> f64, mut first: impl FnMut(&mut Operands),
+    mut second: impl FnMut(&mut Operands),
+) -> (f64, f64) {
+    let (mut b1, mut b2) = (f64::INFINITY, f64::INFINITY);
+    let t0 = std::time::Instant::now();
+    while t0.elapsed().as_secs_f64() < 3.0 {
+        let c = clock();
+        first(o);
+        b1 = b1.min(clock() - c);
+        let c = clock();
+        second(o);
+        b2 = b2.min(clock() - c);
+    }
+    (b1, b2)
+}
+
 fn main() {
     let a: Vec<String> = std::env::args().collect();
     if a[1].starts_with("ukernel") && !Isa::Avx512.available() {
@@ -143,16 +162,7 @@ fn main() {
         validate(&s, &o, &o.c).unwrap();
         run_packed(&mut o);
         validate(&s, &o, &o.c).unwrap();
-        let (mut b1, mut b2) = (f64::INFINITY, f64::INFINITY);
-        let t0 = std::time::Instant::now();
-        while t0.elapsed().as_secs_f64() < 3.0 {
-            let c = thread_cpu();
-            run(&mut o);
-            b1 = b1.min(thread_cpu() - c);
-            let c = thread_cpu();
-            run_packed(&mut o);
-            b2 = b2.min(thread_cpu() - c);
-        }
+        let (b1, b2) = best_alternating(&mut o, thread_cpu, |o| run(o), |o| run_packed(o));
         let g = |t: f64| 2.0 * (m * n * k) as f64 / t / 1e9;
         println!(
             "{}: packed per call {:.1} GFLOP/s, prepacked {:.1}: {:.2}x",
@@ -178,16 +188,9 @@ fn main() {
             run(&mut o, par);
             validate(&s, &o, &o.c).unwrap();
         }
-        let (mut b1, mut b2) = (f64::INFINITY, f64::INFINITY);
         let t0 = std::time::Instant::now();
-        while t0.elapsed().as_secs_f64() < 3.0 {
-            let w = std::time::Instant::now();
-            run(&mut o, Par::Seq);
-            b1 = b1.min(w.elapsed().as_secs_f64());
-            let w = std::time::Instant::now();
-            run(&mut o, Par::Rayon(2));
-            b2 = b2.min(w.elapsed().as_secs_f64());
-        }
+        let wall = || t0.elapsed().as_secs_f64();
+        let (b1, b2) = best_alternating(&mut o, wall, |o| run(o, Par::Seq), |o| run(o, Par::Rayon(2)));
         let g = |t: f64| 2.0 * (m * n * k) as f64 / t / 1e9;
         println!(
             "{}: 1 thread {:.1} GFLOP/s, 2 threads {:.1}: {:.2}x (wall time)",
