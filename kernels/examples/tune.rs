@@ -29,12 +29,16 @@ fn label(isa: Isa, s: &Shape, blk: Blocking) -> String {
     format!("{} {:?}{:?} {}x{}x{} kc {} mc {} nc {}", isa.name(), s.ta, s.tb, s.m, s.n, s.k, blk.kc, blk.mc, blk.nc)
 }
 
-/// `first` and `second` run in turn for about 3 s (so both see the same machine load); the best time of
-/// each by `clock` (seconds).
-fn best_alternating(
-    o: &mut Operands, clock: impl Fn() -> f64, mut first: impl FnMut(&mut Operands),
+/// Validates `first` and `second` (two ways of computing the product `s`), then runs them in turn for
+/// about 3 s so both see the same machine load; the GFLOP/s of the best time of each by `clock` (seconds).
+fn compare(
+    s: &Shape, o: &mut Operands, clock: impl Fn() -> f64, mut first: impl FnMut(&mut Operands),
     mut second: impl FnMut(&mut Operands),
 ) -> (f64, f64) {
+    for run in [&mut first as &mut dyn FnMut(&mut Operands), &mut second] {
+        run(o);
+        validate(s, o, &o.c).unwrap();
+    }
     let (mut b1, mut b2) = (f64::INFINITY, f64::INFINITY);
     let t0 = std::time::Instant::now();
     while t0.elapsed().as_secs_f64() < 3.0 {
@@ -45,7 +49,8 @@ fn best_alternating(
         second(o);
         b2 = b2.min(clock() - c);
     }
-    (b1, b2)
+    let g = |t: f64| 2.0 * (s.m * s.n * s.k) as f64 / t / 1e9;
+    (g(b1), g(b2))
 }
 
 fn main() {
@@ -158,19 +163,8 @@ fn main() {
         let run_packed = |o: &mut Operands| {
             phasewise_kernels::gemm::sgemm_packed_isa(isa, Par::Seq, ta, m, 1.0, &o.a, o.lda, &bp, 0.0, &mut o.c, o.ldc)
         };
-        run(&mut o);
-        validate(&s, &o, &o.c).unwrap();
-        run_packed(&mut o);
-        validate(&s, &o, &o.c).unwrap();
-        let (b1, b2) = best_alternating(&mut o, thread_cpu, |o| run(o), |o| run_packed(o));
-        let g = |t: f64| 2.0 * (m * n * k) as f64 / t / 1e9;
-        println!(
-            "{}: packed per call {:.1} GFLOP/s, prepacked {:.1}: {:.2}x",
-            label(isa, &s, blk),
-            g(b1),
-            g(b2),
-            b1 / b2
-        );
+        let (g1, g2) = compare(&s, &mut o, thread_cpu, run, run_packed);
+        println!("{}: packed per call {g1:.1} GFLOP/s, prepacked {g2:.1}: {:.2}x", label(isa, &s, blk), g2 / g1);
         return;
     }
     if a[1] == "scale" {
@@ -184,21 +178,10 @@ fn main() {
         let run = |o: &mut Operands, par: Par| {
             sgemm_with(isa, blk, par, ta, tb, m, n, k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc)
         };
-        for par in [Par::Seq, Par::Rayon(2)] {
-            run(&mut o, par);
-            validate(&s, &o, &o.c).unwrap();
-        }
         let t0 = std::time::Instant::now();
         let wall = || t0.elapsed().as_secs_f64();
-        let (b1, b2) = best_alternating(&mut o, wall, |o| run(o, Par::Seq), |o| run(o, Par::Rayon(2)));
-        let g = |t: f64| 2.0 * (m * n * k) as f64 / t / 1e9;
-        println!(
-            "{}: 1 thread {:.1} GFLOP/s, 2 threads {:.1}: {:.2}x (wall time)",
-            label(isa, &s, blk),
-            g(b1),
-            g(b2),
-            b1 / b2
-        );
+        let (g1, g2) = compare(&s, &mut o, wall, |o| run(o, Par::Seq), |o| run(o, Par::Rayon(2)));
+        println!("{}: 1 thread {g1:.1} GFLOP/s, 2 threads {g2:.1}: {:.2}x (wall time)", label(isa, &s, blk), g2 / g1);
         return;
     }
     let isa = Isa::parse(&a[1]).expect("isa");
