@@ -6,6 +6,7 @@
 //! and a buffer slot updated in `after_update` from the workers' state (so that hook is covered).
 
 use phasewise::io::checkpoint;
+use phasewise::optim::Schedule;
 use phasewise::params::{Grads, Init, ParamId, Params};
 use phasewise::rng::Rng;
 use phasewise::train::common::{train, Loss, Model, RunOptions, StepInfo, TrainConfig, TrainError};
@@ -116,10 +117,20 @@ fn config(steps: u64) -> TrainConfig {
 fn run(
     dir: &std::path::Path, steps: u64, stop_at: Option<u64>, resume: bool, threads: usize,
 ) -> Result<(Params, Vec<f64>), TrainError> {
+    run_on(dir, steps, None, stop_at, resume, threads)
+}
+
+/// [`run`] with another learning-rate schedule than [`config`]'s.
+fn run_on(
+    dir: &std::path::Path, steps: u64, schedule: Option<Schedule>, stop_at: Option<u64>, resume: bool, threads: usize,
+) -> Result<(Params, Vec<f64>), TrainError> {
     let mut p = Params::new();
     let m = toy(&mut p, 37, 16);
     let mut cfg = config(steps);
     cfg.threads = threads;
+    if let Some(schedule) = schedule {
+        cfg.schedule = schedule;
+    }
     let opts = RunOptions { out_dir: dir.to_path_buf(), resume, stop_at };
     let out = train(&m, &mut p, &serde_json::json!({"toy": 1}), &cfg, &opts, &mut |_| {})?;
     Ok((p, out.log.iter().map(|r| r.loss).collect()))
@@ -199,6 +210,50 @@ fn a_finished_run_extended_with_more_steps_equals_the_longer_run() {
     let bits = |p: &Params| p.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
     assert_eq!(bits(&extended), bits(&full), "the extended run's weights differ from the longer run's");
     assert_eq!(extended_log, full_log);
+}
+
+#[test]
+fn a_run_branched_into_a_decay_equals_a_run_decayed_from_the_start() {
+    // Constant for 12 steps, then resumed with a decay that starts at update 12: the same rates at every
+    // update, so the same weights as a 20-step run on the decay schedule throughout.
+    let constant = Schedule::Constant { lr: 1e-2 };
+    let decay = Schedule::LinearDecay { lr: 1e-2, hold: 12, end: 18, final_lr: 1e-4 };
+    let (a, b) = (tmp("decayed"), tmp("branched"));
+    let (full, full_log) = run_on(&a, 20, Some(decay), None, false, 2).unwrap();
+    // The constant run was meant to go to 30 steps; the branch ends earlier, at 20.
+    let (constant_12, _) = run_on(&b, 30, Some(constant), Some(12), false, 2).unwrap();
+    let (constant_20, _) = run_on(&tmp("constant20"), 20, Some(constant), None, false, 2).unwrap();
+    assert_ne!(constant_20.as_slice(), full.as_slice(), "the decay should change the last 8 updates");
+    assert_ne!(constant_12.as_slice(), full.as_slice());
+    let (branched, branched_log) = run_on(&b, 20, Some(decay), None, true, 2).unwrap();
+    let bits = |p: &Params| p.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    assert_eq!(bits(&branched), bits(&full), "the branched run's weights differ from the decayed run's");
+    assert_eq!(branched_log, full_log);
+}
+
+#[test]
+fn a_schedule_that_rewrites_updates_already_taken_is_refused() {
+    let dir = tmp("rewrite");
+    run_on(&dir, 12, Some(Schedule::Constant { lr: 1e-2 }), None, false, 2).unwrap();
+    // A decay from update 8 would have given updates 8..11 other rates than the checkpoint's run used.
+    let early = Schedule::LinearDecay { lr: 1e-2, hold: 8, end: 18, final_lr: 1e-4 };
+    let err = run_on(&dir, 20, Some(early), None, true, 2).unwrap_err();
+    let msg = err.to_string();
+    assert!(matches!(err, TrainError::Resume { .. }), "{msg}");
+    assert!(msg.contains("update 9") && msg.contains("step 12 or later"), "{msg}");
+    // A branch cannot end before the checkpoint it starts from.
+    let late = Schedule::LinearDecay { lr: 1e-2, hold: 12, end: 18, final_lr: 1e-4 };
+    let err = run_on(&dir, 10, Some(late), None, true, 2).unwrap_err();
+    assert!(err.to_string().contains("give --steps 12 or more"), "{err}");
+    // A schedule change together with another option is still another run.
+    let mut p = Params::new();
+    let m = toy(&mut p, 37, 16);
+    let mut cfg = config(20);
+    cfg.schedule = Schedule::LinearDecay { lr: 1e-2, hold: 12, end: 18, final_lr: 1e-4 };
+    cfg.threads = 1;
+    let opts = RunOptions { out_dir: dir.clone(), resume: true, stop_at: None };
+    let err = train(&m, &mut p, &serde_json::json!({"toy": 1}), &cfg, &opts, &mut |_| {}).unwrap_err();
+    assert!(matches!(err, TrainError::Checkpoint(checkpoint::CheckpointError::ConfigMismatch(_))), "{err}");
 }
 
 #[test]

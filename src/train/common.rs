@@ -31,7 +31,8 @@
 //! # Resume
 //! [`train`] with `resume = true` loads `<out>/checkpoint.safetensors`, checks that its config equals this
 //! run's (model config and training config; `stop_at` is not part of it, and `steps` may grow, which extends a
-//! finished run), restores
+//! finished run, and the learning-rate schedule may change from the checkpoint's step on, which branches a
+//! run into, say, a decay), restores
 //! everything above, truncates the loss log to the saved step and continues: a run of N steps and a run stopped
 //! at any checkpoint and resumed to N end with bit-identical weights (tested in `tests/train_resume.rs`).
 
@@ -277,6 +278,30 @@ fn same_run_longer(saved: &str, now: &str) -> bool {
         (Some(old), Some(new)) => new > old && a == b,
         _ => false,
     }
+}
+
+/// Whether two run configs differ only in the learning-rate schedule (and possibly `train.steps`):
+/// a run continued on another schedule, e.g. a constant-rate run branched into a decay. Returns the saved
+/// schedule, so [`train`] can check, once it knows the checkpoint's step, that both schedules gave the same
+/// rate at every update already taken. Then the continued run equals a run started with the new schedule.
+fn same_run_other_schedule(saved: &str, now: &str) -> Option<Schedule> {
+    let mut a = serde_json::from_str::<serde_json::Value>(saved).ok()?;
+    let mut b = serde_json::from_str::<serde_json::Value>(now).ok()?;
+    let take = |v: &mut serde_json::Value| {
+        let train = v.get_mut("train")?.as_object_mut()?;
+        Some((train.remove("steps")?.as_u64()?, train.remove("schedule")?))
+    };
+    // `steps` may also shrink here: nothing but the end of the loop depends on it (train checks that it is
+    // not before the checkpoint's step), and a branch into a decay usually ends earlier than the constant run.
+    let ((_, old_schedule), (_, new_schedule)) = (take(&mut a)?, take(&mut b)?);
+    (old_schedule != new_schedule && a == b).then_some(())?;
+    serde_json::from_value(old_schedule).ok()
+}
+
+/// The first update `s < taken` at which `old` and `new` give different learning rates (compared bit for
+/// bit), if any.
+fn first_schedule_divergence(old: &Schedule, new: &Schedule, taken: u64) -> Option<u64> {
+    (0..taken).find(|&s| old.lr(s).to_bits() != new.lr(s).to_bits())
 }
 
 /// The settings that differ between a checkpoint's run config and this run's, as `path: checkpoint X, this
@@ -578,8 +603,12 @@ pub fn train<M: Model>(
     let (mut step, mut epoch, mut cursor) = (0u64, 0u64, 0usize);
     let mut log: Vec<LogRow> = Vec::new();
     if opts.resume {
+        let mut saved_schedule = None;
         let (_, state) = checkpoint::load(&ck_path, params, |saved| {
             if saved == config_json || same_run_longer(saved, &config_json) {
+                Ok(())
+            } else if let Some(old) = same_run_other_schedule(saved, &config_json) {
+                saved_schedule = Some(old);
                 Ok(())
             } else {
                 Err(resume_mismatch(saved, &config_json))
@@ -587,6 +616,26 @@ pub fn train<M: Model>(
         })?;
         let bad = |d: &str| TrainError::Resume { path: ck_path.clone(), detail: d.to_string() };
         let state = state.ok_or_else(|| bad("it holds weights only, no training state"))?;
+        if let Some(old) = saved_schedule {
+            if cfg.steps < state.step {
+                return Err(bad(&format!(
+                    "the checkpoint is at step {}, after this run's last step {}; give --steps {} or more",
+                    state.step, cfg.steps, state.step
+                )));
+            }
+            if let Some(s) = first_schedule_divergence(&old, &cfg.schedule, state.step) {
+                return Err(bad(&format!(
+                    "the new learning-rate schedule changes update {s} (lr {:e} in the checkpoint's run, {:e} now), \
+                     which the checkpoint (step {}) has already taken; a schedule may change only from the \
+                     checkpoint's step on (e.g. start a decay at step {} or later; where a stage derives its \
+                     schedule from --steps, keep the original --steps)",
+                    old.lr(s),
+                    cfg.schedule.lr(s),
+                    state.step,
+                    state.step
+                )));
+            }
+        }
         optimizer = Adam::with_state(cfg.optim, params, state.optim.ok_or_else(|| bad("it has no optimizer state"))?)?;
         master = Rng::from_state(*state.rngs.get("master").ok_or_else(|| bad("it has no RNG state"))?);
         step = state.step;

@@ -9,6 +9,7 @@ use phasewise::data::Dataset;
 use phasewise::models::moe::{self, load_moe};
 use phasewise::models::sampler::{macs, param_count};
 use phasewise::models::style::StyleInput;
+use phasewise::optim::Schedule;
 use phasewise::train::common::{self, RunOptions};
 use phasewise::train::sampler::{
     build_model, config_for, default_train_config, with_style_input, SamplerData, SamplerWorker,
@@ -49,15 +50,41 @@ pub struct Args {
     seed: u64,
     #[arg(long, default_value_t = 100)]
     checkpoint_every: u64,
-    /// Continue from <output>/checkpoint.safetensors with the same options; a larger --steps extends a finished run.
+    /// Continue from <output>/checkpoint.safetensors with the same options; a larger --steps extends a
+    /// finished run, and --decay-from at or after the checkpoint's step branches it into a decay.
     #[arg(long)]
     resume: bool,
+    /// Hold the paper's constant learning rate 1e-3 until this update, then decay it linearly (a departure
+    /// from the paper's constant rate, for a run that has stopped improving at 1e-3).
+    #[arg(long, requires = "decay_until")]
+    decay_from: Option<u64>,
+    /// The update at which the linear decay reaches --final-lr (it stays there after).
+    #[arg(long, requires = "decay_from")]
+    decay_until: Option<u64>,
+    /// The learning rate the decay ends at.
+    #[arg(long, default_value_t = 1e-5)]
+    final_lr: f32,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.chunk == 0 || args.threads == 0 || args.steps == 0 {
         bail!("--chunk, --threads and --steps must be at least 1");
     }
+    let decay = match (args.decay_from, args.decay_until) {
+        (Some(hold), Some(end)) => {
+            if end <= hold {
+                bail!("--decay-until ({end}) must be after --decay-from ({hold})");
+            }
+            if !(args.final_lr.is_finite() && args.final_lr > 0.0 && args.final_lr <= 1e-3) {
+                bail!(
+                    "--final-lr must be a number in (0, 1e-3], the constant rate it decays from; got {}",
+                    args.final_lr
+                );
+            }
+            Some((hold, end))
+        }
+        _ => None,
+    };
     let style_input = match args.style_input.as_str() {
         "phase" => StyleInput::Phase,
         "motion" => StyleInput::Motion,
@@ -111,6 +138,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.steps
     );
     let mut cfg = default_train_config(args.steps, args.seed);
+    if let Some((hold, end)) = decay {
+        // From the paper's constant rate, so updates before `hold` are those of a constant run.
+        cfg.schedule = Schedule::LinearDecay { lr: cfg.schedule.lr(0), hold, end, final_lr: args.final_lr };
+    }
     cfg.batch_size = args.threads;
     cfg.threads = args.threads;
     cfg.checkpoint_every = args.checkpoint_every;
