@@ -44,7 +44,7 @@ use crate::models::style::{StyleCache, StyleEncoder, StyleInput};
 use crate::nn::activation::{Act, ActCache};
 use crate::nn::embedding::{NoiseRamp, TtaEmbedding};
 use crate::nn::linear::{Linear, LinearCache};
-use crate::nn::lstm::{LstmCell, LstmStepCache};
+use crate::nn::lstm::{LstmCell, LstmGradStack, LstmStepCache};
 use crate::nn::{reuse, Mode};
 use crate::params::{Grads, Params};
 use crate::rng::Rng;
@@ -318,6 +318,8 @@ pub struct SeqCache<C> {
     pub steps: Vec<StepCache<C>>,
     /// The backward's per-step gradient buffers, reused across steps and rollouts.
     bw: BackScratch,
+    /// The LSTM's weight-gradient operands of all steps, stacked for one GEMM per rollout.
+    lstm_stack: LstmGradStack,
 }
 
 /// Gradient buffers of [`Sampler::rollout_backward`] (sized on first use, then reused: no allocation per step).
@@ -900,7 +902,7 @@ impl Sampler {
                 d_state,
                 ..
             } = &mut w;
-            self.lstm.step_backward(p, g, &mut st.lstm, dh, dc, d_in, dh_prev, dc_prev);
+            self.lstm.step_backward_deferred(p, g, &mut st.lstm, dh, dc, d_in, dh_prev, dc_prev);
             if st.generate {
                 for r in 0..b {
                     kv::axpy(1.0, &d_dec_in[r * di + hd + 2 * pch..(r + 1) * di], &mut d_in[r * li + d..(r + 1) * li]);
@@ -929,6 +931,8 @@ impl Sampler {
             std::mem::swap(&mut w.d_phase_carry, &mut w.d_phase);
         }
         sc.bw = w;
+        // The LSTM's dW_ih and dW_hh of every step (wu + l of them), as one GEMM each.
+        self.lstm.weight_grads(g, steps[..wu + l].iter().map(|st| &st.lstm), &mut sc.lstm_stack);
         sc.steps = steps;
         // Sequence level.
         let d_t_lat = std::mem::take(&mut sc.d_t_lat);

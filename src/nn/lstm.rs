@@ -14,6 +14,8 @@
 //!   `do = dh' ⊙ tanh(c')`, `di = dc_tot ⊙ g`, `dg = dc_tot ⊙ i`, `df = dc_tot ⊙ c`, `dc += dc_tot ⊙ f`;
 //!   pre-activations: `da_i = di i(1-i)`, `da_f = df f(1-f)`, `da_g = dg (1-g²)`, `da_o = do o(1-o)`;
 //!   `dW_ih += daᵀ x`, `dW_hh += daᵀ h`, `db_ih += Σ_b da`, `db_hh += Σ_b da`, `dx += da W_ih`, `dh += da W_hh`.
+//!   The two weight gradients need nothing from later steps, so a rollout can defer them and add them for
+//!   all its steps in one GEMM each ([`LstmCell::step_backward_deferred`] + [`LstmCell::weight_grads`]).
 //!
 //! Sequences: [`LstmSeqCache`] holds one [`LstmStepCache`] per step, allocated once for the longest sequence
 //! and reused. The step-at-a-time API ([`LstmCell::step_forward`] / [`LstmCell::step_backward`]) is the
@@ -79,6 +81,15 @@ impl LstmStepCache {
     }
 }
 
+/// The rows of many steps' `da`, `x` and `h_prev` side by side, for [`LstmCell::weight_grads`].
+#[derive(Clone, Debug, Default)]
+pub struct LstmGradStack {
+    /// `(K, 4H)`, `(K, I)`, `(K, H)` with K the steps' rows together.
+    da: Vec<f32>,
+    x: Vec<f32>,
+    h_prev: Vec<f32>,
+}
+
 /// Per-step caches of a sequence plus the running state gradients of BPTT. Starts empty (`Default`); the
 /// step vector grows to the longest sequence seen and is reused (the sampler's 20-40 steps allocate once).
 #[derive(Clone, Debug, Default)]
@@ -123,13 +134,13 @@ impl LstmCell {
         LstmCell { input, hidden, w_ih, w_hh, b_ih, b_hh, par: Par::Seq }
     }
 
-    /// The same cell with its GEMMs run under `par`.
     /// Packs both weight matrices for their products until the weights next change.
     pub fn prepack(&self, p: &mut Params) {
         p.prepack_matrix(self.w_ih, 4 * self.hidden, self.input);
         p.prepack_matrix(self.w_hh, 4 * self.hidden, self.hidden);
     }
 
+    /// The same cell with its GEMMs run under `par`.
     pub fn with_par(mut self, par: Par) -> Self {
         self.par = par;
         self
@@ -223,6 +234,13 @@ impl LstmCell {
             g.get_mut(self.w_hh),
             hd,
         );
+        self.bias_and_state_grads(p, g, cache, dh_prev);
+    }
+
+    /// Both biases' gradients and `dh_prev += da W_hh` from `cache.da`.
+    fn bias_and_state_grads(&self, p: &Params, g: &mut Grads, cache: &LstmStepCache, dh_prev: &mut [f32]) {
+        let (b, hd) = (cache.batch, self.hidden);
+        let h4 = 4 * hd;
         for row in cache.da.chunks_exact(h4) {
             for (d, &v) in g.get_mut(self.b_ih).iter_mut().zip(row) {
                 *d += v;
@@ -241,15 +259,62 @@ impl LstmCell {
         &self, p: &Params, g: &mut Grads, cache: &mut LstmStepCache, dh: &[f32], dc: &[f32], dx: &mut [f32],
         dh_prev: &mut [f32], dc_prev: &mut [f32],
     ) {
+        self.step_backward_deferred(p, g, cache, dh, dc, dx, dh_prev, dc_prev);
+        let (b, i, hd) = (cache.batch, self.input, self.hidden);
+        let h4 = 4 * hd;
+        sgemm(self.par, Trans::T, Trans::N, h4, i, b, 1.0, &cache.da, h4, &cache.x, i, 1.0, g.get_mut(self.w_ih), i);
+        let dw_hh = g.get_mut(self.w_hh);
+        sgemm(self.par, Trans::T, Trans::N, h4, hd, b, 1.0, &cache.da, h4, &cache.h_prev, hd, 1.0, dw_hh, hd);
+    }
+
+    /// [`step_backward`](Self::step_backward) without the two weight gradients `dW_ih += daᵀ x` and
+    /// `dW_hh += daᵀ h_prev`: it leaves `da` in the cache for [`weight_grads`](Self::weight_grads), which adds
+    /// them for a whole rollout at once.
+    ///
+    /// Why: per step those products have only K = B rows (16 per worker in training), so each step reads
+    /// and writes all of `dW (4H, I + H)` (24 MB at the paper's H = 1024) for a few flops per element; over a
+    /// rollout they are one GEMM with K = S·B, which runs at the kernel's compute rate.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step_backward_deferred(
+        &self, p: &Params, g: &mut Grads, cache: &mut LstmStepCache, dh: &[f32], dc: &[f32], dx: &mut [f32],
+        dh_prev: &mut [f32], dc_prev: &mut [f32],
+    ) {
         let (b, i, hd) = (cache.batch, self.input, self.hidden);
         assert!(dh.len() == b * hd && dc.len() == b * hd, "lstm step_backward: dh/dc are not (B={b}, H={hd})");
         assert!(dh_prev.len() == b * hd && dc_prev.len() == b * hd, "lstm step_backward: dh_prev/dc_prev shape");
         assert_eq!(dx.len(), b * i, "lstm step_backward: dx is not (B={b}, I={i})");
         self.gate_grads(cache, dh, dc, dc_prev);
+        matmul::dy_w(self.par, p, self.w_ih, b, 4 * hd, i, &cache.da, 1.0, dx);
+        self.bias_and_state_grads(p, g, cache, dh_prev);
+    }
+
+    /// The weight gradients deferred by [`step_backward_deferred`](Self::step_backward_deferred) over `steps`
+    /// (each after its deferred backward): `dW_ih += Σ_t da_tᵀ x_t`, `dW_hh += Σ_t da_tᵀ h_prev,t`, as one
+    /// GEMM each over the steps' rows stacked in `stack` (reused between calls: no allocation once grown).
+    pub fn weight_grads<'a>(
+        &self, g: &mut Grads, steps: impl Iterator<Item = &'a LstmStepCache> + Clone, stack: &mut LstmGradStack,
+    ) {
+        let (i, hd) = (self.input, self.hidden);
         let h4 = 4 * hd;
-        sgemm(self.par, Trans::T, Trans::N, h4, i, b, 1.0, &cache.da, h4, &cache.x, i, 1.0, g.get_mut(self.w_ih), i);
-        matmul::dy_w(self.par, p, self.w_ih, b, h4, i, &cache.da, 1.0, dx);
-        self.recurrent_grads(p, g, cache, dh_prev);
+        let rows: usize = steps.clone().map(|c| c.batch).sum();
+        if rows == 0 {
+            return;
+        }
+        reuse(&mut stack.da, rows * h4);
+        reuse(&mut stack.x, rows * i);
+        reuse(&mut stack.h_prev, rows * hd);
+        let mut at = 0;
+        for c in steps {
+            let b = c.batch;
+            assert!(c.da.len() == b * h4 && c.x.len() == b * i, "lstm weight_grads: a step without a backward");
+            stack.da[at * h4..(at + b) * h4].copy_from_slice(&c.da);
+            stack.x[at * i..(at + b) * i].copy_from_slice(&c.x);
+            stack.h_prev[at * hd..(at + b) * hd].copy_from_slice(&c.h_prev);
+            at += b;
+        }
+        let (da, k) = (&stack.da, rows);
+        sgemm(self.par, Trans::T, Trans::N, h4, i, k, 1.0, da, h4, &stack.x, i, 1.0, g.get_mut(self.w_ih), i);
+        sgemm(self.par, Trans::T, Trans::N, h4, hd, k, 1.0, da, h4, &stack.h_prev, hd, 1.0, g.get_mut(self.w_hh), hd);
     }
 
     /// A whole sequence with known inputs: `xs (S, B, I)`, `h0, c0 (B, H)` -> `hs (S, B, H)`.
