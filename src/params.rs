@@ -12,8 +12,8 @@
 
 use std::collections::HashMap;
 
-use phasewise_kernels::gemm::PackedB;
-use phasewise_kernels::Trans;
+use phasewise_kernels::gemm::{sgemm, PackedB};
+use phasewise_kernels::{Par, Trans};
 
 use crate::rng::Rng;
 
@@ -244,7 +244,13 @@ impl Params {
 
     /// A zeroed gradient arena with this layout.
     pub fn new_grads(&self) -> Grads {
-        Grads { data: vec![0.0; self.values.len()], ranges: self.slots.iter().map(|s| (s.offset, s.len)).collect() }
+        Grads {
+            data: vec![0.0; self.values.len()],
+            ranges: self.slots.iter().map(|s| (s.offset, s.len)).collect(),
+            deferred: Vec::new(),
+            deferring: false,
+            pending: false,
+        }
     }
 
     /// The slot and index-within-slot of an arena position (for error messages: "NaN in moe.expert1.w[42]").
@@ -262,16 +268,100 @@ impl Params {
 }
 
 /// The gradient arena: same offsets as the [`Params`] that made it.
+///
+/// It can also hold weight-gradient products back ([`Grads::defer_outer_products`]): a layer run once per
+/// step of a rollout adds `dW += dYᵀ X` with only the batch's rows (K = 16 per training worker), which reads
+/// and writes all of `dW` for a few flops per element. Deferred, the rows of every step are stacked and
+/// [`Grads::flush_outer_products`] adds them in one GEMM per weight with K = steps x batch, at the kernel's
+/// compute rate. Reading the arena while products are pending is a bug, and panics.
 #[derive(Clone, Debug)]
 pub struct Grads {
     data: Vec<f32>,
     ranges: Vec<(usize, usize)>,
+    /// The stacked operands of deferred products (kept between rollouts so they allocate once).
+    deferred: Vec<DeferredOuter>,
+    /// Products are being deferred now.
+    deferring: bool,
+    /// Some deferred product has rows not yet added.
+    pending: bool,
+}
+
+/// `dW += dYᵀ X` for one weight slot, its operands' rows stacked: `dy (k, rows)`, `x (k, cols)`.
+#[derive(Clone, Debug)]
+struct DeferredOuter {
+    id: ParamId,
+    rows: usize,
+    cols: usize,
+    k: usize,
+    dy: Vec<f32>,
+    x: Vec<f32>,
 }
 
 impl Grads {
     pub fn get(&self, id: ParamId) -> &[f32] {
+        self.assert_complete("get");
         let (o, l) = self.ranges[id.0];
         &self.data[o..o + l]
+    }
+
+    fn assert_complete(&self, what: &str) {
+        assert!(!self.pending, "Grads::{what} with deferred weight-gradient products pending: flush them first");
+    }
+
+    /// `dW += dYᵀ X` for the weight slot `id` stored `(rows, cols)`, `dy (k, rows)`, `x (k, cols)`: now, or
+    /// at the next [`flush_outer_products`](Self::flush_outer_products) while deferring.
+    #[allow(clippy::too_many_arguments)]
+    pub fn add_outer(&mut self, par: Par, id: ParamId, rows: usize, cols: usize, k: usize, dy: &[f32], x: &[f32]) {
+        assert!(dy.len() >= k * rows && x.len() >= k * cols, "Grads::add_outer: dy or x shorter than (k={k}, ..)");
+        assert_eq!(self.ranges[id.0].1, rows * cols, "Grads::add_outer: the slot is not ({rows}, {cols})");
+        if k == 0 {
+            return;
+        }
+        if !self.deferring {
+            let (o, l) = self.ranges[id.0];
+            let dw = &mut self.data[o..o + l];
+            sgemm(par, Trans::T, Trans::N, rows, cols, k, 1.0, dy, rows, x, cols, 1.0, dw, cols);
+            return;
+        }
+        let at = match self.deferred.iter().position(|d| d.id == id) {
+            Some(at) => at,
+            None => {
+                self.deferred.push(DeferredOuter { id, rows, cols, k: 0, dy: Vec::new(), x: Vec::new() });
+                self.deferred.len() - 1
+            }
+        };
+        let d = &mut self.deferred[at];
+        let k0 = d.k;
+        d.k += k;
+        // Grow to the largest rollout seen, then reuse: no allocation after the first rollout.
+        if d.dy.len() < d.k * rows {
+            d.dy.resize(d.k * rows, 0.0);
+            d.x.resize(d.k * cols, 0.0);
+        }
+        d.dy[k0 * rows..d.k * rows].copy_from_slice(&dy[..k * rows]);
+        d.x[k0 * cols..d.k * cols].copy_from_slice(&x[..k * cols]);
+        self.pending = true;
+    }
+
+    /// Starts deferring [`add_outer`](Self::add_outer) products. Returns false if they already were (a caller
+    /// further out flushes them), so a nested user flushes only what it started.
+    pub fn defer_outer_products(&mut self) -> bool {
+        !std::mem::replace(&mut self.deferring, true)
+    }
+
+    /// Adds every deferred product (one GEMM per weight, under `par`) and stops deferring.
+    pub fn flush_outer_products(&mut self, par: Par) {
+        for d in &mut self.deferred {
+            if d.k > 0 {
+                let (o, l) = self.ranges[d.id.0];
+                let (r, c, k) = (d.rows, d.cols, d.k);
+                let dw = &mut self.data[o..o + l];
+                sgemm(par, Trans::T, Trans::N, r, c, k, 1.0, &d.dy, r, &d.x, c, 1.0, dw, c);
+                d.k = 0;
+            }
+        }
+        self.deferring = false;
+        self.pending = false;
     }
 
     pub fn get_mut(&mut self, id: ParamId) -> &mut [f32] {
@@ -279,9 +369,13 @@ impl Grads {
         &mut self.data[o..o + l]
     }
 
-    /// The one `zero_grad`.
+    /// The one `zero_grad` (pending deferred products are dropped with the rest).
     pub fn zero(&mut self) {
         self.data.fill(0.0);
+        for d in &mut self.deferred {
+            d.k = 0;
+        }
+        self.pending = false;
     }
 
     pub fn len(&self) -> usize {
@@ -293,21 +387,25 @@ impl Grads {
     }
 
     pub fn as_slice(&self) -> &[f32] {
+        self.assert_complete("as_slice");
         &self.data
     }
 
     pub fn as_mut_slice(&mut self) -> &mut [f32] {
+        self.assert_complete("as_mut_slice");
         &mut self.data
     }
 
     /// `self += other` (e.g. summing per-thread gradient arenas). Panics if the layouts differ.
     pub fn add_from(&mut self, other: &Grads) {
         assert_eq!(self.ranges, other.ranges, "Grads::add_from: arenas of different layouts");
+        other.assert_complete("add_from");
         phasewise_kernels::vec::axpy(1.0, &other.data, &mut self.data);
     }
 
     /// Global L2 norm over every slot, accumulated in f64.
     pub fn norm(&self) -> f64 {
+        self.assert_complete("norm");
         self.data.iter().map(|&g| (g as f64) * (g as f64)).sum::<f64>().sqrt()
     }
 

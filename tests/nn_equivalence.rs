@@ -7,7 +7,7 @@ use phasewise::nn::batchnorm::{BatchNorm1d, BatchNormCache};
 use phasewise::nn::conv1d::{Conv1d, Conv1dCache, Padding};
 use phasewise::nn::dft::Dft;
 use phasewise::nn::expert_linear::{BlendScratch, ExpertLinear, ExpertLinearCache};
-use phasewise::nn::lstm::{LstmCell, LstmGradStack, LstmSeqCache};
+use phasewise::nn::lstm::{LstmCell, LstmSeqCache};
 use phasewise::nn::phase::{PaeHeads, PaeHeadsCache, SpectrumHeads};
 use phasewise::nn::Mode;
 use phasewise::params::Params;
@@ -202,11 +202,13 @@ fn lstm_sequence_api_matches_step_api() {
         max_rel(g_seq.as_slice(), g_step.as_slice())
     );
 
-    // The sampler's path: each step's backward defers its weight gradients, then one GEMM over all steps
-    // adds them. Same gradients (the sums only run in another order), into grads that already hold some, to
-    // check that it accumulates.
+    // The sampler's path: the arena defers every step's weight-gradient products, then one GEMM per weight
+    // over all steps adds them. Same gradients (the sums only run in another order), into grads that already
+    // hold some, to check that it accumulates; and reading the arena before the flush is refused.
     let mut g_deferred = p.new_grads();
     g_deferred.as_mut_slice().fill(0.25);
+    assert!(g_deferred.defer_outer_products(), "a fresh arena is not deferring yet");
+    assert!(!g_deferred.defer_outer_products(), "a nested start reports that someone else flushes");
     let mut dxs_deferred = vec![0.0; xs.len()];
     let (mut dh, mut dc) = (vec![0.0; n], vec![0.0; n]);
     for t in (0..steps).rev() {
@@ -215,12 +217,13 @@ fn lstm_sequence_api_matches_step_api() {
         }
         let (mut dhp, mut dcp) = (vec![0.0; n], vec![0.0; n]);
         let dx = &mut dxs_deferred[t * bsz * i..(t + 1) * bsz * i];
-        cell.step_backward_deferred(&p, &mut g_deferred, &mut stepc.steps[t], &dh, &dc, dx, &mut dhp, &mut dcp);
+        cell.step_backward(&p, &mut g_deferred, &mut stepc.steps[t], &dh, &dc, dx, &mut dhp, &mut dcp);
         dh = dhp;
         dc = dcp;
     }
-    let mut stack = LstmGradStack::default();
-    cell.weight_grads(&mut g_deferred, stepc.steps[..steps].iter(), &mut stack);
+    let read_early = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| g_deferred.norm()));
+    assert!(read_early.is_err(), "reading the arena with products pending should panic");
+    g_deferred.flush_outer_products(phasewise::kernels::Par::Seq);
     let expected: Vec<f32> = g_step.as_slice().iter().map(|v| v + 0.25).collect();
     let err = max_rel(g_deferred.as_slice(), &expected);
     assert!(err < 1e-5, "deferred weight gradients: {err:e}");

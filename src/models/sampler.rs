@@ -44,7 +44,7 @@ use crate::models::style::{StyleCache, StyleEncoder, StyleInput};
 use crate::nn::activation::{Act, ActCache};
 use crate::nn::embedding::{NoiseRamp, TtaEmbedding};
 use crate::nn::linear::{Linear, LinearCache};
-use crate::nn::lstm::{LstmCell, LstmGradStack, LstmStepCache};
+use crate::nn::lstm::{LstmCell, LstmStepCache};
 use crate::nn::{reuse, Mode};
 use crate::params::{Grads, Params};
 use crate::rng::Rng;
@@ -229,6 +229,10 @@ pub struct Sampler {
     pe_style: TtaEmbedding,
     pe_enc: TtaEmbedding,
     ramp: NoiseRamp,
+    /// Whether [`Sampler::rollout_backward`] defers the weight gradients of its per-step layers to one GEMM
+    /// each per rollout (`Grads::defer_outer_products`; default true). Off, each step adds its own: the
+    /// same gradients up to summation order, kept so `bench train` can time both in one binary.
+    pub defer_weight_grads: bool,
 }
 
 /// Per-step inputs and caches.
@@ -318,8 +322,6 @@ pub struct SeqCache<C> {
     pub steps: Vec<StepCache<C>>,
     /// The backward's per-step gradient buffers, reused across steps and rollouts.
     bw: BackScratch,
-    /// The LSTM's weight-gradient operands of all steps, stacked for one GEMM per rollout.
-    lstm_stack: LstmGradStack,
 }
 
 /// Gradient buffers of [`Sampler::rollout_backward`] (sized on first use, then reused: no allocation per step).
@@ -440,6 +442,7 @@ impl Sampler {
             pe_style,
             pe_enc,
             ramp,
+            defer_weight_grads: true,
         }
     }
 
@@ -799,6 +802,9 @@ impl Sampler {
         let head = Head { p: pch };
         let li = d + 2 * e;
         let di = hd + 2 * pch + 2 * e;
+        // The weight gradients of the layers run once per step (the LSTM's, the encoders', the decoder's):
+        // one GEMM each over all steps at the end, not one per step with the batch's rows (`Grads`).
+        let started_deferring = self.defer_weight_grads && g.defer_outer_products();
         // Every per-step gradient buffer lives in `sc.bw` and is reused from rollout to rollout.
         let mut w = std::mem::take(&mut sc.bw);
         zeroed(&mut w.dh, b * hd);
@@ -902,7 +908,7 @@ impl Sampler {
                 d_state,
                 ..
             } = &mut w;
-            self.lstm.step_backward_deferred(p, g, &mut st.lstm, dh, dc, d_in, dh_prev, dc_prev);
+            self.lstm.step_backward(p, g, &mut st.lstm, dh, dc, d_in, dh_prev, dc_prev);
             if st.generate {
                 for r in 0..b {
                     kv::axpy(1.0, &d_dec_in[r * di + hd + 2 * pch..(r + 1) * di], &mut d_in[r * li + d..(r + 1) * li]);
@@ -931,8 +937,6 @@ impl Sampler {
             std::mem::swap(&mut w.d_phase_carry, &mut w.d_phase);
         }
         sc.bw = w;
-        // The LSTM's dW_ih and dW_hh of every step (wu + l of them), as one GEMM each.
-        self.lstm.weight_grads(g, steps[..wu + l].iter().map(|st| &st.lstm), &mut sc.lstm_stack);
         sc.steps = steps;
         // Sequence level.
         let d_t_lat = std::mem::take(&mut sc.d_t_lat);
@@ -944,6 +948,9 @@ impl Sampler {
             st.seq_backward(p, g, &mut sc.dec_seq, &mut d_tokens);
         }
         self.style_encoder.backward(p, g, &mut sc.style, &d_tokens, &mut []);
+        if started_deferring {
+            g.flush_outer_products(self.lstm.par);
+        }
     }
 }
 

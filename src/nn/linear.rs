@@ -12,8 +12,7 @@
 //!
 //! All three accumulate (GEMMs with `beta = 1`). Initialisation is PyTorch's default (see [`crate::params`]).
 
-use phasewise_kernels::gemm::sgemm;
-use phasewise_kernels::{vec, Par, Trans};
+use phasewise_kernels::{vec, Par};
 
 use super::{matmul, reuse, Mode};
 use crate::params::{Grads, Init, ParamId, Params};
@@ -100,8 +99,8 @@ impl Linear {
             "Linear backward: dx is {} floats, expected 0 or B={bsz} x in={i}",
             dx.len()
         );
-        // dW (out x in) += op(dY) (out x B) * X (B x in), with dY stored B x out -> Trans::T.
-        sgemm(self.par, Trans::T, Trans::N, o, i, bsz, 1.0, dy, o, &cache.x, i, 1.0, g.get_mut(self.w), i);
+        // dW (out x in) += dYᵀ (out x B) X (B x in); deferred to one GEMM per rollout if `g` defers.
+        g.add_outer(self.par, self.w, o, i, bsz, dy, &cache.x);
         if let Some(b) = self.b {
             vec::sum_rows_into(dy, g.get_mut(b));
         }

@@ -14,8 +14,8 @@
 //!   `do = dh' ⊙ tanh(c')`, `di = dc_tot ⊙ g`, `dg = dc_tot ⊙ i`, `df = dc_tot ⊙ c`, `dc += dc_tot ⊙ f`;
 //!   pre-activations: `da_i = di i(1-i)`, `da_f = df f(1-f)`, `da_g = dg (1-g²)`, `da_o = do o(1-o)`;
 //!   `dW_ih += daᵀ x`, `dW_hh += daᵀ h`, `db_ih += Σ_b da`, `db_hh += Σ_b da`, `dx += da W_ih`, `dh += da W_hh`.
-//!   The two weight gradients need nothing from later steps, so a rollout can defer them and add them for
-//!   all its steps in one GEMM each ([`LstmCell::step_backward_deferred`] + [`LstmCell::weight_grads`]).
+//!   The two weight gradients need nothing from later steps, so a rollout defers them
+//!   ([`Grads::defer_outer_products`]) and adds them for all its steps in one GEMM each.
 //!
 //! Sequences: [`LstmSeqCache`] holds one [`LstmStepCache`] per step, allocated once for the longest sequence
 //! and reused. The step-at-a-time API ([`LstmCell::step_forward`] / [`LstmCell::step_backward`]) is the
@@ -79,15 +79,6 @@ impl LstmStepCache {
         reuse(&mut self.gates, batch * 4 * h);
         reuse(&mut self.da, batch * 4 * h);
     }
-}
-
-/// The rows of many steps' `da`, `x` and `h_prev` side by side, for [`LstmCell::weight_grads`].
-#[derive(Clone, Debug, Default)]
-pub struct LstmGradStack {
-    /// `(K, 4H)`, `(K, I)`, `(K, H)` with K the steps' rows together.
-    da: Vec<f32>,
-    x: Vec<f32>,
-    h_prev: Vec<f32>,
 }
 
 /// Per-step caches of a sequence plus the running state gradients of BPTT. Starts empty (`Default`); the
@@ -259,62 +250,16 @@ impl LstmCell {
         &self, p: &Params, g: &mut Grads, cache: &mut LstmStepCache, dh: &[f32], dc: &[f32], dx: &mut [f32],
         dh_prev: &mut [f32], dc_prev: &mut [f32],
     ) {
-        self.step_backward_deferred(p, g, cache, dh, dc, dx, dh_prev, dc_prev);
-        let (b, i, hd) = (cache.batch, self.input, self.hidden);
-        let h4 = 4 * hd;
-        sgemm(self.par, Trans::T, Trans::N, h4, i, b, 1.0, &cache.da, h4, &cache.x, i, 1.0, g.get_mut(self.w_ih), i);
-        let dw_hh = g.get_mut(self.w_hh);
-        sgemm(self.par, Trans::T, Trans::N, h4, hd, b, 1.0, &cache.da, h4, &cache.h_prev, hd, 1.0, dw_hh, hd);
-    }
-
-    /// [`step_backward`](Self::step_backward) without the two weight gradients `dW_ih += daᵀ x` and
-    /// `dW_hh += daᵀ h_prev`: it leaves `da` in the cache for [`weight_grads`](Self::weight_grads), which adds
-    /// them for a whole rollout at once.
-    ///
-    /// Why: per step those products have only K = B rows (16 per worker in training), so each step reads
-    /// and writes all of `dW (4H, I + H)` (24 MB at the paper's H = 1024) for a few flops per element; over a
-    /// rollout they are one GEMM with K = S·B, which runs at the kernel's compute rate.
-    #[allow(clippy::too_many_arguments)]
-    pub fn step_backward_deferred(
-        &self, p: &Params, g: &mut Grads, cache: &mut LstmStepCache, dh: &[f32], dc: &[f32], dx: &mut [f32],
-        dh_prev: &mut [f32], dc_prev: &mut [f32],
-    ) {
         let (b, i, hd) = (cache.batch, self.input, self.hidden);
         assert!(dh.len() == b * hd && dc.len() == b * hd, "lstm step_backward: dh/dc are not (B={b}, H={hd})");
         assert!(dh_prev.len() == b * hd && dc_prev.len() == b * hd, "lstm step_backward: dh_prev/dc_prev shape");
         assert_eq!(dx.len(), b * i, "lstm step_backward: dx is not (B={b}, I={i})");
         self.gate_grads(cache, dh, dc, dc_prev);
-        matmul::dy_w(self.par, p, self.w_ih, b, 4 * hd, i, &cache.da, 1.0, dx);
-        self.bias_and_state_grads(p, g, cache, dh_prev);
-    }
-
-    /// The weight gradients deferred by [`step_backward_deferred`](Self::step_backward_deferred) over `steps`
-    /// (each after its deferred backward): `dW_ih += Σ_t da_tᵀ x_t`, `dW_hh += Σ_t da_tᵀ h_prev,t`, as one
-    /// GEMM each over the steps' rows stacked in `stack` (reused between calls: no allocation once grown).
-    pub fn weight_grads<'a>(
-        &self, g: &mut Grads, steps: impl Iterator<Item = &'a LstmStepCache> + Clone, stack: &mut LstmGradStack,
-    ) {
-        let (i, hd) = (self.input, self.hidden);
         let h4 = 4 * hd;
-        let rows: usize = steps.clone().map(|c| c.batch).sum();
-        if rows == 0 {
-            return;
-        }
-        reuse(&mut stack.da, rows * h4);
-        reuse(&mut stack.x, rows * i);
-        reuse(&mut stack.h_prev, rows * hd);
-        let mut at = 0;
-        for c in steps {
-            let b = c.batch;
-            assert!(c.da.len() == b * h4 && c.x.len() == b * i, "lstm weight_grads: a step without a backward");
-            stack.da[at * h4..(at + b) * h4].copy_from_slice(&c.da);
-            stack.x[at * i..(at + b) * i].copy_from_slice(&c.x);
-            stack.h_prev[at * hd..(at + b) * hd].copy_from_slice(&c.h_prev);
-            at += b;
-        }
-        let (da, k) = (&stack.da, rows);
-        sgemm(self.par, Trans::T, Trans::N, h4, i, k, 1.0, da, h4, &stack.x, i, 1.0, g.get_mut(self.w_ih), i);
-        sgemm(self.par, Trans::T, Trans::N, h4, hd, k, 1.0, da, h4, &stack.h_prev, hd, 1.0, g.get_mut(self.w_hh), hd);
+        g.add_outer(self.par, self.w_ih, h4, i, b, &cache.da, &cache.x);
+        g.add_outer(self.par, self.w_hh, h4, hd, b, &cache.da, &cache.h_prev);
+        matmul::dy_w(self.par, p, self.w_ih, b, h4, i, &cache.da, 1.0, dx);
+        self.bias_and_state_grads(p, g, cache, dh_prev);
     }
 
     /// A whole sequence with known inputs: `xs (S, B, I)`, `h0, c0 (B, H)` -> `hs (S, B, H)`.

@@ -213,9 +213,10 @@ fn chunks(n: usize, parts: usize) -> Vec<std::ops::Range<usize>> {
 pub struct SamplerTrainStep {
     pub batch: usize,
     pub len: usize,
-    /// The column split: one worker with the whole batch, and copies of the sampler and the decoder whose
-    /// GEMMs split their columns over the threads (`None`: the batch split).
-    columns: Option<Box<(Sampler, MoeDecoder)>>,
+    /// Copies of the sampler and the decoder this step runs instead of the model's: for the column split
+    /// (one worker with the whole batch, every GEMM split by columns over the threads) and for the per-step
+    /// weight gradients. `None`: the model's own, batch split.
+    own: Option<Box<(Sampler, MoeDecoder)>>,
     workers: Vec<SamplerWorkerBufs>,
     total: Grads,
     adam: Adam,
@@ -244,6 +245,19 @@ impl SamplerTrainStep {
     /// The step with the batch split over `threads` workers.
     pub fn new(m: &Model, batch: usize, len: usize, threads: usize, seed: u64) -> Self {
         Self::with_split(m, batch, len, threads, seed, false)
+    }
+
+    /// The same step with each rollout step adding its own weight gradients (K = its rows), as before they
+    /// were deferred to one GEMM per rollout (`Sampler::defer_weight_grads`): the comparison `bench train`
+    /// prints.
+    pub fn with_per_step_weight_grads(mut self, m: &Model) -> Self {
+        let (mut s, d) = match self.own.take() {
+            Some(own) => *own,
+            None => (m.sampler.clone(), m.moe.decoder.clone()),
+        };
+        s.defer_weight_grads = false;
+        self.own = Some(Box::new((s, d)));
+        self
     }
 
     /// `columns`: one worker, every GEMM split by columns over `threads` (the batch is drawn the same).
@@ -286,7 +300,7 @@ impl SamplerTrainStep {
         SamplerTrainStep {
             batch,
             len,
-            columns: cols,
+            own: cols,
             workers,
             total: m.params.new_grads(),
             adam: Adam::new(AdamConfig::paper(), &m.params),
@@ -301,7 +315,7 @@ impl SamplerTrainStep {
         // As the training loop does after every update (`Model::prepare_params`): timed with the step.
         m.sampler.prepack(params);
         let p_ref: &Params = params;
-        let (sampler, decoder) = match self.columns.as_deref() {
+        let (sampler, decoder) = match self.own.as_deref() {
             Some((s, d)) => (s, d),
             None => (&m.sampler, &m.moe.decoder),
         };

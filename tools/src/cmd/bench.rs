@@ -35,7 +35,19 @@ enum What {
     Infer(ModelArgs),
     /// Seconds per training step of each stage (BPMoE over 25 frames, sampler over 40) at batch 32 and 64,
     /// 1 and 2 threads, for the `small` and `paper` configs, against the FMA-peak roofline.
-    Train(ModelArgs),
+    Train(TrainArgs),
+}
+
+#[derive(clap::Args)]
+struct TrainArgs {
+    #[command(flatten)]
+    model: ModelArgs,
+    /// Stages to measure, comma-separated (`bpmoe`, `sampler`; default both).
+    #[arg(long, value_delimiter = ',')]
+    stage: Vec<String>,
+    /// Batch sizes to measure, comma-separated (default 32 and 64; 32 with --quick).
+    #[arg(long, value_delimiter = ',')]
+    batch: Vec<usize>,
 }
 
 #[derive(clap::Args)]
@@ -496,12 +508,14 @@ enum Step {
 }
 
 impl Step {
-    /// `stage`: "bpmoe" or "sampler"; `columns`: the sampler's column split (one worker, split GEMMs).
-    fn new(stage: &str, m: &Model, batch: usize, frames: usize, threads: usize, columns: bool) -> Step {
+    /// `stage`: "bpmoe" or "sampler"; `how`: the sampler's split, `batch` (the training loop's),
+    /// `batch-per-step-dw` (the same without deferred weight gradients) or `columns` (one worker, split GEMMs).
+    fn new(stage: &str, m: &Model, batch: usize, frames: usize, threads: usize, how: &str) -> Step {
         if stage == "bpmoe" {
             Step::Moe(MoeTrainStep::new(m, batch, frames, threads, 3))
         } else {
-            Step::Sampler(SamplerTrainStep::with_split(m, batch, frames, threads, 3, columns))
+            let step = SamplerTrainStep::with_split(m, batch, frames, threads, 3, how == "columns");
+            Step::Sampler(if how == "batch-per-step-dw" { step.with_per_step_weight_grads(m) } else { step })
         }
     }
 
@@ -535,17 +549,30 @@ impl Step {
     }
 }
 
-fn train(a: ModelArgs) -> Result<()> {
+fn train(t: TrainArgs) -> Result<()> {
+    let a = &t.model;
     let out = Out { json: a.json };
     let secs = if a.quick { 0.0 } else { 1.0 };
-    let configs = model_configs(&a)?;
-    let batches: Vec<usize> = if a.quick { vec![32] } else { vec![32, 64] };
+    let configs = model_configs(a)?;
+    let batches: Vec<usize> = match (&t.batch[..], a.quick) {
+        ([], true) => vec![32],
+        ([], false) => vec![32, 64],
+        (given, _) => given.to_vec(),
+    };
+    if batches.contains(&0) {
+        bail!("--batch sizes must be at least 1");
+    }
+    let stages: Vec<&str> =
+        ["bpmoe", "sampler"].into_iter().filter(|s| t.stage.is_empty() || t.stage.iter().any(|g| g == s)).collect();
+    if let Some(bad) = t.stage.iter().find(|g| !["bpmoe", "sampler"].contains(&g.as_str())) {
+        bail!("unknown --stage {bad:?}; use bpmoe, sampler or both");
+    }
     let mut peak = probe_peak(&out, if a.quick { 0.3 } else { 1.5 });
     let mut rows = Vec::new();
     for config in &configs {
         let m = Model::new(config, 1).expect("config checked");
         for &b in &batches {
-            for stage in ["bpmoe", "sampler"] {
+            for &stage in &stages {
                 let frames = if stage == "bpmoe" { 25 } else { 40 };
                 // One-thread reference on the same batch, then the split step: validate, then time (with updates).
                 let (mut p1, mut p2) = if stage == "bpmoe" {
@@ -554,14 +581,14 @@ fn train(a: ModelArgs) -> Result<()> {
                     (m.params.clone(), m.params.clone())
                 };
                 let splits: &[(usize, &str)] = if stage == "sampler" {
-                    &[(1, "batch"), (2, "batch"), (2, "columns")]
+                    &[(1, "batch"), (2, "batch"), (2, "batch-per-step-dw"), (2, "columns")]
                 } else {
                     &[(1, "batch"), (2, "batch")]
                 };
                 for &(threads, how) in splits {
                     let what = format!("{stage} {config} batch {b} threads {threads} ({how} split)");
-                    let mut one = Step::new(stage, &m, b, frames, 1, false);
-                    let mut split = Step::new(stage, &m, b, frames, threads, how == "columns");
+                    let mut one = Step::new(stage, &m, b, frames, 1, "batch");
+                    let mut split = Step::new(stage, &m, b, frames, threads, how);
                     let l1 = one.run(&m, &mut p1, false);
                     let l2 = split.run(&m, &mut p2, false);
                     rb::validate_train(&what, (l1, one.grad_norm()), (l2, split.grad_norm()))
