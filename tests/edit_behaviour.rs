@@ -15,7 +15,7 @@
 //!
 //! Edits are isolated by default (the parts not edited keep their unedited motion exactly; docs/API.md,
 //! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. Two
-//! behaviours do not hold on the shipped sampler (step 7000 of its run): the arms staying put when
+//! behaviours do not hold on the shipped sampler (step 16300 of its run): the arms staying put when
 //! the legs' amplitude is scaled on the single chain, and the feet's steps following the legs' frequency
 //! scale (the knees' lift does, as in the paper's Fig. 5 (g), and the hands follow the arms'). Their tests
 //! are `#[ignore]`d with the measured numbers as the reason and their assertions unchanged; `cargo test --release --test edit_behaviour -- --ignored
@@ -139,7 +139,7 @@ fn the_output_starts_at_the_context_and_continues_from_it() {
 /// comes from: the sampler's own held-out last-frame position loss (`val_last_pos` in
 /// `assets/models/phasewise-2part/sampler-loss.csv`, an L1 over root-relative joint coordinates divided by
 /// 21) was 0.156 at step 1200 (3.3 cm mean absolute error per coordinate, up to 5.7 cm per joint, x sqrt 3)
-/// was 0.094 at step 5000 and is 0.088 at step 7000, the shipped one. 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
+/// was 0.094 at step 5000, 0.088 at step 7000 and is 0.060 at step 16300, the shipped one. 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
 /// does not see), and margin; it is 12% of the 122 cm the actor covers in these 30 frames, where holding
 /// the last context pose would be 122 cm off. The run is deterministic (seed 0), so no margin is needed for
 /// noise.
@@ -254,9 +254,10 @@ fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() 
 /// The same on the paper's single chain (`Edits::coupled`): the edited phases reach the whole body through
 /// the sampler, and on this model the arms move about as much as the legs.
 #[test]
-#[ignore = "fails on the shipped sampler (step 7000) with coupled edits: the knee-height range is monotonic \
-            (9.04 < 9.67 < 15.07 cm) but the arm joints' rotation range changes more (27.9, 27.4, 59.7 deg: \
-            relative change 1.16 against the knees' 0.62); the coupling is the sampler's (at step 5000, feeding \
+#[ignore = "fails on the shipped sampler (step 16300) with coupled edits: the knee-height range is monotonic \
+            (7.54 < 8.67 < 12.45 cm) but the arm joints' rotation range changes by more than half as much \
+            (26.8, 21.9, 33.5 deg: relative change 0.31 against the knees' 0.57; at step 7000 1.16 against \
+            0.62); the coupling is the sampler's (at step 5000, feeding \
             the edited phase to the BPMoE gate alone moved the knees 0.14 and the arms 0.42; feeding it to the \
             sampler alone 0.97 and 0.78), see docs/API.md, Edits"]
 fn coupled_leg_amplitude_leaves_the_arms_little_changed() {
@@ -405,10 +406,10 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 }
 
 #[test]
-#[ignore = "fails on the shipped sampler (step 7000): the leg part's phase turns 1.61, 1.96, 3.27 cycles at \
-            x0.5, x1, x2 and the knee follows (3, 3, 9 mean crossings, its first lift peak at frame 21, 17, 7: \
+#[ignore = "fails on the shipped sampler (step 16300): the leg part's phase turns 1.47, 1.95, 3.48 cycles at \
+            x0.5, x1, x2 and the knee follows (3, 3, 9 mean crossings, its first lift peak at frame 25, 16, 7: \
             the two knee tests below), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step \
-            faster. The step rate of a walk between two keyframes is held by the distance and the time between \
+            faster (the same at step 7000). The step rate of a walk between two keyframes is held by the distance and the time between \
             them: the style clip's part phases swapped for the walk's own played x0.5 or x1.6 left the ankle at \
             3 crossings, and whole transitions of 20 or 80 frames (the walk retimed) missed the 40-frame target \
             by 63 and 68 cm, i.e. the sampler keeps its data's walking pace (session 6). See docs/API.md, Edits"]
