@@ -331,6 +331,12 @@ impl Grads {
             }
         };
         let d = &mut self.deferred[at];
+        assert!(
+            d.rows == rows && d.cols == cols,
+            "Grads::add_outer: the slot was deferred as ({}, {})",
+            d.rows,
+            d.cols
+        );
         let k0 = d.k;
         d.k += k;
         // Grow to the largest rollout seen, then reuse: no allocation after the first rollout.
@@ -424,6 +430,30 @@ impl Grads {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Deferred outer products equal the immediate ones once flushed; `zero` drops pending ones too.
+    #[test]
+    fn deferred_outer_products_add_up_at_the_flush_and_zero_drops_them() {
+        let mut p = Params::new();
+        let w = p.add("w", &[2, 3], Init::Zeros, &mut Rng::new(1));
+        let (dy, x) = ([1.0f32, 2.0, 3.0, 4.0], [1.0f32, 0.0, -1.0, 2.0, 1.0, 0.5]);
+        let mut now = p.new_grads();
+        now.add_outer(Par::Seq, w, 2, 3, 2, &dy, &x);
+        // dW[o][i] = Σ_n dy[n][o] x[n][i]: row 0 = 1 (1, 0, -1) + 3 (2, 1, 0.5), row 1 = 2 (..) + 4 (..).
+        assert_eq!(now.get(w), &[7.0, 3.0, 0.5, 10.0, 4.0, 0.0]);
+        let mut later = p.new_grads();
+        assert!(later.defer_outer_products());
+        later.add_outer(Par::Seq, w, 2, 3, 1, &dy[..2], &x[..3]);
+        later.add_outer(Par::Seq, w, 2, 3, 1, &dy[2..], &x[3..]);
+        assert_eq!(later.get_mut(w), &[0.0; 6], "nothing is added before the flush");
+        later.flush_outer_products(Par::Seq);
+        assert_eq!(later.get(w), now.get(w));
+        assert!(later.defer_outer_products());
+        later.add_outer(Par::Seq, w, 2, 3, 2, &dy, &x);
+        later.zero();
+        later.flush_outer_products(Par::Seq);
+        assert_eq!(later.get(w), &[0.0; 6], "zero should drop the pending products");
+    }
 
     #[test]
     fn slots_are_named_contiguous_and_initialised() {
