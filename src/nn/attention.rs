@@ -25,6 +25,7 @@
 //! This split is what makes the sampler cheap: g and h (2 * N * D² MACs) run once per sequence, and only f, k
 //! and the N-token attention run every frame.
 
+use crate::kernels::gemm::gemv::gemv;
 use crate::kernels::gemm::sgemm;
 use crate::kernels::{vec as kv, Par, Trans};
 use crate::nn::linear::{Linear, LinearCache};
@@ -158,22 +159,20 @@ impl StyleAttention {
         }
         row_norm_forward(x, d, &mut fc.x_norm, &mut fc.norm);
         self.f.forward(p, &fc.x_norm, batch, &mut fc.q, &mut fc.f_cache, mode);
-        // Per sample, N dot products and N axpys over rows of D: the G_b q_b and H_bᵀ a_b products are
-        // matrix-vector products with a different matrix per sample, memory-bound, so vector kernels over the
-        // contiguous token rows beat an n = 1 GEMM call per sample.
+        // Per sample, the G_b q_b and H_bᵀ a_b products: matrix-vector products with a different matrix per
+        // sample, memory-bound. The kernels' gemv forms stream the token rows four at a time (one pass over
+        // q, or over the context row, per four tokens instead of per token).
         let scale = 1.0 / (d as f32).sqrt();
+        let keys = &seq.keys[..batch * n * d];
+        let values = &seq.values[..batch * n * d];
         for b in 0..batch {
-            let q = &fc.q[b * d..(b + 1) * d];
+            let (rows, q) = (&keys[b * n * d..(b + 1) * n * d], &fc.q[b * d..(b + 1) * d]);
             let a = &mut fc.attn[b * n..(b + 1) * n];
-            for (j, z) in a.iter_mut().enumerate() {
-                *z = scale * kv::dot(&seq.keys[(b * n + j) * d..(b * n + j + 1) * d], q);
-            }
+            gemv(Par::Seq, n, d, scale, rows, d, q, 0.0, a);
             kv::softmax_rows(a, n);
             let c = &mut fc.ctx[b * d..(b + 1) * d];
-            c.fill(0.0);
-            for (j, &aj) in a.iter().enumerate() {
-                kv::axpy(aj, &seq.values[(b * n + j) * d..(b * n + j + 1) * d], c);
-            }
+            // c (1, D) = a (1, N) H_b (N, D): the kernels' axpy form of an m = 1 product.
+            sgemm(Par::Seq, Trans::N, Trans::N, 1, d, n, 1.0, a, n, &values[b * n * d..(b + 1) * n * d], d, 0.0, c, d);
         }
         self.k.forward(p, &fc.ctx, batch, y, &mut fc.k_cache, mode);
         kv::axpy(1.0, x, y);
@@ -199,17 +198,28 @@ impl StyleAttention {
         for b in 0..batch {
             let (rn, rd) = (b * n..(b + 1) * n, b * d..(b + 1) * d);
             let dc = &fc.dctx[rd.clone()];
-            for j in 0..n {
-                // da_j = H_j · dc  (dH_j += a_j dc is summed over the frames in seq_backward)
-                fc.dattn[b * n + j] = kv::dot(&seq.values[(b * n + j) * d..(b * n + j + 1) * d], dc);
-            }
+            // da = H_b dc  (dH_j += a_j dc is summed over the frames in seq_backward)
+            gemv(Par::Seq, n, d, 1.0, &seq.values[b * n * d..(b + 1) * n * d], d, dc, 0.0, &mut fc.dattn[rn.clone()]);
             kv::softmax_rows_bwd(&fc.attn[rn.clone()], &fc.dattn[rn.clone()], &mut fc.dlogits[rn.clone()], n);
             // dz' = dz / sqrt(D), kept in dlogits;  dq += Σ_j dz'_j G_j  (dG_j += dz'_j q: in seq_backward)
-            fc.dlogits[rn].iter_mut().for_each(|z| *z *= scale);
-            let dq = &mut fc.dq[rd];
-            for j in 0..n {
-                kv::axpy(fc.dlogits[b * n + j], &seq.keys[(b * n + j) * d..(b * n + j + 1) * d], dq);
-            }
+            fc.dlogits[rn.clone()].iter_mut().for_each(|z| *z *= scale);
+            let (dq, dz) = (&mut fc.dq[rd], &fc.dlogits[rn]);
+            sgemm(
+                Par::Seq,
+                Trans::N,
+                Trans::N,
+                1,
+                d,
+                n,
+                1.0,
+                dz,
+                n,
+                &seq.keys[b * n * d..(b + 1) * n * d],
+                d,
+                1.0,
+                dq,
+                d,
+            );
         }
         seq.stack_a.extend_from_slice(&fc.attn);
         seq.stack_dz.extend_from_slice(&fc.dlogits);
