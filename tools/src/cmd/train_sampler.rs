@@ -61,9 +61,9 @@ pub struct Args {
     /// The update at which the linear decay reaches --final-lr (it stays there after).
     #[arg(long, requires = "decay_from")]
     decay_until: Option<u64>,
-    /// The learning rate the decay ends at.
-    #[arg(long, default_value_t = 1e-5)]
-    final_lr: f32,
+    /// The learning rate the decay ends at (default 1e-5; only with --decay-from and --decay-until).
+    #[arg(long, requires = "decay_from")]
+    final_lr: Option<f32>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -75,13 +75,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             if end <= hold {
                 bail!("--decay-until ({end}) must be after --decay-from ({hold})");
             }
-            if !(args.final_lr.is_finite() && args.final_lr > 0.0 && args.final_lr <= 1e-3) {
-                bail!(
-                    "--final-lr must be a number in (0, 1e-3], the constant rate it decays from; got {}",
-                    args.final_lr
-                );
+            let final_lr = args.final_lr.unwrap_or(1e-5);
+            if !(final_lr.is_finite() && final_lr > 0.0 && final_lr <= 1e-3) {
+                bail!("--final-lr must be a number in (0, 1e-3], the constant rate it decays from; got {final_lr}");
             }
-            Some((hold, end))
+            Some((hold, end, final_lr))
         }
         _ => None,
     };
@@ -138,9 +136,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.steps
     );
     let mut cfg = default_train_config(args.steps, args.seed);
-    if let Some((hold, end)) = decay {
+    if let Some((hold, end, final_lr)) = decay {
         // From the paper's constant rate, so updates before `hold` are those of a constant run.
-        cfg.schedule = Schedule::LinearDecay { lr: cfg.schedule.lr(0), hold, end, final_lr: args.final_lr };
+        cfg.schedule = Schedule::LinearDecay { lr: cfg.schedule.lr(0), hold, end, final_lr };
     }
     cfg.batch_size = args.threads;
     cfg.threads = args.threads;
