@@ -9,10 +9,11 @@ use std::sync::Arc;
 mod sampler_support;
 use phasewise::models::moe::PoseLayout;
 use phasewise::models::sampler::{Sampler, SamplerConfig};
+use phasewise::models::style::StyleInput;
 use phasewise::params::Params;
 use phasewise::rng::Rng;
 use phasewise::train::common::{self, RunOptions};
-use phasewise::train::sampler::{default_train_config, SamplerData, SamplerWorker, MAX_LEN};
+use phasewise::train::sampler::{default_train_config, tta_cap_for, warm_start, SamplerData, SamplerWorker, MAX_LEN};
 use sampler_support::{stand_in_labels, tiny_moe, walk_dataset};
 
 #[test]
@@ -50,5 +51,127 @@ fn a_few_recipe_steps_run_finite_and_keep_the_moe_frozen() {
     assert!(out.join(common::CHECKPOINT_FILE).exists() && out.join(common::MODEL_FILE).exists());
     assert!(p.as_slice().iter().all(|v| v.is_finite()));
     assert_eq!(pd.as_slice(), &moe_before[..], "the BPMoE changed");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// Long-transition training (`--max-len` above 51): the train split becomes sources of 10 + max_len frames,
+/// and each crop is faced by itself, as the evaluation windows are. The facing frame's centre is the mean
+/// hip XZ of the window (`data::features::window_facing`), so every gathered crop's hip XZ averages to 0;
+/// a crop cut from features faced over its whole source would not (the walk moves metres).
+#[test]
+fn long_transitions_crop_sources_faced_by_themselves() {
+    let root = std::env::temp_dir().join(format!("phasewise-sampler-long-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let ds = walk_dataset(&root);
+    let pose = PoseLayout::from_dataset(&ds).unwrap();
+    let longest = ds.sequences.iter().map(|s| s.frames).max().unwrap();
+    let max_len = 90;
+    assert!(longest >= 10 + max_len + 40, "the walk fixture has {longest} frames, too short for this test");
+    let labels = stand_in_labels(&ds, 2, 2);
+    let ds = Arc::new(ds);
+    let data =
+        SamplerData::build_long(Arc::clone(&ds), &pose, Arc::new(labels.clone()), 2, 7, StyleInput::Phase, max_len)
+            .unwrap_or_else(|e| panic!("{e}"));
+    let long = data.long.as_ref().expect("max_len 90 needs long sources");
+    assert!(long.sources.iter().all(|w| w.len as usize == 10 + max_len));
+    assert!(!data.train_chunks.is_empty());
+    assert!(data.train_chunks.iter().flatten().all(|&i| i < long.sources.len()));
+    // Validation keeps the 61-frame windows, so its loss stays comparable with a default run's.
+    assert!(data.val_chunks.iter().flatten().all(|&i| data.windows[i].frames == 61));
+    // Up to 51 frames the 61-frame windows hold every crop: the default data.
+    let short = SamplerData::build_long(Arc::clone(&ds), &pose, Arc::new(labels), 2, 7, StyleInput::Phase, 51).unwrap();
+    assert!(short.long.is_none());
+    assert!(SamplerData::build_long(
+        Arc::clone(&ds),
+        &pose,
+        Arc::new(stand_in_labels(&ds, 2, 2)),
+        2,
+        7,
+        StyleInput::Phase,
+        19
+    )
+    .is_err());
+
+    let mut rng = Rng::new(5);
+    let (mcfg, pd, moe) = tiny_moe(&pose, 2, 2, &mut rng);
+    let mut cfg = SamplerConfig::tiny(pose.state_dim(), &[2; 2], mcfg.z_dim, 1.0 / 30.0);
+    cfg.tta_cap = tta_cap_for(cfg.context, max_len);
+    assert_eq!(cfg.tta_cap, 95.0);
+    let mut p = Params::new();
+    let sampler = Sampler::new(&mut p, cfg, &mut rng);
+    let s = pose.state_dim();
+    let hip = pose.hip_pos();
+    let worker = SamplerWorker::new(Arc::new(sampler), Arc::new(moe), Arc::new(pd), Arc::new(pose), Arc::new(data), 0);
+    assert_eq!(worker.max_len_at(0), max_len, "no curriculum: the whole range from the first step");
+    for len in [20, 55, max_len] {
+        let t = 10 + len;
+        let states = worker.train_states(0, len, &mut rng);
+        let b = states.len() / (t * s);
+        assert_eq!(states.len(), t * b * s);
+        for bi in 0..b {
+            let (mut x, mut z) = (0.0f64, 0.0f64);
+            for f in 0..t {
+                let row = &states[(f * b + bi) * s..(f * b + bi + 1) * s];
+                x += row[hip.start] as f64;
+                z += row[hip.start + 2] as f64;
+            }
+            let (mx, mz) = (x / t as f64, z / t as f64);
+            assert!(
+                mx.abs() < 1e-3 && mz.abs() < 1e-3,
+                "L {len}, window {bi}: the crop's mean hip XZ is ({mx}, {mz}) cm, not 0"
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// A fine-tune (`--init-from`) starts from an earlier run's weights: they load exactly, a tta cap of
+/// another length is accepted (it has no weights), another architecture is refused and leaves the weights
+/// untouched, and so does a checkpoint that is not a sampler's.
+#[test]
+fn warm_start_loads_a_sampler_run_and_refuses_another_model() {
+    let root = std::env::temp_dir().join(format!("phasewise-sampler-warm-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    std::fs::create_dir_all(&root).unwrap();
+    let pose = PoseLayout::from_dataset(&walk_dataset(&root)).unwrap();
+    let mut rng = Rng::new(9);
+    let cfg = SamplerConfig::tiny(pose.state_dim(), &[2; 2], 4, 1.0 / 30.0);
+    let mut trained = Params::new();
+    let _ = Sampler::new(&mut trained, cfg.clone(), &mut rng);
+    let json =
+        |c: &SamplerConfig| serde_json::json!({ "model": { "kind": "sampler", "config": c }, "train": {} }).to_string();
+    let file = root.join("model.safetensors");
+    phasewise::io::checkpoint::save(&file, &trained, &json(&cfg), None).unwrap();
+
+    let fresh = |c: &SamplerConfig, seed: u64| {
+        let mut p = Params::new();
+        let _ = Sampler::new(&mut p, c.clone(), &mut Rng::new(seed));
+        p
+    };
+    let mut long_cfg = cfg.clone();
+    long_cfg.tta_cap = tta_cap_for(long_cfg.context, 160);
+    let mut p = fresh(&long_cfg, 1);
+    assert_ne!(p.as_slice(), trained.as_slice());
+    let (read, step) = warm_start(&mut p, &long_cfg, &root).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!((read, step), (file.clone(), None));
+    assert_eq!(p.as_slice(), trained.as_slice(), "the weights carry over exactly");
+
+    let mut other = cfg.clone();
+    other.noise_std = 0.25;
+    let mut p = fresh(&other, 1);
+    let before = p.as_slice().to_vec();
+    let e = warm_start(&mut p, &other, &file).unwrap_err();
+    assert!(e.contains("noise_std"), "{e}");
+    assert_eq!(p.as_slice(), &before[..], "a refused start leaves the weights");
+
+    let moe_like = root.join("moe.safetensors");
+    let moe_json = serde_json::json!({ "model": { "kind": "moe", "config": cfg }, "train": {} }).to_string();
+    phasewise::io::checkpoint::save(&moe_like, &trained, &moe_json, None).unwrap();
+    let mut p = fresh(&cfg, 1);
+    let e = warm_start(&mut p, &cfg, &moe_like).unwrap_err();
+    assert!(e.contains("not a sampler"), "{e}");
+    let e = warm_start(&mut p, &cfg, &root.join("nosuch")).unwrap_err();
+    assert!(e.contains("nosuch"), "{e}");
+    assert_eq!(p.as_slice(), fresh(&cfg, 1).as_slice());
     let _ = std::fs::remove_dir_all(&root);
 }

@@ -19,11 +19,20 @@
 //! * Optimiser: AMSGrad (0.5, 0.9), constant lr 1e-3, coupled weight decay 1e-4 on the style encoder's ≥2-D
 //!   weights (the slots flagged by `Sampler::new`), gradient clip 1.0 ([`default_train_config`]).
 //! * Validation: the test split's chunks at L = 30, no noise, fixed style clips.
+//! * **Long transitions** (`--max-len` above 51, [`SamplerData::build_long`]; a departure from RSMT's
+//!   20-40, for the ICCV tables' 120-160 frames): the 61-frame windows cannot hold them, so the train split
+//!   is cut into *sources* of 10 + max_len frames (step 40, every sequence long enough), and each chunk's
+//!   10 + L frames are a random crop of a source whose features are computed for the crop itself, faced at
+//!   its last context frame as the evaluation windows are ([`crate::data::Dataset::window_features`]). A
+//!   crop of a long source faced at the source's frame 9 would put a 160-frame transition's start metres
+//!   from the facing origin, a state the evaluation never shows. The tta cap follows the length as RSMT
+//!   derives it (context + max_len - 5, [`tta_cap_for`]), so the embedding still counts down the whole
+//!   transition. Validation stays on the 61-frame windows at L = 30, comparable with the default runs.
 
 use std::sync::Arc;
 
 use crate::data::phase_labels::PhaseLabels;
-use crate::data::window::{Window, WindowKind};
+use crate::data::window::{cut_windows, Window, WindowKind, MANIFOLD_LEN, MANIFOLD_STEP};
 use crate::data::{Dataset, Split};
 use crate::models::moe::{Moe, MoeStepCache, PoseLayout};
 use crate::models::sampler::moe_step::MoeStep;
@@ -41,6 +50,15 @@ pub const MIN_LEN: usize = 20;
 pub const MAX_LEN: usize = 40;
 /// Validation transition length.
 pub const VAL_LEN: usize = 30;
+/// The longest curriculum bound `--max-len` accepts (12 s at 30 fps; a step's cost grows with it).
+pub const MAX_MAX_LEN: usize = 400;
+
+/// RSMT's tta cap for a curriculum reaching `max_len` frames after `context` context frames:
+/// `context + max_len - 5` (45 for 10 + 40), so the embedding distinguishes every frame of the longest
+/// transition but its first five.
+pub fn tta_cap_for(context: usize, max_len: usize) -> f32 {
+    (context + max_len).saturating_sub(5) as f32
+}
 
 pub use crate::data::phase_labels::{phase_vector, AMPLITUDE_SCALE};
 
@@ -70,6 +88,27 @@ pub struct SamplerData {
     pub style_input: StyleInput,
     /// The motion input's normalisation (fitted on these train clips); None for phases.
     pub style_norm: Option<MotionStyleNorm>,
+    /// The curriculum's upper transition length ([`MAX_LEN`] unless built by [`SamplerData::build_long`]).
+    pub max_len: usize,
+    /// Long-transition training: `train_chunks` index these sources, not `windows`.
+    pub long: Option<LongCrops>,
+}
+
+/// The train split as sources of `10 + max_len` frames, cropped per chunk at gather time (module docs).
+pub struct LongCrops {
+    ds: Arc<Dataset>,
+    labels: Arc<PhaseLabels>,
+    pose: PoseLayout,
+    pub sources: Vec<Window>,
+    /// Per source, its style.
+    pub source_style: Vec<usize>,
+}
+
+impl std::fmt::Debug for LongCrops {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        // The dataset is hundreds of MiB of frames; its sources are what identifies the crops.
+        f.debug_struct("LongCrops").field("sources", &self.sources.len()).finish_non_exhaustive()
+    }
 }
 
 fn window_data(ds: &Dataset, pose: &PoseLayout, labels: &PhaseLabels, w: &Window) -> WindowData {
@@ -183,7 +222,63 @@ impl SamplerData {
             style_frames,
             style_input,
             style_norm,
+            max_len: MAX_LEN,
+            long: None,
         })
+    }
+
+    /// [`SamplerData::build_with_style`] for a curriculum up to `max_len` frames. Up to 51 frames the
+    /// 61-frame windows hold every transition, so this is the default data with another bound. Above that the train split becomes sources of 10 + max_len
+    /// frames cropped per chunk (module docs); validation is unchanged.
+    pub fn build_long(
+        ds: Arc<Dataset>, pose: &PoseLayout, labels: Arc<PhaseLabels>, chunk: usize, seed: u64,
+        style_input: StyleInput, max_len: usize,
+    ) -> Result<Self, String> {
+        if !(MIN_LEN..=MAX_MAX_LEN).contains(&max_len) {
+            return Err(format!(
+                "the curriculum's longest transition must be {MIN_LEN} to {MAX_MAX_LEN} frames; got {max_len}"
+            ));
+        }
+        let mut data = Self::build_with_style(&ds, pose, &labels, chunk, seed, style_input)?;
+        data.max_len = max_len;
+        if 10 + max_len <= MANIFOLD_LEN {
+            // Every 61-frame window holds the crop.
+            return Ok(data);
+        }
+        let seq_frames: Vec<usize> = ds.sequences.iter().map(|s| s.frames).collect();
+        let keep = |i: usize| ds.split_of(i) == Split::Train && !data.style_clips[ds.style_of(i)].is_empty();
+        let sources = cut_windows(&seq_frames, 10 + max_len, MANIFOLD_STEP, keep);
+        let source_style: Vec<usize> = sources.iter().map(|w| ds.style_of(w.seq as usize)).collect();
+        let mut by_style: Vec<Vec<usize>> = vec![Vec::new(); data.style_clips.len()];
+        for (i, &st) in source_style.iter().enumerate() {
+            by_style[st].push(i);
+        }
+        // The same shuffle-and-chunk as the default train split, with its seed.
+        let mut rng = Rng::new(seed ^ Split::Train as u64);
+        data.train_chunks.clear();
+        for mut v in by_style {
+            rng.shuffle(&mut v);
+            data.train_chunks.extend(v.chunks_exact(chunk).map(|c| c.to_vec()));
+        }
+        if data.train_chunks.is_empty() {
+            return Err(format!(
+                "no style has {chunk} stretches of {} frames in the train split; lower --max-len or --chunk",
+                10 + max_len
+            ));
+        }
+        // Drop the train windows no chunk reads any more (the validation ones stay, renumbered).
+        let mut windows = Vec::new();
+        let mut window_style = Vec::new();
+        for c in data.val_chunks.iter_mut() {
+            for i in c.iter_mut() {
+                windows.push(data.windows[*i].clone());
+                window_style.push(data.window_style[*i]);
+                *i = windows.len() - 1;
+            }
+        }
+        (data.windows, data.window_style) = (windows, window_style);
+        data.long = Some(LongCrops { ds, labels, pose: pose.clone(), sources, source_style });
+        Ok(data)
     }
 }
 
@@ -270,7 +365,7 @@ impl SamplerWorker {
     /// The curriculum's upper bound at `step`.
     pub fn max_len_at(&self, step: u64) -> usize {
         let frac = if self.curriculum_steps == 0 { 1.0 } else { (step as f64 / self.curriculum_steps as f64).min(1.0) };
-        MIN_LEN + ((MAX_LEN - MIN_LEN) as f64 * frac).round() as usize
+        MIN_LEN + ((self.data.max_len - MIN_LEN) as f64 * frac).round() as usize
     }
 
     /// Time-major buffers of a chunk for length `len`; random offsets, style clips and noise from `rng`
@@ -287,8 +382,21 @@ impl SamplerWorker {
             noise: vec![0.0; b * self.sampler.noise_dim()],
         };
         for (bi, &wi) in chunk.iter().enumerate() {
-            let w = &self.data.windows[wi];
-            let start = if train { rng.below(w.frames - t + 1) } else { 0 };
+            let crop;
+            let (w, start, style) = match (&self.data.long, train) {
+                (Some(long), true) => {
+                    // A crop of a long source, its features computed for the crop itself (module docs).
+                    let src = &long.sources[wi];
+                    let off = rng.below(src.len as usize - t + 1) as u32;
+                    let cw = Window { seq: src.seq, start: src.start + off, len: t as u32 };
+                    crop = window_data(&long.ds, &long.pose, &long.labels, &cw);
+                    (&crop, 0, long.source_style[wi])
+                }
+                _ => {
+                    let w = &self.data.windows[wi];
+                    (w, if train { rng.below(w.frames - t + 1) } else { 0 }, self.data.window_style[wi])
+                }
+            };
             for f in 0..t {
                 let src = start + f;
                 bt.states[(f * b + bi) * s..(f * b + bi + 1) * s].copy_from_slice(&w.states[src * s..(src + 1) * s]);
@@ -298,7 +406,7 @@ impl SamplerWorker {
                 bt.freqs[(f * b + bi) * p..(f * b + bi + 1) * p].copy_from_slice(&w.freqs[src * p..(src + 1) * p]);
             }
             // Another clip of the same style (the shuffle within a style batch).
-            let clips = &self.data.style_clips[self.data.window_style[wi]];
+            let clips = &self.data.style_clips[style];
             let k = if train { rng.below(clips.len()) } else { (bi + 1) % clips.len() };
             bt.style.extend_from_slice(&clips[k]);
         }
@@ -306,6 +414,12 @@ impl SamplerWorker {
             bt.noise = self.sampler.draw_noise(b, rng);
         }
         bt
+    }
+
+    /// The `(T, B, S)` GT states a training step reads for train item `item` at transition length `len`
+    /// (T = context + len), with the crop offsets drawn from `rng`: to inspect what the model is fed.
+    pub fn train_states(&self, item: usize, len: usize, rng: &mut Rng) -> Vec<f32> {
+        self.gather(&self.data.train_chunks[item], len, rng, true).states
     }
 
     /// Loss of one chunk, and (if `g`) its gradient accumulated with weight `scale`.
@@ -416,4 +530,51 @@ pub fn build_model(config: SamplerConfig, seed: u64) -> (Sampler, Params) {
     let mut p = Params::new();
     let s = Sampler::new(&mut p, config, &mut Rng::new(seed));
     (s, p)
+}
+
+/// A fine-tune's start: load the weights of an earlier sampler run (`path`: its output directory, whose
+/// `model.safetensors`, else `checkpoint.safetensors`, is read, or one of those files) into `params`, built
+/// for `config`. The earlier run's sampler config must equal `config` but for `tta_cap`, which has no
+/// weights and follows the curriculum's length ([`tta_cap_for`]). Only the weights carry over: the optimizer
+/// starts afresh, as does the step count. Returns the file read and the step its weights were saved at.
+/// On any error `params` is unchanged.
+pub fn warm_start(
+    params: &mut Params, config: &SamplerConfig, path: &std::path::Path,
+) -> Result<(std::path::PathBuf, Option<u64>), String> {
+    let file = crate::models::moe::checkpoint_file(path)
+        .map_err(|_| format!("{}: no model.safetensors or checkpoint.safetensors there; pass the output directory of an earlier `phasewise train sampler`", path.display()))?;
+    let ck = crate::io::checkpoint::Checkpoint::open(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let ours = serde_json::to_value(config).map_err(|e| e.to_string())?;
+    let check = |saved: &str| -> Result<(), String> {
+        let v: serde_json::Value = serde_json::from_str(saved).map_err(|e| format!("its config is not JSON ({e})"))?;
+        let model = v.get("model").unwrap_or(&v);
+        if model.get("kind").and_then(|k| k.as_str()) != Some("sampler") {
+            return Err("it is not a sampler checkpoint; pass the output of `phasewise train sampler`".into());
+        }
+        let strip = |c: &serde_json::Value| {
+            let mut c = c.clone();
+            if let Some(o) = c.as_object_mut() {
+                o.remove("tta_cap");
+            }
+            c
+        };
+        let theirs = model.get("config").ok_or("its config has no sampler config")?;
+        if strip(theirs) != strip(&ours) {
+            let mut diffs = Vec::new();
+            for (k, a) in ours.as_object().into_iter().flatten() {
+                if k != "tta_cap" && theirs.get(k) != Some(a) {
+                    diffs.push(k.clone());
+                }
+            }
+            return Err(format!(
+                "its sampler differs from this run's in {}; fine-tune with the same --config, --style-input and \
+                 BPMoE part scheme as the earlier run",
+                if diffs.is_empty() { "its settings".to_string() } else { diffs.join(", ") }
+            ));
+        }
+        Ok(())
+    };
+    let step = ck.step();
+    ck.load_into(params, check).map_err(|e| format!("{}: {e}", file.display()))?;
+    Ok((file, step))
 }

@@ -345,3 +345,38 @@ fn eval_refuses_another_rig_and_a_missing_report_folder_before_scoring() {
     args.extend(["--data", &data_s, "--methods", "interpolation", "--report", &report]);
     mistake(&args, "does not exist", Some(&d), None);
 }
+
+/// `train sampler`'s schedule, length and fine-tune options are checked before any data is read: each
+/// mistake is one line naming the option, and no output folder appears.
+#[test]
+fn train_sampler_refuses_bad_rates_lengths_and_schedules() {
+    let dir = temp_dir("train-sampler-options");
+    let out = dir.join("run");
+    let out_s = out.to_str().unwrap();
+    let base = ["train", "sampler", "--data", "nosuch.cache", "--moe", "nosuch-moe", "-o", out_s];
+    fn with<'a>(base: &[&'a str], extra: &[&'a str]) -> Vec<&'a str> {
+        base.iter().chain(extra).copied().collect()
+    }
+    for (extra, expect) in [
+        (&["--max-len", "10"][..], "--max-len"),
+        (&["--max-len", "100000"], "--max-len"),
+        (&["--max-len", "three"], "invalid value"),
+        (&["--lr", "0"], "--lr"),
+        (&["--lr", "NaN"], "--lr"),
+        (&["--lr", "2"], "--lr"),
+        (&["--lr", "1e-4", "--decay-from", "1", "--decay-until", "10", "--final-lr", "1e-3"], "--final-lr"),
+        (&["--decay-from", "10", "--decay-until", "5"], "--decay-until"),
+        (&["--final-lr", "1e-5"], "--decay-from"),
+    ] {
+        mistake(&with(&base, extra), expect, Some(&dir), None);
+        assert!(!out.exists(), "{extra:?} created the output folder");
+    }
+    // The same options, valid, get as far as the missing dataset.
+    mistake(
+        &with(&base, &["--max-len", "160", "--lr", "1e-4", "--decay-from", "0", "--decay-until", "9"]),
+        "nosuch.cache",
+        Some(&dir),
+        None,
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

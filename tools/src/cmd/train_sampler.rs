@@ -12,7 +12,8 @@ use phasewise::models::style::StyleInput;
 use phasewise::optim::Schedule;
 use phasewise::train::common::{self, RunOptions};
 use phasewise::train::sampler::{
-    build_model, config_for, default_train_config, with_style_input, SamplerData, SamplerWorker,
+    build_model, config_for, default_train_config, tta_cap_for, warm_start, with_style_input, SamplerData,
+    SamplerWorker, MAX_LEN, MAX_MAX_LEN, MIN_LEN,
 };
 
 use super::train::{print_outcome, progress_bar};
@@ -64,11 +65,33 @@ pub struct Args {
     /// The learning rate the decay ends at (default 1e-5; only with --decay-from and --decay-until).
     #[arg(long, requires = "decay_from")]
     final_lr: Option<f32>,
+    /// The (initial) learning rate. Default 1e-3, the paper's; a fine-tune (--init-from) of a decayed run
+    /// may want less.
+    #[arg(long)]
+    lr: Option<f32>,
+    /// The curriculum's longest transition, in frames (default 40, RSMT's). Above 51 the train split is cut
+    /// into stretches of 10 + N frames and cropped per chunk; the tta cap becomes 10 + N - 5 (RSMT's rule).
+    /// For the long transitions of the paper's tables (120-160). A step costs about N / 40 times more.
+    #[arg(long)]
+    max_len: Option<usize>,
+    /// Start from the weights of an earlier sampler run (its output directory or checkpoint file) instead
+    /// of a random initialisation: a fine-tune. The sampler settings must match it; the optimizer and the
+    /// step count start afresh, and the earlier run is not changed.
+    #[arg(long)]
+    init_from: Option<PathBuf>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.chunk == 0 || args.threads == 0 || args.steps == 0 {
         bail!("--chunk, --threads and --steps must be at least 1");
+    }
+    let lr = args.lr.unwrap_or(1e-3);
+    if !(lr.is_finite() && lr > 0.0 && lr <= 1.0) {
+        bail!("--lr must be a number in (0, 1]; got {lr}");
+    }
+    let max_len = args.max_len.unwrap_or(MAX_LEN);
+    if !(MIN_LEN..=MAX_MAX_LEN).contains(&max_len) {
+        bail!("--max-len must be {MIN_LEN} to {MAX_MAX_LEN} frames; got {max_len}");
     }
     let decay = match (args.decay_from, args.decay_until) {
         (Some(hold), Some(end)) => {
@@ -76,8 +99,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 bail!("--decay-until ({end}) must be after --decay-from ({hold})");
             }
             let final_lr = args.final_lr.unwrap_or(1e-5);
-            if !(final_lr.is_finite() && final_lr > 0.0 && final_lr <= 1e-3) {
-                bail!("--final-lr must be a number in (0, 1e-3], the constant rate it decays from; got {final_lr}");
+            if !(final_lr.is_finite() && final_lr > 0.0 && final_lr <= lr) {
+                bail!("--final-lr must be a number in (0, {lr:e}], the rate it decays from; got {final_lr}");
             }
             Some((hold, end, final_lr))
         }
@@ -88,8 +111,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "motion" => StyleInput::Motion,
         other => bail!("unknown --style-input {other:?}; use phase or motion"),
     };
-    let ds =
-        Dataset::load(&args.data).with_context(|| format!("cannot load the dataset cache {}", args.data.display()))?;
+    let ds = Arc::new(
+        Dataset::load(&args.data).with_context(|| format!("cannot load the dataset cache {}", args.data.display()))?,
+    );
     let moe_file = moe::checkpoint_file(&args.moe).map_err(anyhow::Error::msg)?;
     let moe_ck = phasewise::io::checkpoint::Checkpoint::open(&moe_file).map_err(anyhow::Error::msg)?;
     let parts = moe::parse_checkpoint_config(&moe_file, moe_ck.config()).map_err(anyhow::Error::msg)?.parts;
@@ -108,10 +132,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let Some(config) = config_for(&args.config, &pose, &part_channels, moe_cfg.z_dim, ds.settings.fps as f32) else {
         bail!("unknown --config {:?}; use small or paper", args.config);
     };
-    let config = with_style_input(config, style_input, ds.joints());
+    let mut config = with_style_input(config, style_input, ds.joints());
+    config.tta_cap = tta_cap_for(config.context, max_len);
     eprintln!("collecting windows and style clips of {} ...", args.data.display());
-    let data = SamplerData::build_with_style(&ds, &pose, &labels, args.chunk, args.seed, style_input)
-        .map_err(anyhow::Error::msg)?;
+    let data =
+        SamplerData::build_long(Arc::clone(&ds), &pose, Arc::new(labels), args.chunk, args.seed, style_input, max_len)
+            .map_err(anyhow::Error::msg)?;
     if data.train_chunks.len() < args.threads {
         bail!(
             "{} training chunks of {} windows, fewer than --threads {}; lower --chunk",
@@ -122,6 +148,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let style_norm = data.style_norm.clone();
     let (sampler, mut params) = build_model(config.clone(), args.seed);
+    let init = match &args.init_from {
+        Some(path) => {
+            let (file, step) = warm_start(&mut params, &config, path).map_err(anyhow::Error::msg)?;
+            eprintln!(
+                "fine-tuning from {}{}",
+                file.display(),
+                step.map(|s| format!(" (step {s})")).unwrap_or_default()
+            );
+            Some(serde_json::json!({ "file": file.display().to_string(), "step": step }))
+        }
+        None => None,
+    };
     let (per_frame, once) = macs(&config, data.style_frames);
     eprintln!(
         "sampler {} ({style_input:?} style input, {} channels): {} parameters, {:.2} M MACs per frame (+ {:.1} M once per transition); {} train / {} validation chunks of {}; {} steps",
@@ -136,9 +174,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.steps
     );
     let mut cfg = default_train_config(args.steps, args.seed);
+    cfg.schedule = Schedule::Constant { lr };
     if let Some((hold, end, final_lr)) = decay {
-        // From the paper's constant rate, so updates before `hold` are those of a constant run.
-        cfg.schedule = Schedule::LinearDecay { lr: cfg.schedule.lr(0), hold, end, final_lr };
+        // From the constant rate, so updates before `hold` are those of a constant run.
+        cfg.schedule = Schedule::LinearDecay { lr, hold, end, final_lr };
     }
     cfg.batch_size = args.threads;
     cfg.threads = args.threads;
@@ -157,6 +196,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bar = progress_bar(args.steps);
     let opts = RunOptions { out_dir: args.output.clone(), resume: args.resume, stop_at: None };
     let mut model_json = serde_json::json!({ "kind": "sampler", "config": config, "size": args.config, "parts": parts, "moe": args.moe.display().to_string() });
+    // Only a departure from the defaults enters the run config, so the runs before these options resume.
+    if max_len != MAX_LEN {
+        model_json["max_len"] = max_len.into();
+    }
+    if let Some(init) = init {
+        model_json["init_from"] = init;
+    }
     if let Some(norm) = &style_norm {
         // The motion input's z-score, needed to feed the style encoder at inference.
         model_json["style_norm"] = serde_json::to_value(norm).expect("the norm serialises");
