@@ -166,3 +166,35 @@ fn set_values_are_ratios_of_summed_sums() {
     assert_eq!(m.npss, Some(0.5));
     assert_eq!(m.mpjpe_cm, None);
 }
+
+/// The split of the position error: a whole-body shift moves only the root term, by the shift's length; a
+/// limb moved with the root still moves only the local term, by the limb's displacement averaged over joints.
+#[test]
+fn root_and_local_split_a_shift_from_a_pose_change() {
+    // 2 frames, 3 joints (root = joint 1), arbitrary GT positions.
+    let gt: Vec<f64> = (0..18).map(|i| (i as f64 * 1.7).sin() * 40.0).collect();
+    let ((r, nr), (l, nl)) = metrics::root_and_local(&gt, &gt, 3, 1);
+    assert_eq!((r, nr, l, nl), (0.0, 2, 0.0, 6));
+    // Every joint shifted by (3, 4, 0) in frame 0 and (0, 0, 12) in frame 1: root 5 and 12, local 0.
+    let mut shifted = gt.clone();
+    for j in 0..3 {
+        shifted[3 * j] += 3.0;
+        shifted[3 * j + 1] += 4.0;
+        shifted[9 + 3 * j + 2] += 12.0;
+    }
+    let ((r, _), (l, _)) = metrics::root_and_local(&shifted, &gt, 3, 1);
+    assert_relative_eq!(r, 17.0, epsilon = 1e-9);
+    assert_relative_eq!(l, 0.0, epsilon = 1e-9);
+    // Joint 2 moved by 6 cm in frame 1 only: root 0, local 6 over 6 joint-frames.
+    let mut bent = gt.clone();
+    bent[9 + 6] += 6.0;
+    let ((r, _), (l, nl)) = metrics::root_and_local(&bent, &gt, 3, 1);
+    assert_relative_eq!(r, 0.0, epsilon = 1e-9);
+    assert_relative_eq!(l / nl as f64, 1.0, epsilon = 1e-9);
+    // Moving the root joint alone shows in both: it shifts the trajectory and every joint relative to it.
+    let mut root_only = gt.clone();
+    root_only[3] += 2.0;
+    let ((r, _), (l, _)) = metrics::root_and_local(&root_only, &gt, 3, 1);
+    assert_relative_eq!(r, 2.0, epsilon = 1e-9);
+    assert_relative_eq!(l, 4.0, epsilon = 1e-9);
+}

@@ -146,9 +146,19 @@ fn the_report_has_tables_1_to_3_with_the_model_rows() {
     for set in ["seen", "unseen"] {
         let t1 = section(&md, &format!("## Table 1 layout: set `{set}`"));
         for (name, _) in FAKES {
-            assert_eq!(rows_of(&t1, name), 2, "{name} in Table 1 `{set}` (plus its skating-raw row)");
+            assert_eq!(
+                rows_of(&t1, name),
+                3,
+                "{name} in Table 1 `{set}` (plus its skating-raw and position-split rows)"
+            );
         }
-        assert_eq!(rows_of(&t1, "GT"), 2);
+        assert_eq!(rows_of(&t1, "GT"), 3);
+        // The position split: the root's error and the root-relative MPJPE of each length.
+        assert!(t1.iter().any(|l| l.starts_with("| Method | root-cm 10 | root-cm 20 | local-MPJPE-cm 10 |")), "{t1:?}");
+        let r2 = rows.iter().find(|r| r.method == "phasewise_2part" && r.set == set && r.length == 20).unwrap();
+        let split_line = t1.iter().filter(|l| l.starts_with("| phasewise_2part |")).nth(2).unwrap();
+        let root_cell = format!("{:.3}", r2.metrics.root_cm.unwrap());
+        assert!(split_line.contains(&root_cell), "{split_line} lacks {root_cell}");
         let best = rows.iter().find(|r| r.method == "phasewise_2part" && r.set == set && r.length == 10).unwrap();
         let cell = format!("**{:.3}**", best.metrics.mpjpe_cm.unwrap());
         let line = t1.iter().find(|l| l.starts_with("| phasewise_2part |")).unwrap();

@@ -9,6 +9,10 @@
 //!   difference); the mean over frames and samples. Positions are in the window's facing frame, because sigma
 //!   differs between X and Z.
 //! * **MPJPE** (cm): the plain Euclidean error per joint and frame, averaged over joints, frames, samples.
+//! * **Where the position error lies** (ours, not the paper's): the root joint's error in cm (the
+//!   trajectory: where the character is) and MPJPE of the positions relative to the root (the pose: how it
+//!   stands), both averaged like MPJPE ([`root_and_local`]). L2P and MPJPE mix the two; a model can lose to
+//!   interpolation on one and not the other.
 //! * **NPSS** (Harvey's `fast_npss`): per (sample, feature), the full DFT over time of length T, keeping only
 //!   the REAL part, P_k = (Re X_k)^2 (a quirk of the reference code, kept so the numbers match); each P is
 //!   normalised by its own total, cumulated over k, and the EMD is the L1 distance of the two cumulative sums
@@ -61,6 +65,33 @@ pub fn mpjpe(pred: &[f64], gt: &[f64]) -> (f64, usize) {
         .map(|(p, g)| ((p[0] - g[0]).powi(2) + (p[1] - g[1]).powi(2) + (p[2] - g[2]).powi(2)).sqrt())
         .sum();
     (sum, pred.len() / 3)
+}
+
+/// The root's position error and the root-relative MPJPE of one sample: ((Σ over frames of |root_p -
+/// root_g| cm, frames), (Σ over frames and joints of |(p_j - p_root) - (g_j - g_root)| cm, count)).
+/// (T, J, 3) positions, `root` the root joint's index.
+pub fn root_and_local(pred: &[f64], gt: &[f64], joints: usize, root: usize) -> ((f64, usize), (f64, usize)) {
+    assert!(
+        joints > root && pred.len() == gt.len() && pred.len() % (3 * joints) == 0,
+        "root_and_local: pred {} / gt {} are not (T, {joints}, 3) with root {root}",
+        pred.len(),
+        gt.len()
+    );
+    let dist = |a: [f64; 3]| (a[0] * a[0] + a[1] * a[1] + a[2] * a[2]).sqrt();
+    let (mut root_sum, mut local_sum) = (0.0, 0.0);
+    let frames = pred.len() / (3 * joints);
+    for (p, g) in pred.chunks_exact(3 * joints).zip(gt.chunks_exact(3 * joints)) {
+        let (pr, gr) = (&p[3 * root..3 * root + 3], &g[3 * root..3 * root + 3]);
+        root_sum += dist([pr[0] - gr[0], pr[1] - gr[1], pr[2] - gr[2]]);
+        for (pj, gj) in p.chunks_exact(3).zip(g.chunks_exact(3)) {
+            local_sum += dist([
+                (pj[0] - pr[0]) - (gj[0] - gr[0]),
+                (pj[1] - pr[1]) - (gj[1] - gr[1]),
+                (pj[2] - pr[2]) - (gj[2] - gr[2]),
+            ]);
+        }
+    }
+    ((root_sum, frames), (local_sum, frames * joints))
 }
 
 /// (T, T) table of cos(2 pi k t / T), row k. The product k t is reduced mod T first, so the argument stays
@@ -184,6 +215,8 @@ pub struct MetricSums {
     pub npss: (f64, f64),
     pub skating: (f64, usize),
     pub skating_raw: (f64, usize),
+    pub root: (f64, usize),
+    pub local: (f64, usize),
 }
 
 /// A set's metrics. `None` where nothing was counted (no sample; no foot entry with w > 0).
@@ -195,6 +228,10 @@ pub struct Metrics {
     pub npss: Option<f64>,
     pub skating: Option<f64>,
     pub skating_raw: Option<f64>,
+    /// The root joint's position error, cm.
+    pub root_cm: Option<f64>,
+    /// MPJPE of the positions relative to the root, cm.
+    pub local_mpjpe_cm: Option<f64>,
 }
 
 impl MetricSums {
@@ -210,6 +247,10 @@ impl MetricSums {
         self.skating.1 += o.skating.1;
         self.skating_raw.0 += o.skating_raw.0;
         self.skating_raw.1 += o.skating_raw.1;
+        self.root.0 += o.root.0;
+        self.root.1 += o.root.1;
+        self.local.0 += o.local.0;
+        self.local.1 += o.local.1;
     }
 
     pub fn finish(&self) -> Metrics {
@@ -221,6 +262,8 @@ impl MetricSums {
             npss: ratio(self.npss.0, self.npss.1),
             skating: ratio(self.skating.0, self.skating.1 as f64),
             skating_raw: ratio(self.skating_raw.0, self.skating_raw.1 as f64),
+            root_cm: ratio(self.root.0, self.root.1 as f64),
+            local_mpjpe_cm: ratio(self.local.0, self.local.1 as f64),
         }
     }
 }

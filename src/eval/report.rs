@@ -29,6 +29,8 @@ enum Metric {
     Mpjpe,
     Skating,
     SkatingRaw,
+    Root,
+    Local,
 }
 
 impl Metric {
@@ -39,6 +41,8 @@ impl Metric {
             Metric::Mpjpe => "MPJPE-cm",
             Metric::Skating => "skating",
             Metric::SkatingRaw => "skating-raw",
+            Metric::Root => "root-cm",
+            Metric::Local => "local-MPJPE-cm",
         }
     }
 
@@ -50,6 +54,8 @@ impl Metric {
             Metric::Mpjpe => m.mpjpe_cm,
             Metric::Skating => m.skating,
             Metric::SkatingRaw => m.skating_raw,
+            Metric::Root => m.root_cm,
+            Metric::Local => m.local_mpjpe_cm,
         }
     }
 }
@@ -151,6 +157,12 @@ pub fn markdown(meta: &ReportMeta, rows: &[Row], methods: &[String], lengths: &[
         table1(&mut out, rows, methods, set, lengths, &TABLE1);
         let _ = writeln!(out, "`skating-raw`: RSMT's raw height |y| (floor at 0); – where no foot entry has w > 0:\n");
         table1(&mut out, rows, methods, set, lengths, &[Metric::SkatingRaw]);
+        let _ = writeln!(
+            out,
+            "Where the position error lies: `root-cm`, the root joint's error (the trajectory), and \
+             `local-MPJPE-cm`, MPJPE relative to the root (the pose):\n"
+        );
+        table1(&mut out, rows, methods, set, lengths, &[Metric::Root, Metric::Local]);
     }
     if !modified.is_empty() {
         let _ = writeln!(out, "## Table 2 layout: style clips with body parts from another style\n");

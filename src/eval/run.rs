@@ -57,6 +57,7 @@ pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> Met
     let feet = &sample.body.rig.feet;
     let zeros = vec![0.0; feet.len()];
     let ground = vec![skating_ground(&sample.body.foot_floors); feet.len()];
+    let (root, local) = metrics::root_and_local(&pr_pos, &gt_pos, j_n, sample.body.rig.root);
     MetricSums {
         samples: 1,
         l2p: metrics::l2p(&pr_pos, &gt_pos, &norm.inv_std),
@@ -64,6 +65,8 @@ pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> Met
         npss: metrics::npss(&pr_rot, &gt_rot, l, j_n * 4, cos),
         skating: metrics::skating(&skate_pos, j_n, feet, &ground, SKATING_H_CM),
         skating_raw: metrics::skating(&skate_pos, j_n, feet, &zeros, SKATING_H_CM),
+        root,
+        local,
     }
 }
 
