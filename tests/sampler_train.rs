@@ -103,6 +103,20 @@ fn long_transitions_crop_sources_faced_by_themselves() {
     let hip = pose.hip_pos();
     let worker = SamplerWorker::new(Arc::new(sampler), Arc::new(moe), Arc::new(pd), Arc::new(pose), Arc::new(data), 0);
     assert_eq!(worker.max_len_at(0), max_len, "no curriculum: the whole range from the first step");
+    // The lengths: uniform over 20..=90 by default; with a long share of 0.25, a quarter above 40.
+    let mut worker = worker;
+    let share_above_40 = |w: &SamplerWorker, rng: &mut Rng| {
+        let lens: Vec<usize> = (0..4000).map(|_| w.draw_len(max_len, rng)).collect();
+        assert!(lens.iter().all(|l| (20..=max_len).contains(l)), "a length outside 20..={max_len}");
+        assert!(lens.contains(&20) && lens.contains(&max_len));
+        lens.iter().filter(|&&l| l > 40).count() as f64 / lens.len() as f64
+    };
+    let uniform = share_above_40(&worker, &mut rng);
+    assert!((uniform - 50.0 / 71.0).abs() < 0.03, "{uniform}");
+    worker.long_share = Some(0.25);
+    let mixed = share_above_40(&worker, &mut rng);
+    assert!((mixed - 0.25).abs() < 0.03, "{mixed}");
+    worker.long_share = None;
     for len in [20, 55, max_len] {
         let t = 10 + len;
         let states = worker.train_states(0, len, &mut rng);

@@ -292,6 +292,10 @@ pub struct SamplerWorker {
     pub data: Arc<SamplerData>,
     pub weights: LossWeights,
     pub curriculum_steps: u64,
+    /// With a curriculum past [`MAX_LEN`]: the share of chunks whose length is drawn from above `MAX_LEN`
+    /// (uniform in `(MAX_LEN, U]`), the others from RSMT's `[MIN_LEN, MAX_LEN]`, so a long curriculum still
+    /// trains the short transitions as often as asked. `None`: uniform over `[MIN_LEN, U]`.
+    pub long_share: Option<f32>,
     seq: SeqCache<MoeStepCache>,
     dout: Vec<StepGrads>,
     moe_grads: Option<Grads>,
@@ -356,6 +360,7 @@ impl SamplerWorker {
             data,
             weights: LossWeights::default(),
             curriculum_steps,
+            long_share: None,
             seq: SeqCache::default(),
             dout: Vec::new(),
             moe_grads: None,
@@ -366,6 +371,20 @@ impl SamplerWorker {
     pub fn max_len_at(&self, step: u64) -> usize {
         let frac = if self.curriculum_steps == 0 { 1.0 } else { (step as f64 / self.curriculum_steps as f64).min(1.0) };
         MIN_LEN + ((self.data.max_len - MIN_LEN) as f64 * frac).round() as usize
+    }
+
+    /// A chunk's transition length under the curriculum bound `upper` (see [`SamplerWorker::long_share`]).
+    pub fn draw_len(&self, upper: usize, rng: &mut Rng) -> usize {
+        match self.long_share {
+            Some(share) if upper > MAX_LEN => {
+                if rng.uniform() < share {
+                    MAX_LEN + 1 + rng.below(upper - MAX_LEN)
+                } else {
+                    MIN_LEN + rng.below(MAX_LEN - MIN_LEN + 1)
+                }
+            }
+            _ => MIN_LEN + rng.below(upper - MIN_LEN + 1),
+        }
     }
 
     /// Time-major buffers of a chunk for length `len`; random offsets, style clips and noise from `rng`
@@ -468,7 +487,7 @@ impl Model for SamplerWorker {
         let scale = 1.0 / batch.len() as f32;
         let mut parts = Vec::new();
         for &item in batch {
-            let len = MIN_LEN + rng.below(upper - MIN_LEN + 1);
+            let len = self.draw_len(upper, rng);
             let chunk = self.data.train_chunks[item].clone();
             parts.push((scale as f64, self.chunk_loss(p, Some((&mut *g, scale)), &chunk, len, rng, true)));
         }

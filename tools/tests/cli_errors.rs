@@ -367,6 +367,9 @@ fn train_sampler_refuses_bad_rates_lengths_and_schedules() {
         (&["--lr", "1e-4", "--decay-from", "1", "--decay-until", "10", "--final-lr", "1e-3"], "--final-lr"),
         (&["--decay-from", "10", "--decay-until", "5"], "--decay-until"),
         (&["--final-lr", "1e-5"], "--decay-from"),
+        (&["--long-share", "0.5"], "--max-len"),
+        (&["--max-len", "40", "--long-share", "0.5"], "--long-share"),
+        (&["--max-len", "160", "--long-share", "1.5"], "--long-share"),
     ] {
         mistake(&with(&base, extra), expect, Some(&dir), None);
         assert!(!out.exists(), "{extra:?} created the output folder");

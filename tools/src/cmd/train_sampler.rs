@@ -74,6 +74,10 @@ pub struct Args {
     /// For the long transitions of the paper's tables (120-160). A step costs about N / 40 times more.
     #[arg(long)]
     max_len: Option<usize>,
+    /// With --max-len above 40: the share of chunks drawn from above 40 frames (the rest from RSMT's 20-40),
+    /// e.g. 0.5. Default: every length in 20..=N equally often.
+    #[arg(long, requires = "max_len")]
+    long_share: Option<f32>,
     /// Start from the weights of an earlier sampler run (its output directory or checkpoint file) instead
     /// of a random initialisation: a fine-tune. The sampler settings must match it; the optimizer and the
     /// step count start afresh, and the earlier run is not changed.
@@ -92,6 +96,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let max_len = args.max_len.unwrap_or(MAX_LEN);
     if !(MIN_LEN..=MAX_MAX_LEN).contains(&max_len) {
         bail!("--max-len must be {MIN_LEN} to {MAX_MAX_LEN} frames; got {max_len}");
+    }
+    if let Some(share) = args.long_share {
+        if !(share.is_finite() && (0.0..=1.0).contains(&share)) || max_len <= MAX_LEN {
+            bail!("--long-share must be a number in [0, 1], with --max-len above {MAX_LEN}; got {share} (--max-len {max_len})");
+        }
     }
     let decay = match (args.decay_from, args.decay_until) {
         (Some(hold), Some(end)) => {
@@ -185,7 +194,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     cfg.val_items = cfg.val_items.min(data.val_chunks.len());
     let curriculum =
         args.curriculum_steps.unwrap_or_else(|| 3 * (data.train_chunks.len() / args.threads).max(1) as u64);
-    let worker = SamplerWorker::new(
+    let mut worker = SamplerWorker::new(
         Arc::new(sampler),
         Arc::new(moe_model),
         Arc::new(moe_params),
@@ -193,12 +202,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Arc::new(data),
         curriculum,
     );
+    worker.long_share = args.long_share;
     let bar = progress_bar(args.steps);
     let opts = RunOptions { out_dir: args.output.clone(), resume: args.resume, stop_at: None };
     let mut model_json = serde_json::json!({ "kind": "sampler", "config": config, "size": args.config, "parts": parts, "moe": args.moe.display().to_string() });
     // Only a departure from the defaults enters the run config, so the runs before these options resume.
     if max_len != MAX_LEN {
         model_json["max_len"] = max_len.into();
+    }
+    if let Some(share) = args.long_share {
+        model_json["long_share"] = share.into();
     }
     if let Some(init) = init {
         model_json["init_from"] = init;
