@@ -117,6 +117,17 @@ fn long_transitions_crop_sources_faced_by_themselves() {
     let mixed = share_above_40(&worker, &mut rng);
     assert!((mixed - 0.25).abs() < 0.03, "{mixed}");
     worker.long_share = None;
+    // One length per step (`length_per_step`): a function of the seed and the step, whichever worker asks,
+    // spread over the range.
+    assert_eq!(worker.step_len(max_len, 3), None);
+    worker.length_per_step = Some(7);
+    let lens: Vec<usize> = (0..2000).map(|s| worker.step_len(max_len, s).unwrap()).collect();
+    assert_eq!(lens, (0..2000).map(|s| worker.clone().step_len(max_len, s).unwrap()).collect::<Vec<_>>());
+    assert!(lens.iter().all(|l| (20..=max_len).contains(l)));
+    assert!((lens.iter().filter(|&&l| l > 40).count() as f64 / 2000.0 - 50.0 / 71.0).abs() < 0.05);
+    worker.length_per_step = Some(8);
+    assert_ne!(lens, (0..2000).map(|s| worker.step_len(max_len, s).unwrap()).collect::<Vec<_>>());
+    worker.length_per_step = None;
     for len in [20, 55, max_len] {
         let t = 10 + len;
         let states = worker.train_states(0, len, &mut rng);

@@ -296,6 +296,11 @@ pub struct SamplerWorker {
     /// (uniform in `(MAX_LEN, U]`), the others from RSMT's `[MIN_LEN, MAX_LEN]`, so a long curriculum still
     /// trains the short transitions as often as asked. `None`: uniform over `[MIN_LEN, U]`.
     pub long_share: Option<f32>,
+    /// Draw one length per step, for every chunk of it, from `Rng::new(seed ^ step)` instead of one per
+    /// chunk from the worker's stream. Each worker runs one chunk and the step waits for the slowest, so
+    /// with lengths of 20-160 frames per-chunk draws leave a core idle a third of the time (measured: the
+    /// first long fine-tune ran at 1.2 cores of 2). `None`: per chunk (RSMT's 20-40, every earlier run).
+    pub length_per_step: Option<u64>,
     seq: SeqCache<MoeStepCache>,
     dout: Vec<StepGrads>,
     moe_grads: Option<Grads>,
@@ -361,6 +366,7 @@ impl SamplerWorker {
             weights: LossWeights::default(),
             curriculum_steps,
             long_share: None,
+            length_per_step: None,
             seq: SeqCache::default(),
             dout: Vec::new(),
             moe_grads: None,
@@ -385,6 +391,13 @@ impl SamplerWorker {
             }
             _ => MIN_LEN + rng.below(upper - MIN_LEN + 1),
         }
+    }
+
+    /// With [`SamplerWorker::length_per_step`], the length every chunk of step `step` trains at: the same
+    /// in every worker, and again on a resume. `None` without it.
+    pub fn step_len(&self, upper: usize, step: u64) -> Option<usize> {
+        let seed = self.length_per_step?;
+        Some(self.draw_len(upper, &mut Rng::new(seed ^ step.wrapping_mul(0x9E37_79B9_7F4A_7C15))))
     }
 
     /// Time-major buffers of a chunk for length `len`; random offsets, style clips and noise from `rng`
@@ -486,8 +499,9 @@ impl Model for SamplerWorker {
         let upper = self.max_len_at(info.step);
         let scale = 1.0 / batch.len() as f32;
         let mut parts = Vec::new();
+        let step_len = self.step_len(upper, info.step);
         for &item in batch {
-            let len = self.draw_len(upper, rng);
+            let len = step_len.unwrap_or_else(|| self.draw_len(upper, rng));
             let chunk = self.data.train_chunks[item].clone();
             parts.push((scale as f64, self.chunk_loss(p, Some((&mut *g, scale)), &chunk, len, rng, true)));
         }

@@ -203,12 +203,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         curriculum,
     );
     worker.long_share = args.long_share;
+    if max_len > MAX_LEN {
+        // Both workers on one length: lengths of 20-160 per chunk would idle a core (SamplerWorker docs).
+        worker.length_per_step = Some(args.seed);
+    }
     let bar = progress_bar(args.steps);
     let opts = RunOptions { out_dir: args.output.clone(), resume: args.resume, stop_at: None };
     let mut model_json = serde_json::json!({ "kind": "sampler", "config": config, "size": args.config, "parts": parts, "moe": args.moe.display().to_string() });
     // Only a departure from the defaults enters the run config, so the runs before these options resume.
     if max_len != MAX_LEN {
         model_json["max_len"] = max_len.into();
+    }
+    if worker.length_per_step.is_some() {
+        model_json["length_per_step"] = true.into();
     }
     if let Some(share) = args.long_share {
         model_json["long_share"] = share.into();
