@@ -384,11 +384,29 @@ fn provenance(stage: &str, ck: &Checkpoint, file: &Path, extra: &str) -> String 
         None => "final weights".to_string(),
         Some(s) => format!("checkpoint of step {s} (training had not finished)"),
     };
-    let size = v.get("model").and_then(|m| m.get("size")).and_then(|s| s.as_str());
-    let size = size.map_or(String::new(), |s| format!(" --config {s}"));
+    let model = v.get("model");
+    let size = model.and_then(|m| m.get("size")).and_then(|s| s.as_str());
+    let mut size = size.map_or(String::new(), |s| format!(" --config {s}"));
+    // The sampler's departures from the default data (`train sampler --max-len/--long-share`).
+    for (key, flag) in [("max_len", "--max-len"), ("long_share", "--long-share")] {
+        if let Some(x) = model.and_then(|m| m.get(key)).filter(|x| x.is_number()) {
+            size.push_str(&format!(" {flag} {x}"));
+        }
+    }
+    // A fine-tune names the weights it started from (`train sampler --init-from`).
+    let init = model.and_then(|m| m.get("init_from")).map_or(String::new(), |i| {
+        // Its folder and name only, as for the file bundled: no path of the training machine.
+        let file = i.get("file").and_then(|f| f.as_str()).map(Path::new).map_or("?".to_string(), |f| {
+            let dir = f.parent().and_then(|d| d.file_name()).map(|d| d.to_string_lossy().into_owned());
+            let name = f.file_name().map_or("?".into(), |n| n.to_string_lossy().into_owned());
+            dir.map_or(name.clone(), |d| format!("{d}/{name}"))
+        });
+        let at = i.get("step").and_then(|s| s.as_u64()).map_or(String::new(), |s| format!(" (step {s})"));
+        format!("; fine-tuned from {file}{at}")
+    });
     let dir = file.parent().and_then(|d| d.file_name()).map_or(String::new(), |d| d.to_string_lossy().into_owned());
     let name = file.file_name().map_or(String::new(), |n| n.to_string_lossy().into_owned());
-    format!("phasewise train {stage}{size}, {steps} ({detail}); {which}; from {dir}/{name}{extra}")
+    format!("phasewise train {stage}{size}, {steps} ({detail}){init}; {which}; from {dir}/{name}{extra}")
 }
 
 /// The sampler's checkpoint config (`phasewise train sampler`'s `"model"` object).

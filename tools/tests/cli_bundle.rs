@@ -80,3 +80,36 @@ fn bundle_packs_three_training_dirs_and_refuses_mismatches() {
     assert!(!bad.exists());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// A fine-tuned sampler's provenance says so: the manifest names the long curriculum and the weights it
+/// started from (their folder and file only, never the training machine's path).
+#[test]
+fn bundle_names_a_fine_tune_and_its_long_curriculum() {
+    use phasewise::io::checkpoint::{self, Checkpoint};
+    use phasewise::models::sampler::{Sampler, SamplerConfig};
+    let dir = temp_dir("finetune");
+    let [pae, moe, sampler] = training_dirs(&dir, 2);
+    let file = sampler.join("model.safetensors");
+    let ck = Checkpoint::open(&file).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(ck.config()).unwrap();
+    let model = v.get_mut("model").unwrap_or_else(|| panic!("a shared-loop config: {}", ck.config()));
+    let cfg: SamplerConfig = serde_json::from_value(model["config"].clone()).unwrap();
+    model["max_len"] = 160.into();
+    model["init_from"] =
+        serde_json::json!({ "file": s(&dir.join("runs/d16300/checkpoint.safetensors")), "step": 16300 });
+    let mut p = phasewise::params::Params::new();
+    let _ = Sampler::new(&mut p, cfg, &mut phasewise::rng::Rng::new(0));
+    ck.load_into(&mut p, |_| Ok(())).unwrap();
+    checkpoint::save(&file, &p, &v.to_string(), None).unwrap();
+
+    let out = dir.join("phasewise-2part");
+    let o = run(&["bundle", "--pae", s(&pae), "--moe", s(&moe), "--sampler", s(&sampler), "-o", s(&out)]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let toml = std::fs::read_to_string(out.join("model.toml")).unwrap();
+    let line = toml.lines().find(|l| l.starts_with("sampler = ")).unwrap();
+    assert!(line.contains("--max-len 160"), "{line}");
+    assert!(line.contains("fine-tuned from d16300/checkpoint.safetensors (step 16300)"), "{line}");
+    assert!(!toml.contains(s(&dir)), "{toml}");
+    assert!(Model::load(&out).is_ok());
+    let _ = std::fs::remove_dir_all(&dir);
+}
