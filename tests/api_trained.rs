@@ -93,8 +93,8 @@ fn transitions_start_at_the_context_and_end_on_the_target() {
     // of the distance it covers. Holding the last context pose scores 1.0 there, a random-weight bundle 191 cm
     // and 1.2, and a frame-convention bug (a turned or shifted window frame) puts frames tens of cm off from
     // the first step on. The step-5000 checkpoint (limb IK on): worst first frame 7.4 cm, last frame 13.0 cm,
-    // 0.078 of a walk's distance; the step-7000 one: 6.2 cm, 9.5 cm, 0.068; the shipped step-16300 one: 5.6 cm,
-    // 3.8 cm, 0.046. The bounds are about
+    // 0.078 of a walk's distance; the step-7000 one: 6.2 cm, 9.5 cm, 0.068; the step-16300 one: 5.6 cm,
+    // 3.8 cm, 0.046; the shipped fine-tune of it (session 9): 5.1 cm, 5.9 cm, 0.039. The bounds are about
     // 1.5-2.5x the measured worst of those (a retrained bundle that lands worse than this fails).
     assert!(worst_first < FIRST_MAX_CM, "a first frame jumps {worst_first:.2} cm from the context");
     assert!(worst_target < TARGET_MAX_CM, "a last frame misses the target by {worst_target:.2} cm");
@@ -156,7 +156,8 @@ fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
     }
     eprintln!("low-foot slide: {plain_sum:.1} cm plain, {locked_sum:.1} cm locked");
     // Measured on the step-5000 sampler: 642.4 cm plain, 581.3 locked (0.90); on the step-7000 one 558.3 and
-    // 469.2 (0.84); on the shipped step-16300 one 374.2 and 294.6 (0.79). The lock zeroes the slide only on
+    // 469.2 (0.84); on the step-16300 one 374.2 and 294.6 (0.79); on the shipped fine-tune of it 350.0 and
+    // 282.0 (0.81). The lock zeroes the slide only on
     // the frames it holds; most of what is left is the network moving low feet faster than the contact speed
     // (a dragged swing, which no lock should pin) and feet the legs cannot reach once the hip has moved on.
     // The bound is what the lock must at least do on these clips: remove 5%.

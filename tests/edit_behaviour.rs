@@ -14,12 +14,14 @@
 //! to `target/edit-figures/`, never over the committed ones.
 //!
 //! Edits are isolated by default (the parts not edited keep their unedited motion exactly; docs/API.md,
-//! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. Two
-//! behaviours do not hold on the shipped sampler (step 16300 of its run): the arms staying put when
-//! the legs' amplitude is scaled on the single chain, and the feet's steps following the legs' frequency
-//! scale (the knees' lift does, as in the paper's Fig. 5 (g), and the hands follow the arms'). Their tests
-//! are `#[ignore]`d with the measured numbers as the reason and their assertions unchanged; `cargo test --release --test edit_behaviour -- --ignored
-//! --nocapture` runs them (and prints what they measure). `cargo test --release --test edit_behaviour --
+//! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. One
+//! behaviour does not hold on the shipped sampler (session 9: the step-16300 sampler fine-tuned on
+//! transitions of 20-160 frames): the feet's steps following the legs' frequency scale (the knees' lift
+//! does, as in the paper's Fig. 5 (g), and the hands follow the arms'). Its test is `#[ignore]`d with the
+//! measured numbers as the reason and its assertions unchanged; `cargo test --release --test
+//! edit_behaviour -- --ignored --nocapture` runs it (and prints what it measures). The arms staying put
+//! when the legs' amplitude is scaled on the single chain failed on every sampler shipped before this one
+//! and passes on it, so its test runs again. `cargo test --release --test edit_behaviour --
 //! --ignored write_edit_figures` writes the edit
 //! pictures into `docs/figures/edits/` (the paper's Fig. 4-5 (g-i) on this model).
 
@@ -139,7 +141,8 @@ fn the_output_starts_at_the_context_and_continues_from_it() {
 /// comes from: the sampler's own held-out last-frame position loss (`val_last_pos` in
 /// `assets/models/phasewise-2part/sampler-loss.csv`, an L1 over root-relative joint coordinates divided by
 /// 21) was 0.156 at step 1200 (3.3 cm mean absolute error per coordinate, up to 5.7 cm per joint, x sqrt 3)
-/// was 0.094 at step 5000, 0.088 at step 7000 and is 0.060 at step 16300, the shipped one. 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
+/// was 0.094 at step 5000, 0.088 at step 7000, 0.060 at step 16300 and is 0.062 on the shipped fine-tune
+/// of it. 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
 /// does not see), and margin; it is 12% of the 122 cm the actor covers in these 30 frames, where holding
 /// the last context pose would be 122 cm off. The run is deterministic (seed 0), so no margin is needed for
 /// noise.
@@ -252,14 +255,11 @@ fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() 
 }
 
 /// The same on the paper's single chain (`Edits::coupled`): the edited phases reach the whole body through
-/// the sampler, and on this model the arms move about as much as the legs.
+/// the sampler, so how little the arms move is the network's doing.
+// Ignored on every sampler shipped before session 9 (step 16300: the arm joints' rotation range changed
+// 0.31 relative against the knees' 0.57; step 7000: 1.16 against 0.62). The shipped fine-tune: knee-height
+// range 7.73 < 8.82 < 11.91 cm, arms 0.17 against the knees' 0.47.
 #[test]
-#[ignore = "fails on the shipped sampler (step 16300) with coupled edits: the knee-height range is monotonic \
-            (7.54 < 8.67 < 12.45 cm) but the arm joints' rotation range changes by more than half as much \
-            (26.8, 21.9, 33.5 deg: relative change 0.31 against the knees' 0.57; at step 7000 1.16 against \
-            0.62); the coupling is the sampler's (at step 5000, feeding \
-            the edited phase to the BPMoE gate alone moved the knees 0.14 and the arms 0.42; feeding it to the \
-            sampler alone 0.97 and 0.78), see docs/API.md, Edits"]
 fn coupled_leg_amplitude_leaves_the_arms_little_changed() {
     leg_amplitude_case(false);
 }
@@ -406,10 +406,11 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 }
 
 #[test]
-#[ignore = "fails on the shipped sampler (step 16300): the leg part's phase turns 1.47, 1.95, 3.48 cycles at \
-            x0.5, x1, x2 and the knee follows (3, 3, 9 mean crossings, its first lift peak at frame 25, 16, 7: \
-            the two knee tests below), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step \
-            faster (the same at step 7000). The step rate of a walk between two keyframes is held by the distance and the time between \
+#[ignore = "fails on the shipped sampler (step 16300 fine-tuned on 20-160 frames): the leg part's phase turns \
+            1.47, 1.95, 3.30 cycles at x0.5, x1, x2 and the knee follows (3, 3, 7 mean crossings, its first \
+            lift peak at frame 27, 16, 11: the two knee tests below), but the left ankle crosses its mean 2, 3, \
+            2 times: the feet do not step faster (the same at steps 7000 and 16300). The step rate of a walk \
+            between two keyframes is held by the distance and the time between \
             them: the style clip's part phases swapped for the walk's own played x0.5 or x1.6 left the ankle at \
             3 crossings, and whole transitions of 20 or 80 frames (the walk retimed) missed the 40-frame target \
             by 63 and 68 cm, i.e. the sampler keeps its data's walking pace (session 6). See docs/API.md, Edits"]
