@@ -296,10 +296,10 @@ pub struct SamplerWorker {
     /// (uniform in `(MAX_LEN, U]`), the others from RSMT's `[MIN_LEN, MAX_LEN]`, so a long curriculum still
     /// trains the short transitions as often as asked. `None`: uniform over `[MIN_LEN, U]`.
     pub long_share: Option<f32>,
-    /// Draw one length per step, for every chunk of it, from `Rng::new(seed ^ step)` instead of one per
-    /// chunk from the worker's stream. Each worker runs one chunk and the step waits for the slowest, so
-    /// with lengths of 20-160 frames per-chunk draws leave a core idle a third of the time (measured: the
-    /// first long fine-tune ran at 1.2 cores of 2). `None`: per chunk (RSMT's 20-40, every earlier run).
+    /// Draw one length per step, for every chunk of it, from a stream seeded by this seed and the step
+    /// ([`SamplerWorker::step_len`]) instead of one per chunk from the worker's stream. Each worker runs one
+    /// chunk and the step waits for the slowest, so with lengths of 20-160 frames per-chunk draws leave a
+    /// core idle much of the time (measured: the first long fine-tune ran at 1.2 cores of 2). `None`: per chunk (RSMT's 20-40, every earlier run).
     pub length_per_step: Option<u64>,
     seq: SeqCache<MoeStepCache>,
     dout: Vec<StepGrads>,
