@@ -40,14 +40,21 @@ fn compare(
         validate(s, o, &o.c).unwrap();
     }
     let (mut b1, mut b2) = (f64::INFINITY, f64::INFINITY);
+    // A reading that did not advance is a clock glitch, not a zero-time call: this VM's thread CPU clock has
+    // returned equal readings across an ~80 us product, which printed `inf GFLOP/s` before they were dropped.
+    let keep = |best: &mut f64, t: f64| {
+        if t > 0.0 {
+            *best = best.min(t)
+        }
+    };
     let t0 = std::time::Instant::now();
     while t0.elapsed().as_secs_f64() < 3.0 {
         let c = clock();
         first(o);
-        b1 = b1.min(clock() - c);
+        keep(&mut b1, clock() - c);
         let c = clock();
         second(o);
-        b2 = b2.min(clock() - c);
+        keep(&mut b2, clock() - c);
     }
     let g = |t: f64| 2.0 * (s.m * s.n * s.k) as f64 / t / 1e9;
     (g(b1), g(b2))

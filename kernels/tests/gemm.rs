@@ -404,3 +404,59 @@ fn prepacked_refuses_another_isa() {
         }
     }
 }
+
+/// The balanced depth blocks (`params::depth_block`) cut every k into ceil(k / KC) blocks of at most KC,
+/// the last never thinner than the others by more than the rounding unit, so no block is a thin leftover.
+#[test]
+fn depth_blocks_are_balanced_and_never_above_kc() {
+    use phasewise_kernels::gemm::params::depth_block;
+    for kc in [1usize, 3, 7, 12, 128, 192, 256] {
+        for k in 1..=1200usize {
+            let kcb = depth_block(k, kc);
+            assert!((1..=kc).contains(&kcb), "k {k} kc {kc}: block {kcb} outside 1..=KC");
+            let blocks = k.div_ceil(kcb);
+            assert_eq!(blocks, k.div_ceil(kc), "k {k} kc {kc}: {blocks} blocks of {kcb}, more than needed");
+            let last = k - (blocks - 1) * kcb;
+            let unit = if kc % 4 == 0 { 4 } else { 1 };
+            // Equal blocks up to the rounding: the leftover is at most `unit` per block shorter.
+            assert!(
+                last + unit * blocks > kcb,
+                "k {k} kc {kc}: last block {last} of {blocks} x {kcb} is a thin leftover"
+            );
+        }
+    }
+    // The models' ragged depths at the AVX-512 KC: what the docs of `depth_block` promise.
+    assert_eq!(depth_block(263, 192), 132);
+    assert_eq!(depth_block(222, 192), 112);
+    assert_eq!(depth_block(1024, 192), 172);
+    assert_eq!(depth_block(64, 192), 64);
+}
+
+/// The packing product under explicit blockings whose KC does not divide k and is not a multiple of 4 (the
+/// asm kernel's unroll), with MC and NC cutting several blocks too, against the f64 reference.
+#[test]
+fn explicit_blockings_with_ragged_depth_blocks() {
+    use phasewise_kernels::gemm::{sgemm_with, Blocking};
+    let isas = host_isas("explicit_blockings_with_ragged_depth_blocks");
+    let mut rng = Rng::new(9);
+    for blk in
+        [Blocking { mc: 24, kc: 7, nc: 64 }, Blocking { mc: 12, kc: 13, nc: 32 }, Blocking { mc: 36, kc: 20, nc: 96 }]
+    {
+        for &(m, n, k) in &[(37usize, 70usize, 61usize), (25, 33, 200), (13, 129, 29)] {
+            let (ta, tb) = (Trans::N, Trans::T);
+            let (lda, ldb, ldc) = (k, k, n);
+            let a = rng.vec(m * lda, 1.0);
+            let b = rng.vec(n * ldb, 1.0);
+            let c0 = rng.vec(m * ldc, 1.0);
+            let mut want = c0.clone();
+            reference::sgemm(ta, tb, m, n, k, 0.9, &a, lda, &b, ldb, 0.3, &mut want, ldc);
+            for &isa in &isas {
+                let mut got = c0.clone();
+                sgemm_with(isa, blk, Par::Seq, ta, tb, m, n, k, 0.9, &a, lda, &b, ldb, 0.3, &mut got, ldc);
+                let worst = got.iter().zip(&want).map(|(g, w)| (g - w).abs() / (1.0 + w.abs())).fold(0.0f32, f32::max);
+                // Sums of <= 200 products of values in [-1, 1]: f32 rounding stays far below 1e-4 relative.
+                assert!(worst < 1e-4, "{isa:?} {blk:?} {m}x{n}x{k}: worst relative difference {worst:e}");
+            }
+        }
+    }
+}

@@ -249,10 +249,13 @@ unsafe fn blocked<S: Simd, const MR: usize, const NV: usize>(
     transpose: Option<(usize, pack::Transpose)>, transpose_rows: Option<pack::TransposeRows>,
 ) {
     let nr = NV * S::LANES;
-    // Balance the row and column blocks: m = 1024 with MC = 840 would be blocks of 840 and 184 rows, and the
-    // small one streams every packed B panel again for a fifth of the work; two blocks of 516 do not.
-    let balance = |len: usize, blk_len: usize, unit: usize| len.div_ceil(len.div_ceil(blk_len)).div_ceil(unit) * unit;
-    let blk = Blocking { mc: balance(m, blk.mc, MR), kc: blk.kc, nc: balance(n, blk.nc, nr) };
+    // Balance the row, depth and column blocks (`params::balanced_block`, `params::depth_block`): no thin last
+    // block that pays a block's fixed costs for a fraction of its work.
+    let blk = Blocking {
+        mc: params::balanced_block(m, blk.mc, MR),
+        kc: params::depth_block(k, blk.kc),
+        nc: params::balanced_block(n, blk.nc, nr),
+    };
     let kc_max = blk.kc.min(k);
     // With a single MC block (m <= MC: every batch-32..256 layer), each packed B micro-panel is used by that
     // block only, so it is packed right before use into one L1-sized slot and consumed while hot; packing the

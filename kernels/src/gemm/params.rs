@@ -70,6 +70,33 @@ pub const SCALAR_NR: usize = SCALAR_NV;
 /// gradients (`dW = dy^T x`, depth = batch <= 256) whose C is large and written once.
 pub const B_BLOCK_L2_BYTES: usize = 1 << 20;
 
+/// Splits `len` into equal blocks of at most about `blk_len`, each a multiple of `unit`: the block length to
+/// step by. `m = 1024` with MC = 840 gives two blocks of 516 rows, not 840 + 184, whose small block would
+/// stream every packed B panel again for a fifth of the work.
+pub fn balanced_block(len: usize, blk_len: usize, unit: usize) -> usize {
+    let blk_len = blk_len.max(1);
+    len.div_ceil(len.div_ceil(blk_len).max(1)).div_ceil(unit) * unit
+}
+
+/// The depth block both the packing product and [`super::prepacked::PackedB`] step by: KC balanced over `k`
+/// (never above KC, a multiple of 4 where KC is: the asm kernel's depth loop runs 4 steps per iteration).
+///
+/// Why balanced: with KC = 192 the models' ragged depths leave thin last blocks (k = 263: 192 + 71; k = 222:
+/// 192 + 30; k = 1024: 5 x 192 + 64). A thin block pays a whole C tile's load and store, the prefetches and the
+/// loop entry for few FMAs. Balanced, 263 is 132 + 131, 222 is 112 + 110, 1024 is 5 x 172 + 164, 4096 is
+/// 21 x 188 + 148 (was 21 x 192 + 64). Measured (session 10, `tune` before and after alternating, thread CPU
+/// time, two rounds, background training stopped; kernels/BENCHMARKS.md): `NN 64x1024x4096` (the LSTM's `dx`
+/// at paper size) 74.7 / 72.6 -> 83.1 / 81.4 GFLOP/s; the other training shapes moved within this VM's noise
+/// (about 10%), either way.
+pub fn depth_block(k: usize, kc: usize) -> usize {
+    let kc = kc.max(1);
+    if k <= kc {
+        return k.max(1);
+    }
+    let unit = if kc % 4 == 0 { 4 } else { 1 };
+    balanced_block(k, kc, unit).min(kc)
+}
+
 /// Register tile `(MR, NR)` of an ISA's microkernel.
 pub fn tile(isa: Isa) -> (usize, usize) {
     match isa {

@@ -2,8 +2,9 @@
 //! packing it again. For inference, where B is a weight matrix (`x W^T`) and every frame would otherwise read
 //! all of W, transpose it into panels and write the panels, before the product reads them once more.
 //!
-//! Layout of [`PackedB`] (`k x n`, packed for one ISA's NR and KC): depth block `pc` (a multiple of KC, `kcb`
-//! rows deep) starts at `pc * n_pad` (`n_pad` = n rounded up to NR) and holds `n_pad / NR` panels of
+//! Layout of [`PackedB`] (`k x n`, packed for one ISA's NR and depth block `kc`, the ISA's KC balanced over k
+//! by [`params::depth_block`](super::params::depth_block)): depth block `pc` (a multiple of `kc`, `kcb` rows
+//! deep) starts at `pc * n_pad` (`n_pad` = n rounded up to NR) and holds `n_pad / NR` panels of
 //! `kcb x NR`, panel `jp` at `jp * NR * kcb`, element `(p, j)` at `p * NR + j`: exactly what
 //! [`pack_b`](super::pack::pack_b) writes for one `KC x NC` block with NC = n, so the microkernel is the same.
 //! Columns past `n` are zero.
@@ -50,7 +51,8 @@ impl PackedB {
         assert!(isa.available(), "PackedB: the CPU does not support the {} path", isa.name());
         super::check_operand("B", b.len(), tb, k, n, ldb);
         let (_, nr) = params::tile(isa);
-        let kc = params::blocking(isa).kc;
+        // The same balanced depth blocks as the packing product (`params::depth_block`).
+        let kc = params::depth_block(k, params::blocking(isa).kc);
         let n_pad = n.div_ceil(nr) * nr;
         let len = k * n_pad;
         let mut buf = vec![0.0f32; len + 16];
