@@ -49,10 +49,11 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
         _ => panic!("phasewise_2part must not be available without its bundle"),
     }
     testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
-    // The bundle serves its method and the same method with the foot lock (`api::footlock`) after it.
+    // The bundle serves its method, the same method with the foot lock (`api::footlock`) after it, and
+    // with the landing warp (`api::landing`).
     assert_eq!(
         method::available(Some(&dir)),
-        vec!["zero_velocity", "interpolation", "phasewise_2part", "phasewise_2part_footlock"]
+        vec!["zero_velocity", "interpolation", "phasewise_2part", "phasewise_2part_footlock", "phasewise_2part_landed"]
     );
     assert_eq!(
         method::bundle_dir("phasewise_2part_footlock", Some(&dir)),
@@ -122,5 +123,47 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     let mut other = body.clone();
     other.parents[3] = Some(0);
     assert!(m.check(&other, &parts).unwrap_err().contains("skeleton"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `phasewise_2part_landed` (`api::landing`): the same bundle as `phasewise_2part`, its L frames warped so that
+/// the network's landing frame L + 1 is the target.
+#[test]
+fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let dir = models_dir("landed");
+    testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
+    assert!(method::available(Some(&dir)).contains(&"phasewise_2part_landed"));
+    let mut plain = method::create("phasewise_2part", Some(&dir)).unwrap();
+    let mut landed = method::create("phasewise_2part_landed", Some(&dir)).unwrap();
+    assert_eq!(landed.name(), "phasewise_2part_landed");
+    let (body, poses, parts) = eval_view(&walk);
+    let style = StyleClip {
+        style: "walk".into(),
+        clip: walk.name.clone(),
+        start: 30,
+        body: body.clone(),
+        poses: poses[30..150].to_vec(),
+        modified: None,
+    };
+    let l = 20;
+    let q = Query {
+        body: &body,
+        parts: &parts,
+        context: &poses[40..50],
+        target: &poses[50 + l],
+        length: l,
+        style: &style,
+        seed: 0,
+    };
+    let a = plain.infill(&q);
+    let b = landed.infill(&q);
+    assert_eq!(b.len(), l);
+    // The L frames before the target: the last of them is pulled toward the target, the first barely moves.
+    let gap = |p: &Pose| (p.root - q.target.root).norm();
+    assert!(gap(&b[l - 1]) < gap(&a[l - 1]), "landing did not bring frame L nearer the target");
+    let shift0 = (b[0].root - a[0].root).norm();
+    let shift_end = (b[l - 1].root - a[l - 1].root).norm();
+    assert!(shift0 < 0.02 * shift_end, "frame 1 moved {shift0} cm against frame L's {shift_end}");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -26,6 +26,7 @@ pub mod bridge;
 pub mod bundle;
 mod engine;
 pub mod footlock;
+pub mod landing;
 pub mod testing;
 pub mod transition;
 

@@ -34,6 +34,7 @@ use super::bridge::{self, BoundClip, Frame, PhaseWindow};
 use super::bundle::Model;
 use super::engine::{Engine, EngineInputs};
 use super::footlock::FootLock;
+use super::landing;
 use super::{ApiError, MAX_EDIT_SCALE, MAX_LENGTH};
 use crate::data::features::FacingFrame;
 use crate::models::sampler::PartEdits;
@@ -275,6 +276,9 @@ struct Character {
     context: BoundClip,
     last: usize,
     target_positions: Vec<Vector3<f64>>,
+    /// The target keyframe as a world pose (root position cm, feature joints' world rotations): what
+    /// [`BatchTransition::run_landed`] warps the last frame onto.
+    target_world: WorldPose,
 }
 
 fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiError> {
@@ -341,7 +345,9 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         ik,
         foot_lock,
     };
-    Ok((prep, Character { context, last, target_positions }))
+    let target_world: WorldPose =
+        (tm.hip(req.target_frame), (0..tm.seq.joints).map(|j| tm.seq.rot(req.target_frame, j)).collect());
+    Ok((prep, Character { context, last, target_positions, target_world }))
 }
 
 /// One generated frame in the world: the profile root's position (cm) and every feature joint's rotation.
@@ -592,6 +598,28 @@ impl<'m> BatchTransition<'m> {
         out
     }
 
+    /// The remaining frames, `[character][frame]`, warped so that each character's last frame is its target
+    /// keyframe exactly ([`landing`](super::landing): the root's and every joint's miss at the last frame,
+    /// spread over the frames by a smoothstep, none at the context). Not online: it runs every remaining step
+    /// before returning. Frames already taken with [`step`](Self::step) are not changed; the warp spreads over
+    /// the remaining ones. With the foot lock on, the warp moves locked feet with the root.
+    pub fn run_landed(&mut self) -> Vec<Vec<Frame>> {
+        let mut worlds: Vec<Vec<WorldPose>> = vec![Vec::new(); self.chars.len()];
+        while let Some(poses) = self.world.step() {
+            for (w, p) in worlds.iter_mut().zip(poses) {
+                w.push(p);
+            }
+        }
+        worlds
+            .into_iter()
+            .zip(&self.chars)
+            .map(|(mut poses, c)| {
+                landing::land(&mut poses, &c.target_world);
+                poses.iter().map(|(root, rots)| c.context.frame_from_world(c.last, root, rots)).collect()
+            })
+            .collect()
+    }
+
     fn character(&self, character: usize) -> Result<&Character, ApiError> {
         self.chars.get(character).ok_or_else(|| ApiError::Batch {
             what: format!("character {character} does not exist; the batch has {}", self.chars.len()),
@@ -681,6 +709,12 @@ impl<'m> Transition<'m> {
     /// The remaining generated frames.
     pub fn run(&mut self) -> Vec<Frame> {
         self.inner.run().remove(0)
+    }
+
+    /// The remaining generated frames, warped so that the last is the target keyframe exactly
+    /// ([`BatchTransition::run_landed`]).
+    pub fn run_landed(&mut self) -> Vec<Frame> {
+        self.inner.run_landed().remove(0)
     }
 
     /// Mean distance (cm) over the feature joints between `frame` and the target keyframe.

@@ -15,7 +15,7 @@
 use super::pose::{slerp, Body, Pose};
 use crate::api::bridge::{self, Motion, PhaseWindow};
 use crate::api::footlock::FootLock;
-use crate::api::transition::{noise_of, Prepared, WorldBatch};
+use crate::api::transition::{noise_of, Prepared, WorldBatch, WorldPose};
 use crate::api::Model;
 use crate::data::PartInfo;
 use nalgebra::Vector3;
@@ -116,8 +116,10 @@ impl Inbetweener for Interpolation {
 
 /// Every method name the evaluation knows, in report order. A `_footlock` method is its bundle's with the
 /// API's foot lock after the limb IK (`api::footlock`, a post-process; the plain name is the network's output,
-/// what the paper's tables score).
-pub const METHODS: [&str; 9] = [
+/// what the paper's tables score). A `_landed` method is its bundle's output warped so that the frame the
+/// network puts on the target is the target exactly (`api::landing`, a post-process that needs the whole
+/// transition: not the paper's method, and not online).
+pub const METHODS: [&str; 12] = [
     "zero_velocity",
     "interpolation",
     "phasewise_1part",
@@ -127,10 +129,15 @@ pub const METHODS: [&str; 9] = [
     "phasewise_1part_footlock",
     "phasewise_2part_footlock",
     "phasewise_5part_footlock",
+    "phasewise_1part_landed",
+    "phasewise_2part_landed",
+    "phasewise_5part_landed",
 ];
 
 /// The suffix of a method whose feet are locked.
 const FOOT_LOCK_SUFFIX: &str = "_footlock";
+/// The suffix of a method whose transition is warped onto the target.
+const LANDED_SUFFIX: &str = "_landed";
 
 /// The shipped bundles, resolved against this source tree at compile time.
 const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models");
@@ -138,7 +145,7 @@ const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models
 /// The bundle directory name of a phasewise method (`phasewise_2part` and `phasewise_2part_footlock` ->
 /// `phasewise-2part`).
 fn bundle_name(method: &str) -> Option<String> {
-    let base = method.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(method);
+    let base = method.strip_suffix(FOOT_LOCK_SUFFIX).or_else(|| method.strip_suffix(LANDED_SUFFIX)).unwrap_or(method);
     base.starts_with("phasewise_").then(|| base.replace('_', "-"))
 }
 
@@ -196,7 +203,9 @@ pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + 
             }
             let m = Model::load(&dir).map_err(|error| MethodError::Load { name: n.into(), error })?;
             let name = METHODS.iter().copied().find(|m| *m == n).expect("listed");
-            Ok(Box::new(Phasewise::new(name, m, name.ends_with(FOOT_LOCK_SUFFIX))))
+            let mut p = Phasewise::new(name, m, name.ends_with(FOOT_LOCK_SUFFIX));
+            p.landed = name.ends_with(LANDED_SUFFIX);
+            Ok(Box::new(p))
         }
         n => Err(MethodError::Unknown { name: n.into(), available: list() }),
     }
@@ -225,6 +234,9 @@ pub struct Phasewise {
     style_cache: std::collections::HashMap<u64, Vec<f32>>,
     /// Lock the feet after the limb IK (`api::footlock`).
     foot_lock: bool,
+    /// Warp each transition so that the network's landing frame (L + 1) is the target exactly
+    /// (`api::landing`; the L frames before it are returned).
+    pub landed: bool,
 }
 
 /// Style inputs kept at most (each `2P x 119` floats, ~10 KB at P = 10).
@@ -253,7 +265,7 @@ fn style_digest(style: &StyleClip, frames: usize) -> u64 {
 
 impl Phasewise {
     pub fn new(name: &'static str, model: Model, foot_lock: bool) -> Self {
-        Phasewise { name, model, style_cache: std::collections::HashMap::new(), foot_lock }
+        Phasewise { name, model, style_cache: std::collections::HashMap::new(), foot_lock, landed: false }
     }
 
     pub fn model(&self) -> &Model {
@@ -394,14 +406,23 @@ impl Inbetweener for Phasewise {
             let group = &qs[i..j];
             let preps: Vec<Prepared> = group.iter().map(|q| self.prepare(q)).collect();
             let mut batch = WorldBatch::start(&self.model, &preps, l + 1);
-            let mut poses: Vec<Vec<Pose>> = vec![Vec::with_capacity(l); group.len()];
-            for _ in 0..l {
+            // World poses per query: L, or with landing all L + 1 (the last is where the network lands).
+            let steps = if self.landed { l + 1 } else { l };
+            let mut worlds: Vec<Vec<WorldPose>> = vec![Vec::with_capacity(steps); group.len()];
+            for _ in 0..steps {
                 let world = batch.step().expect("the batch runs L + 1 frames");
-                for ((p, q), (root, rots)) in poses.iter_mut().zip(group).zip(world) {
-                    p.push(q.body.pose_from_globals(root, &rots));
+                for (w, p) in worlds.iter_mut().zip(world) {
+                    w.push(p);
                 }
             }
-            out.extend(poses);
+            for (mut w, q) in worlds.into_iter().zip(group) {
+                if self.landed {
+                    let target = (q.target.root, q.body.fk(q.target).rot);
+                    crate::api::landing::land(&mut w, &target);
+                    w.truncate(l);
+                }
+                out.push(w.iter().map(|(root, rots)| q.body.pose_from_globals(*root, rots)).collect());
+            }
             i = j;
         }
         out

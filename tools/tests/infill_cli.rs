@@ -123,6 +123,37 @@ fn infill_writes_context_then_generated_frames_and_a_summary() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// `--land` warps the frames onto the target (`api::landing`): the written BVH's last frame is the run's
+/// keyframe, the summary says how far the network's own last frame was, and the context frames are untouched.
+#[test]
+fn infill_land_ends_on_the_target_keyframe() {
+    let d = temp_dir("land");
+    let (plain_out, landed_out) = (d.join("plain.bvh"), d.join("landed.bvh"));
+    let o = run(&strs(&infill(&plain_out, &["--json"])));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let plain: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(plain["landed"], false);
+    assert!(plain["network_target_error_cm"].is_null());
+    let o = run(&strs(&infill(&landed_out, &["--json", "--land"])));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let landed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(landed["landed"], true);
+    let miss = plain["target_error_cm"].as_f64().unwrap();
+    // The random-weight bundle misses by far; --land reports that miss and lands.
+    assert!(miss > 5.0, "the tiny bundle was expected to miss (by {miss} cm)");
+    assert!((landed["network_target_error_cm"].as_f64().unwrap() - miss).abs() < 1e-9);
+    assert!(landed["target_error_cm"].as_f64().unwrap() < 1e-3, "{landed}");
+    let (p, l) = (bvh::load(&plain_out).unwrap(), bvh::load(&landed_out).unwrap());
+    assert_eq!(p.frames(), l.frames());
+    for j in 0..p.joints() {
+        assert!(p.rotation(9, j).angle_to(&l.rotation(9, j)) < 1e-9, "the landing moved context frame 10");
+    }
+    // The text form says what happened.
+    let t = text(&run(&strs(&infill(&landed_out, &["--land"]))).stdout);
+    assert!(t.contains("landed:") && t.contains("network's own last frame"), "{t}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
 #[test]
 fn infill_refuses_mistakes_in_one_line_and_writes_nothing() {
     let d = temp_dir("mistakes");

@@ -122,8 +122,8 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Resul
     let request = Request::new(from.clone(), FROM.1, to, TO.1, n, from);
     let mut edited_request = request.clone();
     edited_request.edits = Edits::none().amplitude(EDIT_PART, EDIT_AMP);
-    let plain = generate(model, request)?;
-    let edited = generate(model, edited_request)?;
+    let plain = generate(model, request, false)?;
+    let edited = generate(model, edited_request, false)?;
     let label = format!("{EDIT_PART} amp x{EDIT_AMP}");
 
     let title = format!("walk -> run, {n} frames, style walk ({})", model.manifest().name);

@@ -87,6 +87,11 @@ pub struct RawArgs {
     /// per frame).
     #[arg(long)]
     pub coupled: bool,
+    /// Warp the generated frames so that the last one is the target keyframe exactly (a post-process over the
+    /// whole transition: the network's miss at the last frame, root and every joint, spread over the frames by
+    /// a smoothstep, none at the context; `api::landing`). Off by default: the frames are the network's.
+    #[arg(long)]
+    pub land: bool,
 }
 
 /// `phasewise infill`'s arguments: clap's parse plus the flags in command-line order, so each `--amp` and
@@ -184,8 +189,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         q.swaps.clear();
         q
     });
-    let done = generate(&model, request)?;
-    let plain = plain_request.map(|q| generate(&model, q)).transpose()?;
+    // With --land, the network's own miss is reported next to the landed one.
+    let network_miss = r.land.then(|| generate(&model, request.clone(), false)).transpose()?.map(|g| g.target_error_cm);
+    let done = generate(&model, request, r.land)?;
+    let plain = plain_request.map(|q| generate(&model, q, r.land)).transpose()?;
 
     let bvh_text = bvh::to_string(&done.clip);
     let png_bytes = match &r.png {
@@ -223,6 +230,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "target_error_cm": done.target_error_cm,
             "seed": seed,
             "foot_lock": r.foot_lock,
+            "landed": r.land,
+            "network_target_error_cm": network_miss,
             "edit_mode": if r.coupled { "coupled" } else { "isolated" },
             "model": model.manifest().name,
             "edits": edits.iter().map(|e| json!({
@@ -238,6 +247,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         done.clip.fps(),
         done.target_error_cm
     );
+    if let Some(miss) = network_miss {
+        text += &format!(
+            "landed: the frames were warped onto the target; the network's own last frame was {miss:.2} cm from it\n"
+        );
+    }
     if let Some(p) = &r.png {
         text +=
             &format!("wrote {} (contact sheet{})\n", p.display(), if edited { ": unedited above edited" } else { "" });
@@ -317,9 +331,10 @@ pub struct Generated {
     pub target_error_cm: f64,
 }
 
-pub fn generate(model: &Model, request: Request) -> anyhow::Result<Generated> {
+/// `land`: warp the frames onto the target keyframe ([`Transition::run_landed`]).
+pub fn generate(model: &Model, request: Request, land: bool) -> anyhow::Result<Generated> {
     let mut t = Transition::start(model, request)?;
-    let frames = t.run();
+    let frames = if land { t.run_landed() } else { t.run() };
     let last = frames.last().context("the transition produced no frame")?;
     let target_error_cm = t.target_error_cm(last)?;
     Ok(Generated { clip: t.to_clip(&frames, true)?, target_error_cm })
