@@ -417,7 +417,7 @@ fn depth_blocks_are_balanced_and_never_above_kc() {
             let blocks = k.div_ceil(kcb);
             assert_eq!(blocks, k.div_ceil(kc), "k {k} kc {kc}: {blocks} blocks of {kcb}, more than needed");
             let last = k - (blocks - 1) * kcb;
-            let unit = if kc % 4 == 0 { 4 } else { 1 };
+            let unit = if kc.is_multiple_of(4) { 4 } else { 1 };
             // Equal blocks up to the rounding: the leftover is at most `unit` per block shorter.
             assert!(
                 last + unit * blocks > kcb,

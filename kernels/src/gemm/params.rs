@@ -93,7 +93,7 @@ pub fn depth_block(k: usize, kc: usize) -> usize {
     if k <= kc {
         return k.max(1);
     }
-    let unit = if kc % 4 == 0 { 4 } else { 1 };
+    let unit = if kc.is_multiple_of(4) { 4 } else { 1 };
     balanced_block(k, kc, unit).min(kc)
 }
 
