@@ -339,6 +339,21 @@ PwStatus pw_inbetweener_start(PwInbetweener *inbetweener);
 // `inbetweener` a live handle; `out` valid for `out_len` writable doubles.
 PwStatus pw_inbetweener_step(PwInbetweener *inbetweener, double *out, size_t out_len);
 
+// Generates every remaining frame of every character at once, warped so that each character's last frame is
+// its target keyframe exactly (the network's miss at the last frame, root and every joint, spread over the
+// frames by a smoothstep, none at the context: a post-process that needs the whole transition). Writes
+// `pw_inbetweener_frames_left` x `pw_inbetweener_characters` x `pw_inbetweener_pose_len` doubles into `out`,
+// frame-major (frame 0 of characters 0, 1, ..., then frame 1, ...); the transition is then done. Frames
+// already taken with `pw_inbetweener_step` are not changed: the warp spreads over the remaining ones.
+// Returns `PW_STATUS_OK`, or `PW_STATUS_DONE` (writing nothing) when no frame is left.
+//
+// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_STATE` (no transition started), `PW_STATUS_BUFFER_TOO_SMALL`
+// (`out_len` is less than the frames left need; nothing is written and the transition does not advance).
+//
+// # Safety
+// `inbetweener` a live handle; `out` valid for `out_len` writable doubles.
+PwStatus pw_inbetweener_run_landed(PwInbetweener *inbetweener, double *out, size_t out_len);
+
 // Loads and validates the model bundle in the folder `dir` (UTF-8 path) into `*out_model`.
 //
 // Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_INVALID_ARGUMENT` (not UTF-8), `PW_STATUS_IO` (a file cannot be

@@ -357,6 +357,52 @@ impl Inbetweener {
         }
         Ok(PwStatus::Ok)
     }
+
+    /// Every remaining frame of every character, warped onto the targets ([`BatchTransition::run_landed`]),
+    /// frame-major: frame 0's poses of characters 0, 1, ..., then frame 1's.
+    fn run_landed(&mut self, out: &mut [f64]) -> Result<PwStatus, Failure> {
+        let nc = self.channels;
+        let chars = self.chars.len();
+        let Some(r) = &mut self.running else {
+            return Err(Failure::state("no transition is running: call pw_inbetweener_start first"));
+        };
+        if r.batch.done() {
+            return Ok(PwStatus::Done);
+        }
+        let left = r.batch.length() - r.batch.generated();
+        let need = left * chars * nc;
+        if out.len() < need {
+            return Err(Failure::new(
+                PwStatus::BufferTooSmall,
+                format!(
+                    "the pose buffer holds {} values, the {left} frames left write {need} ({left} frames x {chars} \
+                     characters x {nc} channels, pw_inbetweener_frames_left x pw_inbetweener_characters x \
+                     pw_inbetweener_pose_len); nothing was written and the transition did not advance",
+                    out.len()
+                ),
+            ));
+        }
+        let first = r.batch.generated();
+        let frames = r.batch.run_landed();
+        for (c, (seq, writer)) in frames.iter().zip(&mut r.writers).enumerate() {
+            for (f, frame) in seq.iter().enumerate() {
+                let at = (f * chars + c) * nc;
+                let row = &mut out[at..at + nc];
+                writer.write(&self.skeleton, &frame.rotations, &frame.translations, row);
+                if let Some(k) = row.iter().position(|v| !v.is_finite()) {
+                    return Err(Failure::new(
+                        PwStatus::Model,
+                        format!(
+                            "the model generated a non-finite value for character {c}, frame {}, channel {k}; the \
+                             bundle's weights are broken: use another bundle",
+                            first + f
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(PwStatus::Ok)
+    }
 }
 
 /// The live in-betweener behind a pointer from C.
@@ -956,6 +1002,32 @@ pub unsafe extern "C" fn pw_inbetweener_step(
         call(inbetweener, |ib| {
             let out = ffi::slice_mut(out, out_len, "out")?;
             ib.step(out)
+        })
+    }
+}
+
+/// Generates every remaining frame of every character at once, warped so that each character's last frame is
+/// its target keyframe exactly (the network's miss at the last frame, root and every joint, spread over the
+/// frames by a smoothstep, none at the context: a post-process that needs the whole transition). Writes
+/// `pw_inbetweener_frames_left` x `pw_inbetweener_characters` x `pw_inbetweener_pose_len` doubles into `out`,
+/// frame-major (frame 0 of characters 0, 1, ..., then frame 1, ...); the transition is then done. Frames
+/// already taken with `pw_inbetweener_step` are not changed: the warp spreads over the remaining ones.
+/// Returns `PW_STATUS_OK`, or `PW_STATUS_DONE` (writing nothing) when no frame is left.
+///
+/// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_STATE` (no transition started), `PW_STATUS_BUFFER_TOO_SMALL`
+/// (`out_len` is less than the frames left need; nothing is written and the transition does not advance).
+///
+/// # Safety
+/// `inbetweener` a live handle; `out` valid for `out_len` writable doubles.
+#[no_mangle]
+pub unsafe extern "C" fn pw_inbetweener_run_landed(
+    inbetweener: *mut PwInbetweener, out: *mut f64, out_len: usize,
+) -> PwStatus {
+    // SAFETY: forwarded; `out` is checked for NULL and length before it is written.
+    unsafe {
+        call(inbetweener, |ib| {
+            let out = ffi::slice_mut(out, out_len, "out")?;
+            ib.run_landed(out)
         })
     }
 }
