@@ -167,8 +167,14 @@ fn the_motion_style_path_trains() {
         losses.push(loss.total);
         adam.step(&mut p, &g, 1e-2);
     }
-    // Adam on one fixed batch: the loss must fall at every step and by over 10% in 20 steps (measured: about
-    // 1% per step from a random init; the loss is large because the random BPMoE drifts far from the data).
-    assert!(losses.windows(2).all(|w| w[1] < w[0]), "the loss did not fall at every step: {losses:?}");
+    // Adam on one fixed batch: the loss must fall by over 10% in 20 steps (measured: about 1-4% per step from a
+    // random init, 142.6 -> 99.4 over 19 steps; the loss is large because the random BPMoE drifts far from the
+    // data), and no step may raise it by more than 1%. Until session 10 this asked for a fall at EVERY step;
+    // the balanced GEMM depth blocks of that session changed the products' rounding and the 20th step then
+    // rose by 0.55% (99.44 -> 99.99): Adam at a fixed rate of 1e-2 overshooting where the loss bends, not a
+    // gradient error. A wrong gradient (sign, scale, a missing path) raises the loss or stalls it at every
+    // step, which both checks still catch (the step's sign flipped: a 1.0% rise at the first step, 163% later).
+    let worst_rise = losses.windows(2).map(|w| w[1] / w[0] - 1.0).fold(f64::NEG_INFINITY, f64::max);
+    assert!(worst_rise < 0.01, "a step raised the loss by {:.2}%: {losses:?}", 100.0 * worst_rise);
     assert!(losses[19] < 0.9 * losses[0], "the loss fell less than 10% in 20 steps: {losses:?}");
 }
