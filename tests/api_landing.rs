@@ -126,6 +126,12 @@ fn run_landed_ends_on_the_target_and_starts_where_run_does() {
     };
     let last_shift = root_shift(29);
     assert!(root_shift(0) <= 3.0 / 900.0 * last_shift + 1e-9, "frame 1 moved {} of {last_shift}", root_shift(0));
+    // With the foot lock on, the lock runs after the warp and keeps the last frame: still on the target.
+    let mut locked_req = req();
+    locked_req.foot_lock = true;
+    let mut locked = Transition::start(&model, locked_req).unwrap();
+    let lf = locked.run_landed();
+    assert!(locked.target_error_cm(&lf[29]).unwrap() < 1e-6 * miss.max(1.0), "the lock moved the landed last frame");
     // Frames taken online are left alone; the warp spreads over the rest.
     let mut half = Transition::start(&model, req()).unwrap();
     let first: Vec<_> = (0..10).map(|_| half.step().unwrap()).collect();

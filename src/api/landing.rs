@@ -20,7 +20,8 @@
 //! It needs the last frame, so it runs on a whole transition, not online: `BatchTransition::run_landed` in
 //! the API, `infill --land` in the CLI, the `_landed` methods of the evaluation. What it costs: the warp
 //! moves a planted foot with the root (by `|d|` spread over the transition), so it adds foot skating where
-//! the miss is large; the evaluation reports the skating of the landed rows for that reason.
+//! the miss is large; the evaluation reports the skating of the landed rows for that reason. With the foot
+//! lock on, `run_landed` runs the lock after the warp, on the warped frames.
 
 use nalgebra::{UnitQuaternion, Vector3};
 

@@ -447,6 +447,24 @@ impl<'m> WorldBatch<'m> {
 
     /// The next frame of every character as (root world position cm, feature joints' world rotations).
     pub fn step(&mut self) -> Option<Vec<WorldPose>> {
+        let mut world = self.step_unlocked()?;
+        self.lock_feet(&mut world);
+        Some(world)
+    }
+
+    /// Applies each character's foot lock (if it has one) to its pose of the next frame, in order: what
+    /// [`step`](Self::step) does after the network's frame, and what a caller that post-processes the
+    /// unlocked frames first (the landing warp) does afterwards, once per frame.
+    pub fn lock_feet(&mut self, world: &mut [WorldPose]) {
+        for ((root, rots), lock) in world.iter_mut().zip(&mut self.locks) {
+            if let Some(lock) = lock {
+                lock.apply(root, rots);
+            }
+        }
+    }
+
+    /// [`step`](Self::step) without the foot lock.
+    pub fn step_unlocked(&mut self) -> Option<Vec<WorldPose>> {
         if self.produced >= self.len {
             return None;
         }
@@ -481,11 +499,6 @@ impl<'m> WorldBatch<'m> {
                 }
             }
             world.push(compose_parts(&pose.parents, pose.root, &from_main, &main, &shadow));
-        }
-        for ((root, rots), lock) in world.iter_mut().zip(&mut self.locks) {
-            if let Some(lock) = lock {
-                lock.apply(root, rots);
-            }
         }
         Some(world)
     }
@@ -602,21 +615,32 @@ impl<'m> BatchTransition<'m> {
     /// keyframe exactly ([`landing`](super::landing): the root's and every joint's miss at the last frame,
     /// spread over the frames by a smoothstep, none at the context). Not online: it runs every remaining step
     /// before returning. Frames already taken with [`step`](Self::step) are not changed; the warp spreads over
-    /// the remaining ones. With the foot lock on, the warp moves locked feet with the root.
+    /// the remaining ones. With the foot lock on, the lock runs on the warped frames (so the warp does not drag
+    /// a planted foot; the lock keeps the last frame on the target).
     pub fn run_landed(&mut self) -> Vec<Vec<Frame>> {
         let mut worlds: Vec<Vec<WorldPose>> = vec![Vec::new(); self.chars.len()];
-        while let Some(poses) = self.world.step() {
+        while let Some(poses) = self.world.step_unlocked() {
             for (w, p) in worlds.iter_mut().zip(poses) {
                 w.push(p);
+            }
+        }
+        for (poses, c) in worlds.iter_mut().zip(&self.chars) {
+            landing::land(poses, &c.target_world);
+        }
+        // The locks, frame by frame across the characters (each lock is stateful and must see its frames in
+        // order).
+        let frames = worlds.first().map_or(0, Vec::len);
+        for f in 0..frames {
+            let mut frame: Vec<WorldPose> = worlds.iter().map(|w| w[f].clone()).collect();
+            self.world.lock_feet(&mut frame);
+            for (w, p) in worlds.iter_mut().zip(frame) {
+                w[f] = p;
             }
         }
         worlds
             .into_iter()
             .zip(&self.chars)
-            .map(|(mut poses, c)| {
-                landing::land(&mut poses, &c.target_world);
-                poses.iter().map(|(root, rots)| c.context.frame_from_world(c.last, root, rots)).collect()
-            })
+            .map(|(poses, c)| poses.iter().map(|(root, rots)| c.context.frame_from_world(c.last, root, rots)).collect())
             .collect()
     }
 
