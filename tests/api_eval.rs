@@ -53,7 +53,14 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     // with the landing warp (`api::landing`).
     assert_eq!(
         method::available(Some(&dir)),
-        vec!["zero_velocity", "interpolation", "phasewise_2part", "phasewise_2part_footlock", "phasewise_2part_landed"]
+        vec![
+            "zero_velocity",
+            "interpolation",
+            "phasewise_2part",
+            "phasewise_2part_footlock",
+            "phasewise_2part_landed",
+            "phasewise_2part_landed_footlock"
+        ]
     );
     assert_eq!(
         method::bundle_dir("phasewise_2part_footlock", Some(&dir)),
@@ -162,6 +169,12 @@ fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
     // The L frames before the target: the last of them is pulled toward the target, the first barely moves.
     let gap = |p: &Pose| (p.root - q.target.root).norm();
     assert!(gap(&b[l - 1]) < gap(&a[l - 1]), "landing did not bring frame L nearer the target");
+    // Landed and locked: the same bundle; the lock turns rotations only, so the root path is the landed one.
+    let mut both = method::create("phasewise_2part_landed_footlock", Some(&dir)).unwrap();
+    assert_eq!(both.name(), "phasewise_2part_landed_footlock");
+    let c = both.infill(&q);
+    assert_eq!(c.len(), l);
+    assert!(c.iter().zip(&b).all(|(x, y)| (x.root - y.root).norm() < 1e-9), "the lock moved the landed root");
     let shift0 = (b[0].root - a[0].root).norm();
     let shift_end = (b[l - 1].root - a[l - 1].root).norm();
     assert!(shift0 < 0.02 * shift_end, "frame 1 moved {shift0} cm against frame L's {shift_end}");

@@ -118,8 +118,8 @@ impl Inbetweener for Interpolation {
 /// API's foot lock after the limb IK (`api::footlock`, a post-process; the plain name is the network's output,
 /// what the paper's tables score). A `_landed` method is its bundle's output warped so that the frame the
 /// network puts on the target is the target exactly (`api::landing`, a post-process that needs the whole
-/// transition: not the paper's method, and not online).
-pub const METHODS: [&str; 12] = [
+/// transition: not the paper's method, and not online); `_landed_footlock` is both, the lock after the warp.
+pub const METHODS: [&str; 15] = [
     "zero_velocity",
     "interpolation",
     "phasewise_1part",
@@ -132,6 +132,9 @@ pub const METHODS: [&str; 12] = [
     "phasewise_1part_landed",
     "phasewise_2part_landed",
     "phasewise_5part_landed",
+    "phasewise_1part_landed_footlock",
+    "phasewise_2part_landed_footlock",
+    "phasewise_5part_landed_footlock",
 ];
 
 /// The suffix of a method whose feet are locked.
@@ -145,7 +148,8 @@ const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models
 /// The bundle directory name of a phasewise method (`phasewise_2part` and `phasewise_2part_footlock` ->
 /// `phasewise-2part`).
 fn bundle_name(method: &str) -> Option<String> {
-    let base = method.strip_suffix(FOOT_LOCK_SUFFIX).or_else(|| method.strip_suffix(LANDED_SUFFIX)).unwrap_or(method);
+    let base = method.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(method);
+    let base = base.strip_suffix(LANDED_SUFFIX).unwrap_or(base);
     base.starts_with("phasewise_").then(|| base.replace('_', "-"))
 }
 
@@ -204,7 +208,7 @@ pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + 
             let m = Model::load(&dir).map_err(|error| MethodError::Load { name: n.into(), error })?;
             let name = METHODS.iter().copied().find(|m| *m == n).expect("listed");
             let mut p = Phasewise::new(name, m, name.ends_with(FOOT_LOCK_SUFFIX));
-            p.landed = name.ends_with(LANDED_SUFFIX);
+            p.landed = name.ends_with(LANDED_SUFFIX) || name.contains(&format!("{LANDED_SUFFIX}{FOOT_LOCK_SUFFIX}"));
             Ok(Box::new(p))
         }
         n => Err(MethodError::Unknown { name: n.into(), available: list() }),
@@ -410,17 +414,27 @@ impl Inbetweener for Phasewise {
             let steps = if self.landed { l + 1 } else { l };
             let mut worlds: Vec<Vec<WorldPose>> = vec![Vec::with_capacity(steps); group.len()];
             for _ in 0..steps {
-                let world = batch.step().expect("the batch runs L + 1 frames");
-                for (w, p) in worlds.iter_mut().zip(world) {
+                // Landing warps the network's frames first; the foot lock (if any) then runs on the warped
+                // frames, as `BatchTransition::run_landed` does.
+                let world = if self.landed { batch.step_unlocked() } else { batch.step() };
+                for (w, p) in worlds.iter_mut().zip(world.expect("the batch runs L + 1 frames")) {
                     w.push(p);
                 }
             }
-            for (mut w, q) in worlds.into_iter().zip(group) {
-                if self.landed {
-                    let target = (q.target.root, q.body.fk(q.target).rot);
-                    crate::api::landing::land(&mut w, &target);
-                    w.truncate(l);
+            if self.landed {
+                for (w, q) in worlds.iter_mut().zip(group) {
+                    crate::api::landing::land(w, &(q.target.root, q.body.fk(q.target).rot));
                 }
+                for f in 0..steps {
+                    let mut frame: Vec<WorldPose> = worlds.iter().map(|w| w[f].clone()).collect();
+                    batch.lock_feet(&mut frame);
+                    for (w, p) in worlds.iter_mut().zip(frame) {
+                        w[f] = p;
+                    }
+                }
+            }
+            for (mut w, q) in worlds.into_iter().zip(group) {
+                w.truncate(l);
                 out.push(w.iter().map(|(root, rots)| q.body.pose_from_globals(*root, rots)).collect());
             }
             i = j;
