@@ -6,7 +6,9 @@
 //! - `inbetween.bvh`: the transition as the model makes it,
 //! - `edited.bvh`: the same transition with one body part edited ([`EDIT_PART`] amplitude x[`EDIT_AMP`]),
 //! - `inbetween.png`: a contact sheet, the unedited transition above the edited one,
-//! - `edit.png`: what the edit changes over the transition (the plot of `plot::edits`).
+//! - `edit.png`: what the edit changes over the transition (the plot of `plot::edits`),
+//! - `landed.bvh`: the unedited transition warped onto the keyframe (`api::landing`, a post-process): its
+//!   last frame is the run's keyframe exactly, where the network's own ends some cm away.
 //!
 //! If the shipped bundle is missing (a partial checkout), it says so and falls back to the **interpolation
 //! baseline** (root translation lerped, local rotations slerped from the last context frame to the target),
@@ -122,6 +124,7 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Resul
     let request = Request::new(from.clone(), FROM.1, to, TO.1, n, from);
     let mut edited_request = request.clone();
     edited_request.edits = Edits::none().amplitude(EDIT_PART, EDIT_AMP);
+    let landed = generate(model, request.clone(), true)?;
     let plain = generate(model, request, false)?;
     let edited = generate(model, edited_request, false)?;
     let label = format!("{EDIT_PART} amp x{EDIT_AMP}");
@@ -139,20 +142,28 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Resul
     let chart = edit_figure(&format!("what {label} changes over the transition"), charts).render().to_png_bytes();
 
     let out = &args.out;
-    let paths = [out.join("inbetween.bvh"), out.join("edited.bvh"), out.join("inbetween.png"), out.join("edit.png")];
-    let (a, b) = (bvh::to_string(&plain.clip), bvh::to_string(&edited.clip));
+    let paths = [
+        out.join("inbetween.bvh"),
+        out.join("edited.bvh"),
+        out.join("inbetween.png"),
+        out.join("edit.png"),
+        out.join("landed.bvh"),
+    ];
+    let (a, b, c) = (bvh::to_string(&plain.clip), bvh::to_string(&edited.clip), bvh::to_string(&landed.clip));
     write_all_or_nothing(&[
         (&paths[0], a.as_bytes()),
         (&paths[1], b.as_bytes()),
         (&paths[2], &sheet),
         (&paths[3], &chart),
+        (&paths[4], c.as_bytes()),
     ])?;
     let summary = format!(
         "walk -> run: {ctx} context + {n} generated frames at {:.0} fps; last frame {:.2} cm from the target \
-         (edited: {:.2} cm), mean over joints\n",
+         (edited: {:.2} cm; landed.bvh, warped onto it: {:.2} cm), mean over joints\n",
         plain.clip.fps(),
         plain.target_error_cm,
-        edited.target_error_cm
+        edited.target_error_cm,
+        landed.target_error_cm
     );
     Ok(Written {
         files: paths.to_vec(),
@@ -254,7 +265,7 @@ mod tests {
         std::fs::remove_dir_all(&out).ok();
     }
 
-    /// With the shipped bundle: four files; both BVHs reload with context + generated frames at the model's
+    /// With the shipped bundle: five files; the BVHs reload with context + generated frames at the model's
     /// frame rate and start with the walk's context. Skipped (printed) when the bundle is not in this checkout.
     #[test]
     fn with_the_shipped_bundle_the_demo_writes_both_transitions_the_sheet_and_the_plot() {
@@ -266,7 +277,7 @@ mod tests {
         let out = temp("model");
         let args = Args { out: out.clone(), frames: 30, model: None };
         let w = run_with(&args, &dir, false).unwrap();
-        assert_eq!(w.files.len(), 4);
+        assert_eq!(w.files.len(), 5);
         let (plain, edited) = w.target_error_cm.unwrap();
         eprintln!("demo: last frame {plain:.2} cm from the target, edited {edited:.2} cm");
         let walk = bvh::load(&assets().join("clips").join(FROM.0)).unwrap();
@@ -283,8 +294,17 @@ mod tests {
             std::fs::read(&w.files[1]).unwrap(),
             "the edit changes nothing"
         );
-        for f in &w.files[2..] {
+        for f in &w.files[2..4] {
             assert!(std::fs::metadata(f).unwrap().len() > 1000, "{}", f.display());
+        }
+        // landed.bvh: the same context, and its last frame the run's keyframe (rotations and hips).
+        let landed = bvh::load(&w.files[4]).unwrap();
+        let runc = bvh::load(&assets().join("clips").join(TO.0)).unwrap();
+        assert_eq!(landed.frames(), CONTEXT + 30);
+        let last = CONTEXT + 29;
+        for j in 0..landed.joints() {
+            assert!(landed.rotation(9, j).angle_to(&walk.rotation(FROM.1, j)) < 1e-4, "joint {j} context");
+            assert!(landed.rotation(last, j).angle_to(&runc.rotation(TO.1, j)) < 1e-4, "joint {j} not landed");
         }
         std::fs::remove_dir_all(&out).ok();
     }
