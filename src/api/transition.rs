@@ -612,7 +612,7 @@ impl<'m> BatchTransition<'m> {
     }
 
     /// The remaining frames, `[character][frame]`, warped so that each character's last frame is its target
-    /// keyframe exactly ([`landing`](super::landing): the root's and every joint's miss at the last frame,
+    /// keyframe exactly ([`landing`]: the root's and every joint's miss at the last frame,
     /// spread over the frames by a smoothstep, none at the context). Not online: it runs every remaining step
     /// before returning. Frames already taken with [`step`](Self::step) are not changed; the warp spreads over
     /// the remaining ones. With the foot lock on, the lock runs on the warped frames (so the warp does not drag
