@@ -4,8 +4,8 @@
 //! kinematics with the clip's own bone offsets ([`Body::fk`]), so every method, the ground truth included,
 //! is scored through the same FK.
 //!
-//! FK (as motion::kinematics): G_rot[j] = G_rot[p] L[j], G_pos[j] = G_pos[p] + G_rot[p] o_j; the root takes
-//! `Pose::root` and G_rot = L. IK of the rotations: L[j] = G_rot[p]^-1 G_rot[j].
+//! FK (as motion::kinematics): `G_rot[j] = G_rot[p] L[j]`, `G_pos[j] = G_pos[p] + G_rot[p] o_j`; the root takes
+//! `Pose::root` and `G_rot = L`. IK of the rotations: `L[j] = G_rot[p]^-1 G_rot[j]`.
 
 use crate::data::features::{Rig, SeqFrames};
 use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};

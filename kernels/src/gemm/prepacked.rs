@@ -3,10 +3,10 @@
 //! all of W, transpose it into panels and write the panels, before the product reads them once more.
 //!
 //! Layout of [`PackedB`] (`k x n`, packed for one ISA's NR and depth block `kc`, the ISA's KC balanced over k
-//! by [`params::depth_block`](super::params::depth_block)): depth block `pc` (a multiple of `kc`, `kcb` rows
+//! by [`super::params::depth_block`]): depth block `pc` (a multiple of `kc`, `kcb` rows
 //! deep) starts at `pc * n_pad` (`n_pad` = n rounded up to NR) and holds `n_pad / NR` panels of
 //! `kcb x NR`, panel `jp` at `jp * NR * kcb`, element `(p, j)` at `p * NR + j`: exactly what
-//! [`pack_b`](super::pack::pack_b) writes for one `KC x NC` block with NC = n, so the microkernel is the same.
+//! `pack::pack_b` writes for one `KC x NC` block with NC = n, so the microkernel is the same.
 //! Columns past `n` are zero.
 //!
 //! A `PackedB` records the ISA and KC it was packed for; a product on another ISA is refused (panic with the
