@@ -30,6 +30,18 @@ fn eval_view(c: &Clip) -> (Body, Vec<Pose>, BTreeMap<String, Vec<PartInfo>>) {
     (body, poses, cf.parts)
 }
 
+/// The walk's frames 30..150 as the style clip of a query.
+fn walk_style(walk: &Clip, body: &Body, poses: &[Pose]) -> StyleClip {
+    StyleClip {
+        style: "walk".into(),
+        clip: walk.name.clone(),
+        start: 30,
+        body: body.clone(),
+        poses: poses[30..150].to_vec(),
+        modified: None,
+    }
+}
+
 fn models_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("phasewise_api_eval_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -78,14 +90,7 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     assert_eq!(m.name(), "phasewise_2part");
     let (body, poses, parts) = eval_view(&walk);
     assert!(m.check(&body, &parts).is_ok());
-    let style = StyleClip {
-        style: "walk".into(),
-        clip: walk.name.clone(),
-        start: 30,
-        body: body.clone(),
-        poses: poses[30..150].to_vec(),
-        modified: None,
-    };
+    let style = walk_style(&walk, &body, &poses);
     let query = |start: usize, l: usize| Query {
         body: &body,
         parts: &parts,
@@ -145,14 +150,7 @@ fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
     let mut landed = method::create("phasewise_2part_landed", Some(&dir)).unwrap();
     assert_eq!(landed.name(), "phasewise_2part_landed");
     let (body, poses, parts) = eval_view(&walk);
-    let style = StyleClip {
-        style: "walk".into(),
-        clip: walk.name.clone(),
-        start: 30,
-        body: body.clone(),
-        poses: poses[30..150].to_vec(),
-        modified: None,
-    };
+    let style = walk_style(&walk, &body, &poses);
     let l = 20;
     let q = Query {
         body: &body,
