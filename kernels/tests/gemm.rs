@@ -460,3 +460,67 @@ fn explicit_blockings_with_ragged_depth_blocks() {
         }
     }
 }
+
+/// The AVX-512 kernel has two schedules of the same FMAs (`BroadcastForm`), one chosen per CPU. Whichever this
+/// host picks, the other must compute exactly the same tile: both forms, bit for bit, on every row and column
+/// edge (including the 8- and 4-row loops), depths around the 4-step unroll, beta 0 over NaN and beta != 0,
+/// and neither may write outside the tile. Both are also held to the f64 product.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn avx512_broadcast_forms_agree_on_every_edge() {
+    use phasewise_kernels::gemm::{avx512_tile, broadcast_form, BroadcastForm};
+    if !Isa::Avx512.available() {
+        eprintln!("avx512_broadcast_forms_agree_on_every_edge: skipped: this CPU lacks AVX-512F");
+        return;
+    }
+    eprintln!("this CPU's default form: {:?} (vendor {})", broadcast_form(), phasewise_kernels::gemm::cpu_vendor());
+    const MR: usize = 12;
+    const NR: usize = 32;
+    let ldc = NR + 5;
+    let mut rng = Rng::new(71);
+    let mut tiles = 0;
+    for &k in &[0usize, 1, 3, 4, 5, 8, 13, 192] {
+        let pa = rng.vec(MR * k, 1.0);
+        let pb = rng.vec(NR * k, 1.0);
+        for mr in 1..=MR {
+            for nr in 1..=NR {
+                for &(alpha, beta) in &[(1.0f32, 0.0f32), (-0.75, 0.5)] {
+                    let c0: Vec<f32> = if beta == 0.0 { vec![f32::NAN; MR * ldc] } else { rng.vec(MR * ldc, 1.0) };
+                    let mut got = [c0.clone(), c0.clone()];
+                    for (g, form) in got.iter_mut().zip([BroadcastForm::Folded, BroadcastForm::Separate]) {
+                        assert!(avx512_tile(form, k, &pa, &pb, g, ldc, alpha, beta, mr, nr));
+                    }
+                    for i in 0..MR {
+                        for j in 0..ldc {
+                            let at = i * ldc + j;
+                            let (f, s) = (got[0][at], got[1][at]);
+                            if i >= mr || j >= nr {
+                                assert!(
+                                    f.to_bits() == c0[at].to_bits() && s.to_bits() == c0[at].to_bits(),
+                                    "k {k} mr {mr} nr {nr}: C[{i}][{j}] outside the tile was written"
+                                );
+                                continue;
+                            }
+                            assert_eq!(f.to_bits(), s.to_bits(), "k {k} mr {mr} nr {nr} C[{i}][{j}]: {f} vs {s}");
+                            let (mut want, mut mag) = (0.0f64, 0.0f64);
+                            for p in 0..k {
+                                let t = pa[p * MR + i] as f64 * pb[p * NR + j] as f64;
+                                want += t;
+                                mag += t.abs();
+                            }
+                            let cb = if beta == 0.0 { 0.0 } else { beta as f64 * c0[at] as f64 };
+                            let want = alpha as f64 * want + cb;
+                            let tol = 2.0 * U * (k as f64 + 4.0) * (alpha.abs() as f64 * mag + cb.abs()) + 1e-30;
+                            assert!(
+                                (f as f64 - want).abs() <= tol,
+                                "k {k} mr {mr} nr {nr} C[{i}][{j}]: {f}, want {want} (tol {tol:.2e})"
+                            );
+                        }
+                    }
+                    tiles += 1;
+                }
+            }
+        }
+    }
+    assert_eq!(tiles, 8 * MR * NR * 2);
+}

@@ -141,6 +141,30 @@ unsafe fn finish(y: *mut f32, acc: f32, alpha: f32, beta: f32) {
     *y = if beta == 0.0 { alpha * acc } else { alpha * acc + beta * *y };
 }
 
+/// Asks for the cache lines of `rows[q][p..p + len]`, `q` in 0..4: the dot form's next four rows at the
+/// columns it is reading now, two four-row blocks (8 `ldm`) ahead.
+///
+/// Why: with rows of 1024 floats (the LSTM's `W_ih`, `W_hh`) each row is exactly one 4 KiB page, and the
+/// hardware stream prefetchers do not cross a page: every row starts a stream that must be trained again. On
+/// AMD Zen 5 this held the 16 MiB LSTM gemv to 25 GB/s from L3 against the 56 GB/s read probe (kernels/
+/// BENCHMARKS.md, session 11). Prefetches never fault, so the rows past the matrix are harmless addresses.
+#[inline(always)]
+unsafe fn prefetch_next_rows(rows: &[*const f32; 4], p: usize, len: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
+        let mut off = 0;
+        while off < len {
+            for r in rows {
+                _mm_prefetch::<_MM_HINT_T0>(r.wrapping_add(p + off) as *const i8);
+            }
+            off += 16;
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (rows, p, len);
+}
+
 /// Dot form (module docs). `x` contiguous with `k` floats; row `r` of M at `mat + r*ldm`.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
@@ -152,8 +176,16 @@ unsafe fn dot_rows<S: Simd>(
     while r + 4 <= rows {
         let m = [mat.add(r * ldm), mat.add((r + 1) * ldm), mat.add((r + 2) * ldm), mat.add((r + 3) * ldm)];
         let mut acc = [[S::zero(); 2]; 4];
+        // The next four rows, at the same columns (see `prefetch_next_rows`).
+        let next = [
+            m[0].wrapping_add(8 * ldm),
+            m[1].wrapping_add(8 * ldm),
+            m[2].wrapping_add(8 * ldm),
+            m[3].wrapping_add(8 * ldm),
+        ];
         let mut p = 0;
         while p + 2 * l <= k {
+            prefetch_next_rows(&next, p, 2 * l);
             let (x0, x1) = (S::load(x.add(p)), S::load(x.add(p + l)));
             for q in 0..4 {
                 acc[q][0] = S::fma(S::load(m[q].add(p)), x0, acc[q][0]);

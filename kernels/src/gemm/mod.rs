@@ -24,6 +24,8 @@ mod ukernel_avx512;
 pub use pack::transpose_block_for_test;
 pub use params::Blocking;
 pub use prepacked::{sgemm_packed, sgemm_packed_cols, sgemm_packed_isa, PackedB};
+#[cfg(target_arch = "x86_64")]
+pub use ukernel_avx512::{broadcast_form, cpu_vendor, BroadcastForm};
 
 use crate::simd::{Scalar, Simd};
 use crate::{par, Isa, Par};
@@ -386,4 +388,44 @@ pub fn microkernel_variant_avx512(v: u32, k: usize, reps: usize) -> f32 {
     }
     let _ = (v, k, reps);
     0.0
+}
+
+/// Test hook: one AVX-512 12 x 32 tile in the given broadcast form, `C[0..mr, 0..nr] = alpha * Apanel *
+/// Bpanel + beta * C` (`pa`: packed `12 x k`, `pb`: packed `k x 32`, `c`: `mr` rows of stride `ldc`), so a
+/// test can hold both forms to each other on every edge. Returns `false` (C untouched) without AVX-512 or
+/// when a slice is too short for the tile.
+#[doc(hidden)]
+#[cfg(target_arch = "x86_64")]
+#[allow(clippy::too_many_arguments)]
+pub fn avx512_tile(
+    form: BroadcastForm, k: usize, pa: &[f32], pb: &[f32], c: &mut [f32], ldc: usize, alpha: f32, beta: f32, mr: usize,
+    nr: usize,
+) -> bool {
+    use params::{AVX512_MR as MR, AVX512_NR as NR};
+    let c_needed = if mr == 0 { 0 } else { (mr - 1) * ldc + nr };
+    if !Isa::Avx512.available()
+        || !(1..=MR).contains(&mr)
+        || !(1..=NR).contains(&nr)
+        || ldc < nr
+        || pa.len() < MR * k
+        || pb.len() < NR * k
+        || c.len() < c_needed
+    {
+        return false;
+    }
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn go(
+        form: BroadcastForm, k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32,
+        mr: usize, nr: usize,
+    ) {
+        match form {
+            BroadcastForm::Folded => ukernel_avx512::kernel_12x32::<1>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c),
+            BroadcastForm::Separate => ukernel_avx512::kernel_12x32::<0>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c),
+        }
+    }
+    // SAFETY: AVX-512F checked; the panels hold 12k and 32k floats and C covers `mr` rows of `nr` columns at
+    // stride `ldc` (checked above); the kernel touches nothing else of C.
+    unsafe { go(form, k, pa.as_ptr(), pb.as_ptr(), c.as_mut_ptr(), ldc, alpha, beta, mr, nr) };
+    true
 }

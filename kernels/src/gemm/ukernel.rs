@@ -46,7 +46,11 @@ pub(crate) unsafe fn microkernel<S: Simd, const MR: usize, const NV: usize>(
     // condition is a constant of the instantiation, so the other paths never see the branch.
     #[cfg(target_arch = "x86_64")]
     if S::LANES == 16 && MR == super::ukernel_avx512::MR && NV * S::LANES == super::ukernel_avx512::NR {
-        return super::ukernel_avx512::kernel_12x32::<1>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next);
+        use super::ukernel_avx512::{broadcast_form, kernel_12x32, BroadcastForm};
+        return match broadcast_form() {
+            BroadcastForm::Folded => kernel_12x32::<1>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next),
+            BroadcastForm::Separate => kernel_12x32::<0>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next),
+        };
     }
     microkernel_generic::<S, MR, NV>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next)
 }

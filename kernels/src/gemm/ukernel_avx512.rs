@@ -19,8 +19,18 @@
 //! unrolling is not what helps: the folded broadcasts are. Software prefetch of the A panel 1 KiB ahead (3
 //! `prefetcht0` per iteration) measured within noise on the GEMM shapes and was left out.
 //!
+//! **Which form runs depends on the core** ([`broadcast_form`]). The figures above are from the Intel Xeon
+//! (Emerald Rapids class) the kernel was written on. On AMD Zen 5 (EPYC, family 26, KVM; session 11, machine
+//! otherwise idle, `tune ukernel 192 V` and `tune ukernel-ab 192 10`) it is the other way round: the folded
+//! form ran at 79-80% of the FMA probe, the separate broadcasts (variant 0) at 98%, and the generic body at
+//! 94-95%; in 10 alternating rounds the folded form was 0.74-0.93x the generic body. Through whole products
+//! the separate form lifted every training shape by 8-17% and the 1024^3 and 2048^3 squares by 10-15% on
+//! that machine (kernels/BENCHMARKS.md, session 11). So AMD gets `Separate` and every other vendor `Folded`;
+//! `PHASEWISE_AVX512_BROADCAST=folded|separate` overrides the choice, and the two forms give bit-identical
+//! results (test `avx512_broadcast_forms_agree_on_every_edge`), so the choice is never a numerical one.
+//!
 //! Registers: accumulators zmm0..zmm23 (row `i` in zmm(2i), zmm(2i+1): columns 0..16 and 16..32), B row in
-//! zmm24/zmm25; the folded broadcasts need no register. The depth loop runs 4 steps per iteration (A advances
+//! zmm24/zmm25; the folded broadcasts need no register, the separate ones use zmm26..zmm29 in turn. The depth loop runs 4 steps per iteration (A advances
 //! 4 * 48 bytes, B 4 * 128), then the `k % 4` rest one step at a time.
 //!
 //! Row edges: a tile of `mr <= 8` (or `<= 4`) rows runs an 8-row (4-row) copy of the loop that skips the FMAs of
@@ -130,9 +140,69 @@ macro_rules! depth_loop {
     };
 }
 
+/// How the kernel gets each A value into the 16 lanes: two schedules of the same 24 FMAs per depth step, with
+/// bit-identical results (each lane is `fma(a_i, b_j, acc)` either way). Which is faster depends on the core
+/// (module docs), so it is chosen once per process by [`broadcast_form`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BroadcastForm {
+    /// `vfmadd231ps zmm, zmm, [a]{1to16}`: 26 uops per step. Faster on the Intel cores measured.
+    Folded,
+    /// `vbroadcastss zmm, [a]` then two register FMAs: 38 uops per step. Faster on AMD Zen 5.
+    Separate,
+}
+
+impl BroadcastForm {
+    pub fn name(self) -> &'static str {
+        match self {
+            BroadcastForm::Folded => "folded",
+            BroadcastForm::Separate => "separate",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<BroadcastForm> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "folded" => Some(BroadcastForm::Folded),
+            "separate" => Some(BroadcastForm::Separate),
+            _ => None,
+        }
+    }
+}
+
+/// The CPU vendor string of `cpuid` leaf 0 (`"GenuineIntel"`, `"AuthenticAMD"`, ...).
+pub fn cpu_vendor() -> String {
+    // Leaf 0 exists on every x86-64 CPU (and `__cpuid` is a safe function on this toolchain).
+    let r = __cpuid(0);
+    let mut v = Vec::with_capacity(12);
+    for w in [r.ebx, r.edx, r.ecx] {
+        v.extend_from_slice(&w.to_le_bytes());
+    }
+    String::from_utf8_lossy(&v).into_owned()
+}
+
+static FORM: std::sync::OnceLock<BroadcastForm> = std::sync::OnceLock::new();
+
+/// The broadcast form every AVX-512 product uses: `PHASEWISE_AVX512_BROADCAST=folded|separate` if set, else
+/// `Separate` on AMD and `Folded` elsewhere (the measurements behind the default are in the module docs).
+/// Chosen once and cached; an unknown value falls back to the default with a warning on stderr.
+pub fn broadcast_form() -> BroadcastForm {
+    *FORM.get_or_init(|| {
+        let default = if cpu_vendor() == "AuthenticAMD" { BroadcastForm::Separate } else { BroadcastForm::Folded };
+        match std::env::var("PHASEWISE_AVX512_BROADCAST") {
+            Ok(v) if !v.is_empty() => BroadcastForm::parse(&v).unwrap_or_else(|| {
+                eprintln!(
+                    "warning: PHASEWISE_AVX512_BROADCAST={v:?} is not one of folded|separate; using {}",
+                    default.name()
+                );
+                default
+            }),
+            _ => default,
+        }
+    })
+}
+
 /// `C[0..mr, 0..nr] = alpha * Apanel * Bpanel + beta * C` for one 12 x 32 tile, with the contract of
 /// [`super::ukernel::microkernel`] (`pa`: packed `12 x k`, `pb`: packed `k x 32`, both zero-padded).
-/// `VARIANT` 1 is the kernel; 0 (separate broadcasts) exists for the measurement in the module docs.
+/// `VARIANT` 1 is [`BroadcastForm::Folded`], 0 is [`BroadcastForm::Separate`].
 #[target_feature(enable = "avx512f")]
 #[inline]
 #[allow(clippy::too_many_arguments)]
@@ -150,7 +220,13 @@ pub(crate) unsafe fn kernel_12x32<const VARIANT: u32>(
     let mut acc = [_mm512_setzero_ps(); 24];
     let (k4, kr) = (k / 4, k % 4);
     if VARIANT == 0 {
-        depth_loop!(row_bc, 12, k4, kr, pa, pb, acc);
+        if mr > 8 {
+            depth_loop!(row_bc, 12, k4, kr, pa, pb, acc);
+        } else if mr > 4 {
+            depth_loop!(row_bc, 8, k4, kr, pa, pb, acc);
+        } else {
+            depth_loop!(row_bc, 4, k4, kr, pa, pb, acc);
+        }
     } else if mr > 8 {
         depth_loop!(row_emb, 12, k4, kr, pa, pb, acc);
     } else if mr > 4 {

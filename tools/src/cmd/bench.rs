@@ -138,10 +138,11 @@ fn gemm(args: GemmArgs) -> Result<()> {
 
     if !out.json {
         println!(
-            "# machine: {} cpus visible, rayon pool {}, best path {}",
+            "# machine: {} cpus visible, rayon pool {}, best path {}{}",
             std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
             rayon::current_num_threads(),
-            phasewise_kernels::isa().name()
+            phasewise_kernels::isa().name(),
+            cpu_line()
         );
         println!("# FMA peak (register-only loop) and streaming read bandwidth, measured now:");
     }
@@ -385,6 +386,23 @@ fn model_configs(a: &ModelArgs) -> Result<Vec<String>> {
     Ok(v)
 }
 
+/// `, AuthenticAMD, AVX-512 broadcasts separate`: the CPU vendor and the AVX-512 kernel's broadcast form
+/// (`phasewise_kernels::gemm::broadcast_form`), so a table says which kernel schedule it timed.
+fn cpu_line() -> String {
+    #[cfg(target_arch = "x86_64")]
+    {
+        use phasewise_kernels::gemm::{broadcast_form, cpu_vendor};
+        let form = if phasewise_kernels::Isa::Avx512.available() {
+            format!(", AVX-512 broadcasts {}", broadcast_form().name())
+        } else {
+            String::new()
+        };
+        format!(", {}{form}", cpu_vendor())
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    String::new()
+}
+
 /// The machine's FMA peak (best path) for 1 and 2 threads, GFLOP/s, best of a few probes.
 fn probe_peak(out: &Out, secs: f64) -> [f64; 2] {
     let isa = phasewise_kernels::isa();
@@ -423,9 +441,10 @@ fn infer(a: ModelArgs) -> Result<()> {
     let configs = model_configs(&a)?;
     if !out.json {
         println!(
-            "# machine: {} cpus visible, best path {}; peaks measured now:",
+            "# machine: {} cpus visible, best path {}{}; peaks measured now:",
             std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
-            phasewise_kernels::isa().name()
+            phasewise_kernels::isa().name(),
+            cpu_line()
         );
     }
     let mut peak = probe_peak(&out, 4.0 * secs);
