@@ -83,11 +83,23 @@ pub(crate) unsafe fn pack_b(
         let w = nr.min(nc - jb);
         if b.cs == 1 {
             // op(B) rows contiguous in j: one contiguous copy of w per depth step.
-            for p in 0..kc {
-                let src = b.at(p0 + p, j0 + jb);
-                std::ptr::copy_nonoverlapping(src, dst.add(p * nr), w);
-                for j in w..nr {
-                    *dst.add(p * nr + j) = 0.0;
+            if w == nr && nr.is_multiple_of(16) {
+                // Full panels in runs of a constant 16 floats, which compile to vector moves in the caller's
+                // ISA. A `copy_nonoverlapping` of run-time length `w` compiled to a `memmove` call per row: 16%
+                // of the LSTM `dx` product's time on Zen 5 (perf, session 11).
+                for p in 0..kc {
+                    let src = b.at(p0 + p, j0 + jb);
+                    for q in (0..nr).step_by(16) {
+                        std::ptr::copy_nonoverlapping(src.add(q), dst.add(p * nr + q), 16);
+                    }
+                }
+            } else {
+                for p in 0..kc {
+                    let src = b.at(p0 + p, j0 + jb);
+                    std::ptr::copy_nonoverlapping(src, dst.add(p * nr), w);
+                    for j in w..nr {
+                        *dst.add(p * nr + j) = 0.0;
+                    }
                 }
             }
         } else {
