@@ -21,7 +21,7 @@ fn shape_args(a: &[String], isa: Isa, name: &str) -> (Shape, Blocking) {
         let nc = a.get(8).map(|s| s.parse().unwrap()).unwrap_or(blk.nc);
         blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc };
     }
-    (Shape { name: name.into(), ta, tb, m, n, k }, blk)
+    (Shape { name: name.into(), ta, tb, m, n, k, prepacked: false }, blk)
 }
 
 /// `avx512 NT 64x4096x1024 kc 192 mc 840 nc 1024`: what a line measured.

@@ -5,7 +5,7 @@
 //! of the product *before* it is timed, on sampled entries (all four corners, the last row and column, which
 //! exercise the edge tiles, and pseudo-random interior entries), so a fast wrong kernel never reaches a table.
 
-use crate::gemm::{sgemm_isa, Trans};
+use crate::gemm::{sgemm_isa, sgemm_packed_isa, PackedB, Trans};
 use crate::{Isa, Par};
 use std::time::Instant;
 
@@ -19,11 +19,15 @@ pub struct Shape {
     pub m: usize,
     pub n: usize,
     pub k: usize,
+    /// B is a weight packed once beforehand ([`crate::gemm::PackedB`], outside the timing) and multiplied with
+    /// [`crate::gemm::sgemm_packed_isa`]: what the models run, since a weight is packed once per optimizer
+    /// step (training) or once at load (inference) and then used by every product of that step or frame.
+    pub prepacked: bool,
 }
 
 impl Shape {
     fn new(name: &str, ta: Trans, tb: Trans, m: usize, n: usize, k: usize) -> Shape {
-        Shape { name: name.to_string(), ta, tb, m, n, k }
+        Shape { name: name.to_string(), ta, tb, m, n, k, prepacked: false }
     }
     pub fn flops(&self) -> f64 {
         2.0 * self.m as f64 * self.n as f64 * self.k as f64
@@ -73,6 +77,16 @@ pub fn training_shapes(b: usize) -> Vec<Shape> {
     v.push(Shape::new("lstm1024x4096.dW", Trans::T, Trans::N, 4096, 1024, b));
     v.push(Shape::new("lstm1024x4096.dx", Trans::N, Trans::N, b, 1024, 4096));
     v
+}
+
+/// The training shapes whose B is a weight (the forward `x W^T` of every layer and the LSTM's `dx = dy W`), as
+/// the models run them: B prepacked. Named `<shape>+pk`.
+pub fn prepacked_training_shapes(b: usize) -> Vec<Shape> {
+    training_shapes(b)
+        .into_iter()
+        .filter(|s| s.name.ends_with(".fwd") || s.name.ends_with(".dx"))
+        .map(|s| Shape { name: format!("{}+pk", s.name), prepacked: true, ..s })
+        .collect()
 }
 
 /// PAE conv as one GEMM per sample: W (23 x 69*61) times col (69*61 x 61).
@@ -288,8 +302,10 @@ pub fn time_best_pair(min_seconds: f64, mut f: impl FnMut(), mut g: impl FnMut()
 pub fn measure_against(
     s: &Shape, o: &mut Operands, isa: Isa, par: Par, min_seconds: f64, mut other: impl FnMut(&mut Operands),
 ) -> Result<(f64, f64), String> {
-    let run = |o: &mut Operands| {
-        sgemm_isa(isa, par, s.ta, s.tb, s.m, s.n, s.k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc)
+    let packed = s.prepacked.then(|| PackedB::pack_isa(isa, s.tb, s.k, s.n, &o.b, o.ldb));
+    let run = |o: &mut Operands| match &packed {
+        Some(bp) => sgemm_packed_isa(isa, par, s.ta, s.m, 1.0, &o.a, o.lda, bp, 0.0, &mut o.c, o.ldc),
+        None => sgemm_isa(isa, par, s.ta, s.tb, s.m, s.n, s.k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc),
     };
     o.c.fill(f32::NAN);
     run(o);
@@ -302,8 +318,10 @@ pub fn measure_against(
 
 /// Validate, then time `sgemm_isa(isa, par, ..)` on `s`; returns GFLOP/s.
 pub fn measure_ours(s: &Shape, o: &mut Operands, isa: Isa, par: Par, min_seconds: f64) -> Result<f64, String> {
-    let run = |o: &mut Operands| {
-        sgemm_isa(isa, par, s.ta, s.tb, s.m, s.n, s.k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc)
+    let packed = s.prepacked.then(|| PackedB::pack_isa(isa, s.tb, s.k, s.n, &o.b, o.ldb));
+    let run = |o: &mut Operands| match &packed {
+        Some(bp) => sgemm_packed_isa(isa, par, s.ta, s.m, 1.0, &o.a, o.lda, bp, 0.0, &mut o.c, o.ldc),
+        None => sgemm_isa(isa, par, s.ta, s.tb, s.m, s.n, s.k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc),
     };
     o.c.fill(f32::NAN);
     run(o);

@@ -21,8 +21,9 @@
 //! SGEMM follows BLIS: op(B) is packed into `KC x NR` micro-panels, op(A) into `MR x KC` micro-panels (both
 //! transposes are absorbed by the packing; `x W^T` uses register transposes: 16 x 16 on AVX-512, 8 x 8 on AVX2), and a
 //! register-blocked microkernel (AVX-512 12 x 32, AVX2 6 x 16, scalar 4 x 4) runs over them in five loops
-//! NC -> KC -> MC -> NR -> MR. MC, KC, NC come from this CPU's caches (48 KiB L1d, 2 MiB L2 per core); the
-//! arithmetic is in [`gemm::params`]. Two variants of the loop order serve the model's shapes: when all of
+//! NC -> KC -> MC -> NR -> MR. MC, KC, NC were derived for a 48 KiB L1d and 2 MiB L2 per core; the L2 budgets
+//! (packed A of the prepacked product, the row-strip walk) follow the L2 `cpuid` reports ([`gemm::params::caches`]);
+//! the arithmetic is in [`gemm::params`]. Two variants of the loop order serve the model's shapes: when all of
 //! `m` fits one MC block (batch 32..256) each B micro-panel is packed right before use and consumed from L1;
 //! when the packed B block fits L2 (short depth, weight gradients) C is walked by row strips. Batch-1
 //! products (`m == 1`, or `n == 1` with A as stored) stream the matrix once ([`gemm::gemv`]).

@@ -275,6 +275,11 @@ fn model_layer_shapes() {
     for (ta, tb, m, n, k) in cases {
         check_case(&Case { ta, tb, m, n, k, pad: 0, alpha: 1.0, beta: 0.0 }, &isas, &PARS, &mut rng);
     }
+    // Deeper than the prepacked product's A budget on any L2 up to 16 MiB (300 x 8000 floats = 9.6 MB of packed
+    // A), so its depth is cut into chunks: beta must apply once, at the first chunk, and alpha to every one.
+    for (ta, tb) in [(Trans::N, Trans::N), (Trans::N, Trans::T), (Trans::T, Trans::T)] {
+        check_case(&Case { ta, tb, m: 300, n: 40, k: 8000, pad: 3, alpha: 0.5, beta: -1.5 }, &isas, &PARS, &mut rng);
+    }
     // Accumulating into an existing gradient (beta = 1) on one large shape.
     check_case(
         &Case { ta: Trans::T, tb: Trans::N, m: 512, n: 222, k: b, pad: 0, alpha: 1.0, beta: 1.0 },

@@ -303,7 +303,7 @@ unsafe fn blocked<S: Simd, const MR: usize, const NV: usize>(
             'mc: for ic in (0..m).step_by(blk.mc) {
                 let mcb = blk.mc.min(m - ic);
                 pack_a::<MR>(a, ic, mcb, pc, kcb, pa, transpose_rows);
-                if kcb * ncb.div_ceil(nr) * nr * 4 <= params::B_BLOCK_L2_BYTES {
+                if kcb * ncb.div_ceil(nr) * nr * 4 <= params::b_block_l2_bytes() {
                     // The packed B block fits L2 (short depth, e.g. weight gradients with k = batch): walk C
                     // row-strip by row-strip, so each A micro-panel stays in L1 and C is written as 14
                     // sequential streams rather than down 4 KiB-strided columns.

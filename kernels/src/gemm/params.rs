@@ -1,7 +1,11 @@
 //! Register blocking (MR x NR) and cache blocking (MC, KC, NC) per ISA: the one place these numbers live.
 //!
 //! The machine they are derived for (`lscpu`, Xeon "Emerald Rapids" class, KVM): per core L1d 48 KiB,
-//! L2 2 MiB; L3 300 MiB shared; 2 cores; 2 FMA units of 512 bits per core.
+//! L2 2 MiB; L3 300 MiB shared; 2 cores; 2 FMA units of 512 bits per core. The two L2 budgets below
+//! ([`b_block_l2_bytes`], [`prepacked_a_block_bytes`]) follow the L2 of the CPU the code runs on
+//! ([`caches`]). Checked on a second machine (session 11, AMD EPYC Zen 5, KVM: L1d 48 KiB, L2 1 MiB, L3 32
+//! MiB; `tune`, alternating): MC = 420 against 840 on 1024^3, 2048^3 and `TN 4096 x 1024 x 64` measured
+//! within noise either way, so MC, KC and NC stay as derived here.
 //!
 //! Loop order of the macrokernel (see `gemm/mod.rs`): NC (columns of C) -> KC (depth) -> MC (rows of C) ->
 //! NR (micro-panel of packed B) -> MR (micro-panel of packed A). Who lives where:
@@ -25,7 +29,7 @@
 //! * MC = 840 (= 70 * MR): A block 840 * 192 * 4 B = 630 KiB, about a third of the 2 MiB L2, so the B block's
 //!   current panels and C tiles do not evict it. The macrokernel balances the blocks of a call (m = 1024: two
 //!   of 516 rows, not 840 + 184, whose small block would stream every B panel again for a fifth of the work).
-//! * NC = 1024 (= 32 * NR): B block 192 * 1024 * 4 B = 768 KiB, under [`B_BLOCK_L2_BYTES`], so with more than
+//! * NC = 1024 (= 32 * NR): B block 192 * 1024 * 4 B = 768 KiB, under [`b_block_l2_bytes`], so with more than
 //!   one MC block (large squares, `dW` with m = 4096) the B block stays in L2 next to the A block and C is
 //!   walked by row strips of 12 rows (each tile's C rows on the same pages as the previous tile's). With
 //!   NC = 4096 the 2048^3 square had a 1.5 MiB B block, walked C down 840-row columns (12 new pages per tile)
@@ -64,11 +68,93 @@ pub const SCALAR_MR: usize = 4;
 pub const SCALAR_NV: usize = 4;
 pub const SCALAR_NR: usize = SCALAR_NV;
 
+/// The per-core data caches the blocking is sized from, read once from `cpuid`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Caches {
+    /// L1 data cache, bytes.
+    pub l1d: usize,
+    /// L2 (unified), bytes.
+    pub l2: usize,
+    /// Whether the sizes came from `cpuid` (false: the defaults of the machine the blocking was tuned on).
+    pub detected: bool,
+}
+
+/// The machine the constants below were first tuned on (Xeon, module docs): 48 KiB L1d, 2 MiB L2.
+pub const TUNED_CACHES: Caches = Caches { l1d: 48 << 10, l2: 2 << 20, detected: false };
+
+static CACHES: std::sync::OnceLock<Caches> = std::sync::OnceLock::new();
+
+/// This CPU's L1d and L2 per core, from the deterministic cache parameters of `cpuid` (leaf 4 on Intel, leaf
+/// 0x8000_001D on AMD; the same format). Falls back to [`TUNED_CACHES`] when the leaf is missing or reports
+/// something implausible (a hypervisor may hide it): the blocking then is the one measured on that machine.
+pub fn caches() -> Caches {
+    *CACHES.get_or_init(|| detect_caches().unwrap_or(TUNED_CACHES))
+}
+
+#[cfg(target_arch = "x86_64")]
+fn detect_caches() -> Option<Caches> {
+    use std::arch::x86_64::{__cpuid, __cpuid_count};
+    let vendor = crate::gemm::cpu_vendor();
+    let leaf = if vendor == "AuthenticAMD" || vendor == "HygonGenuine" {
+        // Leaf 0x8000_001D exists with the topology extensions (cpuid 0x8000_0001 ecx bit 22).
+        if __cpuid(0x8000_0000).eax < 0x8000_001D || __cpuid(0x8000_0001).ecx & (1 << 22) == 0 {
+            return None;
+        }
+        0x8000_001D
+    } else {
+        if __cpuid(0).eax < 4 {
+            return None;
+        }
+        4
+    };
+    let (mut l1d, mut l2) = (0usize, 0usize);
+    for sub in 0..16 {
+        let r = __cpuid_count(leaf, sub);
+        let kind = r.eax & 0x1f; // 0 none (end of list), 1 data, 2 instruction, 3 unified
+        if kind == 0 {
+            break;
+        }
+        let level = (r.eax >> 5) & 0x7;
+        let ways = ((r.ebx >> 22) & 0x3ff) as usize + 1;
+        let partitions = ((r.ebx >> 12) & 0x3ff) as usize + 1;
+        let line = (r.ebx & 0xfff) as usize + 1;
+        let sets = r.ecx as usize + 1;
+        let size = ways * partitions * line * sets;
+        match (level, kind) {
+            (1, 1) => l1d = size,
+            (2, 1) | (2, 3) => l2 = size,
+            _ => {}
+        }
+    }
+    let plausible = |x: usize, lo: usize, hi: usize| (lo..=hi).contains(&x);
+    (plausible(l1d, 16 << 10, 256 << 10) && plausible(l2, 256 << 10, 16 << 20)).then_some(Caches {
+        l1d,
+        l2,
+        detected: true,
+    })
+}
+
+#[cfg(not(target_arch = "x86_64"))]
+fn detect_caches() -> Option<Caches> {
+    None
+}
+
 /// When the packed B block (`KC x NC` floats) is at most this many bytes, the macrokernel walks C by row strips
 /// (MR loop outside the NR loop): B is then read from L2 by every A micro-panel, which stays in L1, and C is
-/// written as sequential row streams. 1 MiB = half of L2, leaving room for the A block. This covers the weight
-/// gradients (`dW = dy^T x`, depth = batch <= 256) whose C is large and written once.
-pub const B_BLOCK_L2_BYTES: usize = 1 << 20;
+/// written as sequential row streams. Half of this core's L2 (1 MiB on the 2 MiB Xeon, 512 KiB on the 1 MiB
+/// Zen 5), leaving room for the A block. This covers the weight gradients (`dW = dy^T x`, depth = batch <=
+/// 256) whose C is large and written once.
+pub fn b_block_l2_bytes() -> usize {
+    caches().l2 / 2
+}
+
+/// Bytes of packed A the prepacked product ([`super::prepacked`]) keeps resident over its depth loop: half of
+/// this core's L2, like [`b_block_l2_bytes`]. It was a constant 1 MiB, half the Xeon's L2 but all of Zen 5's,
+/// where the LSTM `dx` at batch 256 (`NN 256 x 1024 x 4096`, B prepacked) then ran at 60% of the FMA peak
+/// against 72% unpacked (kernels/BENCHMARKS.md, session 11).
+pub fn prepacked_a_block_bytes() -> usize {
+    caches().l2 / 2
+}
 
 /// Splits `len` into equal blocks of at most about `blk_len`, each a multiple of `unit`: the block length to
 /// step by. `m = 1024` with MC = 840 gives two blocks of 516 rows, not 840 + 184, whose small block would

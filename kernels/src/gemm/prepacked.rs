@@ -12,10 +12,11 @@
 //! A `PackedB` records the ISA and KC it was packed for; a product on another ISA is refused (panic with the
 //! fix: pack again with [`PackedB::pack_isa`]), since the panel width differs.
 //!
-//! The product, [`sgemm_packed`]: pack A once for the whole depth (MC rows at a time, within half of L2),
-//! then for each B column panel run its depth blocks against the A micro-panels: each B panel block (24 KiB
-//! on AVX-512) is read once per MC block, from memory or L3, and reused from L1 by all `m / MR` row tiles,
-//! while that panel's strip of C stays in L1 over the depth. Threads split the columns (each
+//! The product, [`sgemm_packed`]: pack A for a depth chunk (MC rows at a time; the chunk as deep as keeps it
+//! within half of L2, all of k for most layers), then for each B column panel run the chunk's depth blocks
+//! against the A micro-panels: each B panel block (24 KiB on AVX-512) is read once per MC block, from memory
+//! or L3, and reused from L1 by all `m / MR` row tiles, while that panel's strip of C stays in L1 over the
+//! chunk. Threads split the columns (each
 //! streams its share of B) or, when B has a single panel, the rows. [`sgemm_packed_cols`] is the sequential
 //! product over a range of columns, for callers that run their own parallel sections.
 
@@ -247,12 +248,19 @@ unsafe fn packed_avx2(
     )
 }
 
-/// MC -> NR -> KC -> MR over prepacked B panels (module docs). `k, m > 0`, `cols` non-empty, NR-aligned start.
+/// MC -> depth chunk -> NR -> KC -> MR over prepacked B panels (module docs). `k, m > 0`, `cols` non-empty,
+/// NR-aligned start.
 ///
-/// Unlike the packing product, A is packed for the whole depth up front (per MC block, sized to stay in
-/// L2) and the depth loop runs *inside* the column loop: the `mcb x NR` strip of C a column panel produces
-/// (8 KiB at m = 64) then stays in L1 over all the depth blocks, instead of the whole `m x n` C (1 MiB for a
-/// 64 x 4096 layer) going back and forth to L2 once per depth block.
+/// Unlike the packing product, A is packed for a whole depth chunk up front (per MC block) and the depth loop
+/// runs *inside* the column loop: the `mcb x NR` strip of C a column panel produces (8 KiB at m = 64) then
+/// stays in L1 over the chunk's depth blocks, instead of the whole `m x n` C (1 MiB for a 64 x 4096 layer)
+/// going back and forth to L2 once per depth block.
+///
+/// The chunk is as deep as keeps the packed A block within [`params::prepacked_a_block_bytes`] (half of L2),
+/// in whole depth blocks: all of k for the models' layers on a 2 MiB L2. When k is deeper than that (the LSTM's
+/// `dx`, k = 4096) C goes to L2 once per chunk, but every panel of B is still read once per MC block. Before,
+/// the MC block shrank instead (to 64 rows at k = 4096), so at batch 256 the 16 MiB of B were streamed four
+/// times.
 #[inline(always)]
 #[allow(clippy::too_many_arguments, unused_labels)]
 unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
@@ -262,69 +270,73 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
     let nr = NV * S::LANES;
     debug_assert_eq!(nr, bp.nr);
     let (k, kc) = (bp.k, bp.kc);
-    // Rows per A block: at most MC, and at most what keeps the packed block (all k) within A_BLOCK_BYTES.
-    let mc = mc.min((A_BLOCK_BYTES / (4 * k)).max(MR)).div_ceil(MR) * MR;
+    let mc = mc.div_ceil(MR) * MR;
     let mc_pad = mc.min(m.div_ceil(MR) * MR);
-    let pa = scratch_region(mc_pad * k);
+    // Depth chunk: whole depth blocks (the panels are laid out per block of `kc`), at least one.
+    let chunk = ((params::prepacked_a_block_bytes() / (4 * mc_pad)) / kc).max(1) * kc;
+    let pa = scratch_region(mc_pad * chunk.min(k));
     'mc: for ic in (0..m).step_by(mc) {
         let mcb = mc.min(m - ic);
         let mcb_pad = mcb.div_ceil(MR) * MR;
-        // Depth block pc of the A block at pa + pc * mcb_pad (MR-row panels of kcb, panel ir at ir * kcb).
-        for pc in (0..k).step_by(kc) {
-            pack_a::<MR>(a, ic, mcb, pc, kc.min(k - pc), pa.add(pc * mcb_pad), transpose_rows);
-        }
-        'nr: for jr in cols.clone().step_by(nr) {
-            let nr_eff = nr.min(cols.end - jr);
-            'kc: for pc in (0..k).step_by(kc) {
-                let kcb = kc.min(k - pc);
-                // C accumulates over the depth blocks: only the first applies the caller's beta.
-                let beta_eff = if pc == 0 { beta } else { 1.0 };
-                let panel = bp.ptr().add(pc * bp.n_pad + jr * kcb);
-                let pa_block = pa.add(pc * mcb_pad);
-                // The panel used next (this column panel's next depth block, else the next column panel's
-                // first) is not adjacent in memory, and the hardware prefetchers stop at 4 KiB pages: ask
-                // for it into L2, a share of its cache lines before each row tile, while this one computes.
-                let (next, next_kcb) = if pc + kc < k {
-                    let nk = kc.min(k - pc - kc);
-                    (bp.ptr().wrapping_add((pc + kc) * bp.n_pad + jr * nk), nk)
-                } else if jr + nr < cols.end {
-                    (bp.ptr().wrapping_add((jr + nr) * kc.min(k)), kc.min(k))
-                } else {
-                    (bp.ptr(), 0)
-                };
-                let (lines, tiles) = (next_kcb * nr / 16, mcb.div_ceil(MR));
-                'mr: for ir in (0..mcb).step_by(MR) {
-                    #[cfg(target_arch = "x86_64")]
-                    {
-                        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
-                        let t = ir / MR;
-                        for l in (t * lines / tiles)..((t + 1) * lines / tiles) {
-                            _mm_prefetch::<_MM_HINT_T1>(next.wrapping_add(l * 16) as *const i8);
-                        }
-                    }
-                    let c_tile = c.add((ic + ir) * ldc + jr);
-                    let c_next = if ir + MR < mcb {
-                        c_tile.wrapping_add(MR * ldc)
+        'chunk: for k0 in (0..k).step_by(chunk) {
+            let k1 = (k0 + chunk).min(k);
+            // Depth block pc of the A block at pa + (pc - k0) * mcb_pad (MR-row panels of kcb, panel ir at
+            // ir * kcb).
+            for pc in (k0..k1).step_by(kc) {
+                pack_a::<MR>(a, ic, mcb, pc, kc.min(k - pc), pa.add((pc - k0) * mcb_pad), transpose_rows);
+            }
+            'nr: for jr in cols.clone().step_by(nr) {
+                let nr_eff = nr.min(cols.end - jr);
+                'kc: for pc in (k0..k1).step_by(kc) {
+                    let kcb = kc.min(k - pc);
+                    // C accumulates over the depth blocks: only the first applies the caller's beta.
+                    let beta_eff = if pc == 0 { beta } else { 1.0 };
+                    let panel = bp.ptr().add(pc * bp.n_pad + jr * kcb);
+                    let pa_block = pa.add((pc - k0) * mcb_pad);
+                    // The panel used next (this column panel's next depth block, else the next column panel's
+                    // first of this chunk) is not adjacent in memory, and the hardware prefetchers stop at 4 KiB
+                    // pages: ask for it into L2, a share of its cache lines before each row tile, while this one
+                    // computes.
+                    let (next, next_kcb) = if pc + kc < k1 {
+                        let nk = kc.min(k - pc - kc);
+                        (bp.ptr().wrapping_add((pc + kc) * bp.n_pad + jr * nk), nk)
+                    } else if jr + nr < cols.end {
+                        let nk = kc.min(k - k0);
+                        (bp.ptr().wrapping_add(k0 * bp.n_pad + (jr + nr) * nk), nk)
                     } else {
-                        c.wrapping_add(ic * ldc + jr + if pc + kc < k { 0 } else { nr })
+                        (bp.ptr(), 0)
                     };
-                    microkernel::<S, MR, NV>(
-                        kcb,
-                        pa_block.add(ir * kcb),
-                        panel,
-                        c_tile,
-                        ldc,
-                        alpha,
-                        beta_eff,
-                        MR.min(mcb - ir),
-                        nr_eff,
-                        c_next,
-                    );
+                    let (lines, tiles) = (next_kcb * nr / 16, mcb.div_ceil(MR));
+                    'mr: for ir in (0..mcb).step_by(MR) {
+                        #[cfg(target_arch = "x86_64")]
+                        {
+                            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
+                            let t = ir / MR;
+                            for l in (t * lines / tiles)..((t + 1) * lines / tiles) {
+                                _mm_prefetch::<_MM_HINT_T1>(next.wrapping_add(l * 16) as *const i8);
+                            }
+                        }
+                        let c_tile = c.add((ic + ir) * ldc + jr);
+                        let c_next = if ir + MR < mcb {
+                            c_tile.wrapping_add(MR * ldc)
+                        } else {
+                            c.wrapping_add(ic * ldc + jr + if pc + kc < k1 { 0 } else { nr })
+                        };
+                        microkernel::<S, MR, NV>(
+                            kcb,
+                            pa_block.add(ir * kcb),
+                            panel,
+                            c_tile,
+                            ldc,
+                            alpha,
+                            beta_eff,
+                            MR.min(mcb - ir),
+                            nr_eff,
+                            c_next,
+                        );
+                    }
                 }
             }
         }
     }
 }
-
-/// Bytes of packed A (one MC block over the whole depth) the prepacked product keeps: half of the 2 MiB L2.
-const A_BLOCK_BYTES: usize = 1 << 20;

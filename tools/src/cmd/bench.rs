@@ -123,6 +123,7 @@ fn gemm(args: GemmArgs) -> Result<()> {
     let mut shapes: Vec<(Shape, Option<usize>)> = Vec::new();
     for b in if args.quick { vec![64] } else { vec![64, 256] } {
         shapes.extend(kb::training_shapes(b).into_iter().map(|s| (s, Some(b))));
+        shapes.extend(kb::prepacked_training_shapes(b).into_iter().map(|s| (s, Some(b))));
     }
     shapes.push((kb::pae_conv_shape(), None));
     for n in if args.quick { vec![256, 1024] } else { vec![256, 512, 1024, 2048] } {
@@ -250,7 +251,7 @@ fn gemm(args: GemmArgs) -> Result<()> {
         out.emit(
             json!({"what": "gemm", "shape": s.name, "m": s.m, "n": s.n, "k": s.k, "trans": s.trans(),
                 "batch": batch, "threads": t, "isa": isa.name(), "gflops": g,
-                "matrixmultiply_gflops": mmg, "matrixmultiply_threads": if t == 1 { "1" } else { "2 (row halves)" },
+                "matrixmultiply_gflops": mmg, "prepacked": s.prepacked, "matrixmultiply_threads": if t == 1 { "1" } else { "2 (row halves)" },
                 "peak_fraction": pf, "gbps": gbps, "bandwidth_fraction": bwf}),
             format!(
                 "{:<20} {:>5} {:>5} {:>5} {:>3} {:>5} {:<7} {:>3} {:>9.1} {:>9.1} {:>6.2} {:>5.0}% {:>8} {:>5}",
@@ -386,8 +387,9 @@ fn model_configs(a: &ModelArgs) -> Result<Vec<String>> {
     Ok(v)
 }
 
-/// `, AuthenticAMD, AVX-512 broadcasts separate`: the CPU vendor and the AVX-512 kernel's broadcast form
-/// (`phasewise_kernels::gemm::broadcast_form`), so a table says which kernel schedule it timed.
+/// `, AuthenticAMD, AVX-512 broadcasts separate, L1d 48 KiB, L2 1024 KiB (cpuid)`: the CPU vendor, the AVX-512
+/// kernel's broadcast form (`phasewise_kernels::gemm::broadcast_form`) and the caches the blocking is sized
+/// from, so a table says which kernel schedule and blocking it timed.
 fn cpu_line() -> String {
     #[cfg(target_arch = "x86_64")]
     {
@@ -397,7 +399,9 @@ fn cpu_line() -> String {
         } else {
             String::new()
         };
-        format!(", {}{form}", cpu_vendor())
+        let c = phasewise_kernels::gemm::params::caches();
+        let src = if c.detected { "cpuid" } else { "not reported: tuned defaults" };
+        format!(", {}{form}, L1d {} KiB, L2 {} KiB ({src})", cpu_vendor(), c.l1d >> 10, c.l2 >> 10)
     }
     #[cfg(not(target_arch = "x86_64"))]
     String::new()
