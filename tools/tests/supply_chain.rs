@@ -58,6 +58,17 @@ const SYS_ALLOWED: &[(&str, &str)] = &[
 /// Build-time helpers that compile or locate native code: none may be in the library's tree.
 const NATIVE_BUILD_HELPERS: &[&str] = &["cc", "cmake", "pkg-config", "bindgen", "vcpkg", "system-deps"];
 
+/// The host's target triple (`rustc -vV`'s `host:` line), for `cargo metadata --filter-platform`.
+fn host_triple(cargo: &str) -> String {
+    let rustc = std::path::Path::new(cargo).with_file_name("rustc");
+    let rustc = if rustc.exists() { rustc.into_os_string() } else { "rustc".into() };
+    let out = std::process::Command::new(rustc).arg("-vV").output().expect("rustc runs");
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .find_map(|l| l.strip_prefix("host: ").map(|h| h.trim().to_string()))
+        .expect("rustc -vV prints the host triple")
+}
+
 struct Tree {
     packages: BTreeMap<String, Value>,
     /// id -> [(dependency id, kinds)], kinds `None` (normal), `Some("dev")`, `Some("build")`.
@@ -68,12 +79,34 @@ struct Tree {
 impl Tree {
     fn load() -> Tree {
         let cargo = std::env::var("CARGO").unwrap_or_else(|_| env!("CARGO").to_string());
-        let out = std::process::Command::new(&cargo)
-            .args(["metadata", "--format-version", "1", "--offline", "--manifest-path"])
-            .arg(repo().join("Cargo.toml"))
-            .output()
-            .expect("cargo runs");
-        assert!(out.status.success(), "cargo metadata --offline: {}", String::from_utf8_lossy(&out.stderr));
+        let metadata = |extra: &[&str]| {
+            std::process::Command::new(&cargo)
+                .args(["metadata", "--format-version", "1", "--manifest-path"])
+                .arg(repo().join("Cargo.toml"))
+                .args(extra)
+                .output()
+                .expect("cargo runs")
+        };
+        // The whole tree, every target platform. A fresh machine's `cargo test` has fetched only the crates of
+        // its own platform (not, say, Windows-only `anstyle-wincon`), so offline that fails: then ask the
+        // registry (CI reaches it), and only if that fails too check the host platform's tree, saying so.
+        let mut out = metadata(&["--offline"]);
+        if !out.status.success() {
+            out = metadata(&[]);
+        }
+        if !out.status.success() {
+            eprintln!(
+                "supply_chain: cargo metadata could not resolve every platform's crates ({}); checking the tree of \
+                 this host's platform only",
+                String::from_utf8_lossy(&out.stderr)
+                    .lines()
+                    .find(|l| l.starts_with("error"))
+                    .unwrap_or("no error line")
+            );
+            let host = host_triple(&cargo);
+            out = metadata(&["--offline", "--filter-platform", &host]);
+        }
+        assert!(out.status.success(), "cargo metadata: {}", String::from_utf8_lossy(&out.stderr));
         let m: Value = serde_json::from_slice(&out.stdout).expect("cargo metadata prints JSON");
         let packages = m["packages"]
             .as_array()
