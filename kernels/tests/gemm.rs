@@ -529,3 +529,24 @@ fn avx512_broadcast_forms_agree_on_every_edge() {
     }
     assert_eq!(tiles, 8 * MR * NR * 2);
 }
+
+/// The broadcast form follows the documented policy: the override when `PHASEWISE_AVX512_BROADCAST` is set to a
+/// known value, else separate broadcasts on AMD and folded ones elsewhere; the names round-trip.
+#[cfg(target_arch = "x86_64")]
+#[test]
+fn broadcast_form_follows_the_vendor_policy() {
+    use phasewise_kernels::gemm::{broadcast_form, cpu_vendor, BroadcastForm};
+    for f in [BroadcastForm::Folded, BroadcastForm::Separate] {
+        assert_eq!(BroadcastForm::parse(f.name()), Some(f));
+        assert_eq!(BroadcastForm::parse(&format!(" {} ", f.name().to_uppercase())), Some(f));
+    }
+    assert_eq!(BroadcastForm::parse("fold"), None);
+    let vendor = cpu_vendor();
+    assert_eq!(vendor.len(), 12, "cpuid leaf 0 vendor string {vendor:?}");
+    let default = if vendor == "AuthenticAMD" { BroadcastForm::Separate } else { BroadcastForm::Folded };
+    let want = match std::env::var("PHASEWISE_AVX512_BROADCAST") {
+        Ok(v) if !v.is_empty() => BroadcastForm::parse(&v).unwrap_or(default),
+        _ => default,
+    };
+    assert_eq!(broadcast_form(), want, "vendor {vendor}");
+}
