@@ -42,7 +42,22 @@ unsafe impl Send for Shared {}
 pub struct Pair {
     shared: Arc<Shared>,
     helper: Option<JoinHandle<()>>,
+    /// Sections run so far (for [`WARM_SECTIONS`]).
+    sections: AtomicU64,
 }
+
+/// Sections at the start of a `Pair`'s life in which the caller lets the helper claim a part first (waiting
+/// at most [`WARM_WAIT`] for it). Why: the kernels' thread-local scratch grows the first time a thread runs a
+/// section, and parts of one section need the same scratch. If the helper is slow to wake, the caller claims
+/// every part of the first frames, and the helper's scratch then grows in some later frame, the first time it
+/// wins a claim: an allocation in the steady state. On the session-11 machine (AMD EPYC VM, where waking a
+/// parked thread took 0.15-0.25 ms) `tests/runtime_alloc.rs` failed that way in 19 of 20 runs. 255 sections
+/// cover the several frames of ~25 sections in which every section is first run.
+const WARM_SECTIONS: u64 = 255;
+
+/// The longest the caller waits for the helper in a warm-up section; past it the caller runs the parts itself
+/// (a helper that gets no core must never stall the frame).
+const WARM_WAIT: std::time::Duration = std::time::Duration::from_millis(20);
 
 /// Spins (with `spin_loop` hints) of the idle helper before it parks: a few microseconds, about the gap between
 /// two sections of a frame.
@@ -95,7 +110,7 @@ impl Pair {
                 .spawn(move || helper_loop(&s))
                 .expect("could not start the runtime's helper thread")
         });
-        Pair { shared, helper }
+        Pair { shared, helper, sections: AtomicU64::new(0) }
     }
 
     pub fn threads(&self) -> usize {
@@ -132,6 +147,13 @@ impl Pair {
         let epoch = (s.ticket.load(Ordering::Relaxed) >> 8) + 1;
         s.ticket.store(epoch << 8, Ordering::Release);
         helper.thread().unpark();
+        if self.sections.fetch_add(1, Ordering::Relaxed) < WARM_SECTIONS {
+            // Warm-up (see WARM_SECTIONS): wait until the helper has claimed a part of this epoch.
+            let t0 = std::time::Instant::now();
+            while s.ticket.load(Ordering::Acquire) & 0xFF == 0 && t0.elapsed() < WARM_WAIT {
+                std::hint::spin_loop();
+            }
+        }
         s.work(epoch);
         let mut spins = 0u32;
         while s.finished.load(Ordering::Acquire) != parts as u64 {
