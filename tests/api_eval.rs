@@ -62,7 +62,7 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     }
     testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
     // The bundle serves its method, the same method with the foot lock (`api::footlock`) after it, and
-    // with the landing warp (`api::landing`).
+    // with the landing warp (`api::landing`), and with the root steered (`api::steering`).
     assert_eq!(
         method::available(Some(&dir)),
         vec![
@@ -71,7 +71,9 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
             "phasewise_2part",
             "phasewise_2part_footlock",
             "phasewise_2part_landed",
-            "phasewise_2part_landed_footlock"
+            "phasewise_2part_landed_footlock",
+            "phasewise_2part_steered",
+            "phasewise_2part_steered_footlock"
         ]
     );
     assert_eq!(
@@ -176,5 +178,42 @@ fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
     let shift0 = (b[0].root - a[0].root).norm();
     let shift_end = (b[l - 1].root - a[l - 1].root).norm();
     assert!(shift0 < 0.02 * shift_end, "frame 1 moved {shift0} cm against frame L's {shift_end}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `phasewise_2part_steered` (`api::steering`): the same bundle as `phasewise_2part`, its root steered toward
+/// the target while it generates, so the network's own frames change (not only a warp of them afterwards).
+#[test]
+fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_target() {
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let dir = models_dir("steered");
+    testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
+    let mut plain = method::create("phasewise_2part", Some(&dir)).unwrap();
+    let mut steered = method::create("phasewise_2part_steered", Some(&dir)).unwrap();
+    assert_eq!(steered.name(), "phasewise_2part_steered");
+    let (body, poses, parts) = eval_view(&walk);
+    let style = walk_style(&walk, &body, &poses);
+    let l = 30;
+    let q = Query {
+        body: &body,
+        parts: &parts,
+        context: &poses[40..50],
+        target: &poses[50 + l],
+        length: l,
+        style: &style,
+        seed: 0,
+    };
+    let a = plain.infill(&q);
+    let b = steered.infill(&q);
+    assert_eq!(b.len(), l);
+    let ground = |p: &Pose| (p.root.x - q.target.root.x).hypot(p.root.z - q.target.root.z);
+    assert!(ground(&b[l - 1]) < ground(&a[l - 1]), "steering did not bring frame L nearer the target");
+    // The first frame's correction is at most the default clamp (1 cm) on the ground plane, plus what the
+    // network does differently from the corrected state it has not yet seen (nothing: frame 1 is its first).
+    let first = (b[0].root.x - a[0].root.x).hypot(b[0].root.z - a[0].root.z);
+    assert!(first <= 1.0 + 1e-4, "frame 1 moved {first} cm on the ground plane");
+    let mut both = method::create("phasewise_2part_steered_footlock", Some(&dir)).unwrap();
+    let c = both.infill(&q);
+    assert!(c.iter().zip(&b).all(|(x, y)| (x.root - y.root).norm() < 1e-9), "the lock moved the steered root");
     let _ = std::fs::remove_dir_all(&dir);
 }

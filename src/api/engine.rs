@@ -115,6 +115,11 @@ impl<'m> Engine<'m> {
         self.state.step(edits, out);
     }
 
+    /// `(B, S)` the state the next step starts from (the last step's output): steering moves its root.
+    pub fn state_mut(&mut self) -> &mut [f32] {
+        &mut self.state.state
+    }
+
     /// `(B, 2P)` the phase the last step produced (the context's last phase before the first step).
     pub fn phase(&self) -> &[f32] {
         &self.state.phase

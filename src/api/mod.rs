@@ -27,11 +27,13 @@ pub mod bundle;
 mod engine;
 pub mod footlock;
 pub mod landing;
+pub mod steering;
 pub mod testing;
 pub mod transition;
 
 pub use bridge::{Frame, PhaseWindow};
 pub use bundle::{Bundle, Manifest, Model};
+pub use steering::Steering;
 pub use transition::{BatchTransition, Edits, PartEdit, Request, StyleSwap, Transition};
 
 /// The longest transition a request may ask for (frames). The sampler's time-to-arrival embedding saturates at
@@ -87,6 +89,8 @@ pub enum ApiError {
     UnknownPart { name: String, known: String },
     #[error("bad edit of part `{part}`: {what}")]
     BadEdit { part: String, what: String },
+    #[error("bad steering (gain {gain}, max {max_cm_per_frame} cm per frame): the gain must be from 0 to 1 and the largest correction per frame a positive finite number of cm")]
+    BadSteering { gain: f32, max_cm_per_frame: f32 },
     #[error("{what}")]
     Batch { what: String },
     #[error("character {index}: {source}")]

@@ -35,6 +35,7 @@ use super::bundle::Model;
 use super::engine::{Engine, EngineInputs};
 use super::footlock::FootLock;
 use super::landing;
+use super::steering::{RootSteer, Steering};
 use super::{ApiError, MAX_EDIT_SCALE, MAX_LENGTH};
 use crate::data::features::FacingFrame;
 use crate::models::sampler::PartEdits;
@@ -177,6 +178,9 @@ pub struct Request {
     /// Pin feet where they touch the ground ([`FootLock`](super::footlock::FootLock), a post-process after
     /// the limb IK; the last frame stays the network's, on the target).
     pub foot_lock: bool,
+    /// Steer the root toward the target online ([`steering`](super::steering); default None: the network's
+    /// own path, the paper's method).
+    pub steering: Option<Steering>,
 }
 
 impl Request {
@@ -197,6 +201,7 @@ impl Request {
             phase_window: PhaseWindow::default(),
             limb_ik: true,
             foot_lock: FOOT_LOCK_DEFAULT,
+            steering: None,
         }
     }
 }
@@ -221,6 +226,8 @@ pub(crate) struct Prepared {
     pub ik: Option<bridge::LimbIk>,
     /// The character's foot lock (None: the feet as the network places them).
     pub foot_lock: Option<FootLock>,
+    /// The character's steering (None: the network's own root path).
+    pub steering: Option<Steering>,
 }
 
 /// The latent noise of a seed (module docs).
@@ -285,6 +292,9 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
     if req.length == 0 || req.length > MAX_LENGTH {
         return Err(ApiError::Length { length: req.length, max: MAX_LENGTH });
     }
+    if let Some(st) = req.steering.filter(|st| !st.is_valid()) {
+        return Err(ApiError::BadSteering { gain: st.gain, max_cm_per_frame: st.max_cm_per_frame });
+    }
     let (amp, freq) = req.edits.resolve(model)?;
     let ctx_n = model.context_frames();
     let context = bridge::bind(model, req.context, "context")?;
@@ -344,6 +354,7 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         isolate: req.edits.isolate,
         ik,
         foot_lock,
+        steering: req.steering,
     };
     let target_world: WorldPose =
         (tm.hip(req.target_frame), (0..tm.seq.joints).map(|j| tm.seq.rot(req.target_frame, j)).collect());
@@ -371,6 +382,7 @@ pub(crate) struct WorldBatch<'m> {
     facings: Vec<FacingFrame>,
     iks: Vec<Option<bridge::LimbIk>>,
     locks: Vec<Option<FootLock>>,
+    steers: Vec<Option<RootSteer>>,
     edits: PartEdits,
     len: usize,
     produced: usize,
@@ -407,6 +419,17 @@ impl<'m> WorldBatch<'m> {
         let edits =
             PartEdits { amp_scale: cat(&|c| &c.amp), freq_scale: cat(&|c| &c.freq), phase_override: Vec::new() };
         let parts = model.part_names().len();
+        let pose = &model.decoder.pose;
+        let (hp, hv) = (pose.hip_pos(), pose.hip_vel());
+        let steers = chars
+            .iter()
+            .map(|c| {
+                let st = c.steering?;
+                let ground = |x: &[f32]| [x[0], x[2]];
+                let vels: Vec<[f32; 2]> = c.states.chunks_exact(s).map(|x| ground(&x[hv.clone()])).collect();
+                Some(RootSteer::new(st, ground(&c.target[hp.clone()]), &vels, len))
+            })
+            .collect();
         WorldBatch {
             model,
             engine,
@@ -417,6 +440,7 @@ impl<'m> WorldBatch<'m> {
             facings: chars.iter().map(|c| c.facing).collect(),
             iks: chars.iter().map(|c| c.ik.clone()).collect(),
             locks: chars.iter().map(|c| c.foot_lock.clone()).collect(),
+            steers,
             edits,
             len,
             produced: 0,
@@ -463,6 +487,29 @@ impl<'m> WorldBatch<'m> {
         }
     }
 
+    /// Moves each steered character's root by its correction ([`steering`](super::steering)), in the output
+    /// and in the state the next step starts from; the unedited chain of isolated edits gets the same shift,
+    /// so the two chains keep one root path.
+    fn steer(&mut self, s: usize) {
+        let pose = &self.model.decoder.pose;
+        let (hp, hv) = (pose.hip_pos(), pose.hip_vel());
+        for (b, steer) in self.steers.iter_mut().enumerate() {
+            let Some(steer) = steer else { continue };
+            let row = &self.out[b * s..(b + 1) * s];
+            let c = steer.correction([row[hp.start], row[hp.start + 2]], [row[hv.start], row[hv.start + 2]]);
+            let shift = |x: &mut [f32]| {
+                x[b * s + hp.start] += c[0];
+                x[b * s + hp.start + 2] += c[1];
+            };
+            shift(&mut self.out);
+            shift(self.engine.state_mut());
+            if let Some(plain) = &mut self.plain {
+                shift(&mut self.plain_out);
+                shift(plain.state_mut());
+            }
+        }
+    }
+
     /// [`step`](Self::step) without the foot lock.
     pub fn step_unlocked(&mut self) -> Option<Vec<WorldPose>> {
         if self.produced >= self.len {
@@ -479,6 +526,7 @@ impl<'m> WorldBatch<'m> {
         self.produced += 1;
         let pose = &self.model.decoder.pose;
         let s = pose.state_dim();
+        self.steer(s);
         let part_joints = &self.model.pae.config.part_joints;
         let mut world: Vec<WorldPose> = Vec::with_capacity(self.facings.len());
         for (b, f) in self.facings.iter().enumerate() {

@@ -119,7 +119,9 @@ impl Inbetweener for Interpolation {
 /// what the paper's tables score). A `_landed` method is its bundle's output warped so that the frame the
 /// network puts on the target is the target exactly (`api::landing`, a post-process that needs the whole
 /// transition: not the paper's method, and not online); `_landed_footlock` is both, the lock after the warp.
-pub const METHODS: [&str; 15] = [
+/// A `_steered` method steers the root toward the target online (`api::steering` at its default setting;
+/// not the paper's method either), and `_steered_footlock` locks the feet of the steered frames.
+pub const METHODS: [&str; 21] = [
     "zero_velocity",
     "interpolation",
     "phasewise_1part",
@@ -135,12 +137,20 @@ pub const METHODS: [&str; 15] = [
     "phasewise_1part_landed_footlock",
     "phasewise_2part_landed_footlock",
     "phasewise_5part_landed_footlock",
+    "phasewise_1part_steered",
+    "phasewise_2part_steered",
+    "phasewise_5part_steered",
+    "phasewise_1part_steered_footlock",
+    "phasewise_2part_steered_footlock",
+    "phasewise_5part_steered_footlock",
 ];
 
 /// The suffix of a method whose feet are locked.
 const FOOT_LOCK_SUFFIX: &str = "_footlock";
 /// The suffix of a method whose transition is warped onto the target.
 const LANDED_SUFFIX: &str = "_landed";
+/// The suffix of a method whose root is steered toward the target.
+const STEERED_SUFFIX: &str = "_steered";
 
 /// The shipped bundles, resolved against this source tree at compile time.
 const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models");
@@ -149,7 +159,7 @@ const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models
 /// `phasewise-2part`).
 fn bundle_name(method: &str) -> Option<String> {
     let base = method.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(method);
-    let base = base.strip_suffix(LANDED_SUFFIX).unwrap_or(base);
+    let base = base.strip_suffix(LANDED_SUFFIX).or_else(|| base.strip_suffix(STEERED_SUFFIX)).unwrap_or(base);
     base.starts_with("phasewise_").then(|| base.replace('_', "-"))
 }
 
@@ -208,7 +218,11 @@ pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + 
             let m = Model::load(&dir).map_err(|error| MethodError::Load { name: n.into(), error })?;
             let name = METHODS.iter().copied().find(|m| *m == n).expect("listed");
             let mut p = Phasewise::new(name, m, name.ends_with(FOOT_LOCK_SUFFIX));
-            p.landed = name.ends_with(LANDED_SUFFIX) || name.contains(&format!("{LANDED_SUFFIX}{FOOT_LOCK_SUFFIX}"));
+            let base = name.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(name);
+            p.landed = base.ends_with(LANDED_SUFFIX);
+            if base.ends_with(STEERED_SUFFIX) {
+                p.steering = Some(crate::api::Steering::default());
+            }
             Ok(Box::new(p))
         }
         n => Err(MethodError::Unknown { name: n.into(), available: list() }),
@@ -241,6 +255,8 @@ pub struct Phasewise {
     /// Warp each transition so that the network's landing frame (L + 1) is the target exactly
     /// (`api::landing`; the L frames before it are returned).
     pub landed: bool,
+    /// Steer the root toward the target online (`api::steering`).
+    pub steering: Option<crate::api::Steering>,
 }
 
 /// Style inputs kept at most (each `2P x 119` floats, ~10 KB at P = 10).
@@ -269,7 +285,14 @@ fn style_digest(style: &StyleClip, frames: usize) -> u64 {
 
 impl Phasewise {
     pub fn new(name: &'static str, model: Model, foot_lock: bool) -> Self {
-        Phasewise { name, model, style_cache: std::collections::HashMap::new(), foot_lock, landed: false }
+        Phasewise {
+            name,
+            model,
+            style_cache: std::collections::HashMap::new(),
+            foot_lock,
+            landed: false,
+            steering: None,
+        }
     }
 
     pub fn model(&self) -> &Model {
@@ -364,6 +387,7 @@ impl Phasewise {
                     FootLock::new(pose, q.body.offsets_cm.clone(), &v(&pos), &v(&tp), len)
                 })
                 .flatten(),
+            steering: self.steering,
         }
     }
 }

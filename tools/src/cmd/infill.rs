@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _};
 use clap::{ArgMatches, FromArgMatches};
-use phasewise::api::{Edits, Model, Request, StyleSwap, Transition};
+use phasewise::api::{Edits, Model, Request, Steering, StyleSwap, Transition};
 use phasewise::motion::{bvh, kinematics, Clip};
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
 use serde_json::json;
@@ -92,6 +92,14 @@ pub struct RawArgs {
     /// a smoothstep, none at the context; `api::landing`). Off by default: the frames are the network's.
     #[arg(long)]
     pub land: bool,
+    /// Steer the root toward the target while generating (online: after each frame, the predicted miss at the
+    /// last frame is spread over the frames left, at most --steer-max-cm per frame; `api::steering`). Off by
+    /// default: the root's path is the network's.
+    #[arg(long)]
+    pub steer: bool,
+    /// With --steer: the largest root correction of one frame, in cm (default 1).
+    #[arg(long, value_name = "CM", requires = "steer", allow_hyphen_values = true)]
+    pub steer_max_cm: Option<f32>,
 }
 
 /// `phasewise infill`'s arguments: clap's parse plus the flags in command-line order, so each `--amp` and
@@ -176,6 +184,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     request.style_start = style_start;
     request.seed = seed;
     request.foot_lock = r.foot_lock;
+    if r.steer {
+        let mut st = Steering::default();
+        if let Some(cm) = r.steer_max_cm {
+            st.max_cm_per_frame = cm;
+        }
+        request.steering = Some(st);
+    }
     request.edits = to_edits(&edits).isolated(!r.coupled);
     for sw in &swaps {
         let clip = load(&sw.path)?;
@@ -231,6 +246,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "seed": seed,
             "foot_lock": r.foot_lock,
             "landed": r.land,
+            "steered": r.steer,
             "network_target_error_cm": network_miss,
             "edit_mode": if r.coupled { "coupled" } else { "isolated" },
             "model": model.manifest().name,
