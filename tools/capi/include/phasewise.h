@@ -300,6 +300,16 @@ PwStatus pw_inbetweener_set_seed(PwInbetweener *inbetweener, size_t character, u
 // `inbetweener` a live handle.
 PwStatus pw_inbetweener_set_foot_lock(PwInbetweener *inbetweener, size_t character, int32_t enabled);
 
+// Steer `character`'s root toward its target while the transition runs (`phasewise::api::steering`): after
+// each frame the root's predicted miss at the last frame is spread over the frames left, at most
+// `max_cm_per_frame` cm per frame (1 is the evaluated setting). 0, the default, turns steering off: the
+// root's path is the network's. A negative or non-finite value is an invalid argument. It takes effect at
+// the next `pw_inbetweener_start`.
+//
+// # Safety
+// `inbetweener` a live handle.
+PwStatus pw_inbetweener_set_steering(PwInbetweener *inbetweener, size_t character, float max_cm_per_frame);
+
 // Whether `character`'s edits are isolated (`isolated` non-zero, the default): the parts not edited keep
 // exactly the motion they would have without the edits, at the cost of a second sampler step per frame
 // while an edit is on. 0 gives the paper's single chain, where an edited part's phases drive the whole body

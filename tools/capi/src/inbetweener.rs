@@ -15,7 +15,7 @@ use std::ffi::{c_char, CString};
 use std::path::Path;
 use std::sync::Arc;
 
-use phasewise::api::{bridge, BatchTransition, Edits, Model, Request, StyleSwap, MAX_LENGTH};
+use phasewise::api::{bridge, BatchTransition, Edits, Model, Request, Steering, StyleSwap, MAX_LENGTH};
 use phasewise::motion::{bvh, Clip, Skeleton};
 
 use crate::channels::{rows_to_clip, RowWriter};
@@ -53,6 +53,7 @@ struct Setup {
     edits: Edits,
     seed: u64,
     foot_lock: bool,
+    steering: Option<Steering>,
 }
 
 /// A started transition. It borrows the model in `Inbetweener::model` (see there).
@@ -306,6 +307,7 @@ impl Inbetweener {
             r.style_start = *ss;
             r.seed = s.seed;
             r.foot_lock = s.foot_lock;
+            r.steering = s.steering;
             r.swaps = s.swaps.clone();
             r.edits = s.edits.clone();
             requests.push(r);
@@ -924,6 +926,38 @@ pub unsafe extern "C" fn pw_inbetweener_set_foot_lock(
     unsafe {
         call(inbetweener, |ib| {
             ib.setup(character)?.foot_lock = enabled != 0;
+            Ok(PwStatus::Ok)
+        })
+    }
+}
+
+/// Steer `character`'s root toward its target while the transition runs (`phasewise::api::steering`): after
+/// each frame the root's predicted miss at the last frame is spread over the frames left, at most
+/// `max_cm_per_frame` cm per frame (1 is the evaluated setting). 0, the default, turns steering off: the
+/// root's path is the network's. A negative or non-finite value is an invalid argument. It takes effect at
+/// the next `pw_inbetweener_start`.
+///
+/// # Safety
+/// `inbetweener` a live handle.
+#[no_mangle]
+pub unsafe extern "C" fn pw_inbetweener_set_steering(
+    inbetweener: *mut PwInbetweener, character: usize, max_cm_per_frame: f32,
+) -> PwStatus {
+    // SAFETY: forwarded.
+    unsafe {
+        call(inbetweener, |ib| {
+            let steering = if max_cm_per_frame == 0.0 {
+                None
+            } else {
+                let st = Steering { max_cm_per_frame, ..Steering::default() };
+                if !st.is_valid() {
+                    return Err(Failure::invalid(format!(
+                        "max_cm_per_frame is {max_cm_per_frame}; pass a positive finite number of cm (1 is the evaluated setting), or 0 to turn steering off"
+                    )));
+                }
+                Some(st)
+            };
+            ib.setup(character)?.steering = steering;
             Ok(PwStatus::Ok)
         })
     }

@@ -1,0 +1,98 @@
+//! `pw_inbetweener_set_steering` through the C entry points: a steered character's frames equal the Rust
+//! API's with `Request::steering` on the same request, 0 turns steering off again (the network's frames), and
+//! a negative or non-finite clamp is refused with `PW_STATUS_INVALID_ARGUMENT` and a message.
+
+use std::ffi::{c_char, CStr, CString};
+use std::path::{Path, PathBuf};
+use std::ptr;
+
+use phasewise::api::{testing, Model, Request, Steering, Transition};
+use phasewise::motion::bvh;
+use phasewise_capi::channels::rows_to_clip;
+use phasewise_capi::inbetweener::*;
+use phasewise_capi::model::*;
+use phasewise_capi::PwStatus;
+
+fn clips() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/clips")
+}
+
+fn cpath(p: &Path) -> CString {
+    CString::new(p.to_str().unwrap()).unwrap()
+}
+
+fn last_error(ib: *const PwInbetweener) -> String {
+    unsafe { CStr::from_ptr(pw_inbetweener_last_error(ib)) }.to_string_lossy().into_owned()
+}
+
+fn ok(ib: *mut PwInbetweener, s: PwStatus) {
+    assert_eq!(s, PwStatus::Ok, "{}", last_error(ib));
+}
+
+#[test]
+fn steering_through_c_matches_the_rust_api_and_bad_clamps_are_refused() {
+    let walk_path = clips().join("dataset-2_walk_normal_013.bvh");
+    let walk = bvh::load(&walk_path).unwrap();
+    let dir = std::env::temp_dir().join(format!("phasewise-capi-steering-{}", std::process::id()));
+    testing::tiny_bundle("bandai", &walk, 2, 3).unwrap().save(&dir).unwrap();
+    let rust_model = Model::load(&dir).unwrap();
+    let mut model = ptr::null_mut();
+    let mut err = [0 as c_char; 512];
+    let s = unsafe { pw_model_load(cpath(&dir).as_ptr(), &mut model, err.as_mut_ptr(), err.len()) };
+    assert_eq!(s, PwStatus::Ok, "{:?}", unsafe { CStr::from_ptr(err.as_ptr()) });
+    let len = 20usize;
+    let w = cpath(&walk_path);
+    let mut ib = ptr::null_mut();
+    assert_eq!(unsafe { pw_inbetweener_new_file(model, w.as_ptr(), 1, &mut ib, ptr::null_mut(), 0) }, PwStatus::Ok);
+    unsafe {
+        ok(ib, pw_inbetweener_set_context_bvh_file(ib, 0, w.as_ptr(), 60));
+        ok(ib, pw_inbetweener_set_target_bvh_file(ib, 0, w.as_ptr(), 90));
+        ok(ib, pw_inbetweener_set_style_bvh_file(ib, 0, w.as_ptr(), 0));
+        ok(ib, pw_inbetweener_set_length(ib, len));
+    }
+    for bad in [-1.0f32, f32::NAN, f32::INFINITY] {
+        assert_eq!(unsafe { pw_inbetweener_set_steering(ib, 0, bad) }, PwStatus::InvalidArgument);
+        assert!(last_error(ib).contains("max_cm_per_frame"), "{}", last_error(ib));
+    }
+    assert_ne!(unsafe { pw_inbetweener_set_steering(ib, 1, 1.0) }, PwStatus::Ok, "character 1 does not exist");
+    let nc = unsafe { pw_inbetweener_pose_len(ib) };
+    let run_c = |ib: *mut PwInbetweener| -> Vec<f64> {
+        ok(ib, unsafe { pw_inbetweener_start(ib) });
+        let mut out = vec![0.0; len * nc];
+        for f in 0..len {
+            ok(ib, unsafe { pw_inbetweener_step(ib, out[f * nc..].as_mut_ptr(), nc) });
+        }
+        out
+    };
+    ok(ib, unsafe { pw_inbetweener_set_steering(ib, 0, 2.0) });
+    let steered_c = run_c(ib);
+    ok(ib, unsafe { pw_inbetweener_set_steering(ib, 0, 0.0) });
+    let plain_c = run_c(ib);
+    unsafe { pw_inbetweener_free(ib) };
+    unsafe { pw_model_free(model) };
+
+    let rust = |steering: Option<Steering>| {
+        let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
+        r.steering = steering;
+        Transition::start(&rust_model, r).unwrap().run()
+    };
+    let diff = |c_rows: &[f64], want: &[phasewise::api::Frame]| {
+        let got = rows_to_clip(&walk.skeleton, c_rows, walk.frame_time, "c");
+        assert_eq!(got.frames(), want.len());
+        let mut d = 0.0f64;
+        for (k, fr) in want.iter().enumerate() {
+            for j in 0..got.joints() {
+                d = d.max(got.rotation(k, j).angle_to(&fr.rotations[j]));
+                d = d.max((got.translation(k, j) - fr.translations[j]).norm());
+            }
+        }
+        d
+    };
+    let steered = rust(Some(Steering { max_cm_per_frame: 2.0, ..Steering::default() }));
+    let plain = rust(None);
+    assert_ne!(steered, plain, "steering changed nothing on the tiny bundle");
+    // BVH rows carry Euler angles in degrees with the file's precision: agreement to 1e-6 is the round trip.
+    assert!(diff(&steered_c, &steered) < 1e-6, "steered: C and Rust differ by {}", diff(&steered_c, &steered));
+    assert!(diff(&plain_c, &plain) < 1e-6, "steering 0: C and Rust differ by {}", diff(&plain_c, &plain));
+    let _ = std::fs::remove_dir_all(&dir);
+}
