@@ -62,7 +62,8 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     }
     testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
     // The bundle serves its method, the same method with the foot lock (`api::footlock`) after it, and
-    // with the landing warp (`api::landing`), and with the root steered (`api::steering`).
+    // with the landing warp (`api::landing`), with the root steered (`api::steering`), and with the pelvis
+    // rebuilt from the spine (`api::bridge::LimbIk`).
     assert_eq!(
         method::available(Some(&dir)),
         vec![
@@ -73,7 +74,10 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
             "phasewise_2part_landed",
             "phasewise_2part_landed_footlock",
             "phasewise_2part_steered",
-            "phasewise_2part_steered_footlock"
+            "phasewise_2part_steered_footlock",
+            "phasewise_2part_pelvis",
+            "phasewise_2part_pelvis_landed",
+            "phasewise_2part_pelvis_steered"
         ]
     );
     assert_eq!(

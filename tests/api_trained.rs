@@ -163,3 +163,38 @@ fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
     // The bound is what the lock must at least do on these clips: remove 5%.
     assert!(locked_sum < 0.95 * plain_sum, "the foot lock left {locked_sum:.1} of {plain_sum:.1} cm of sliding");
 }
+
+/// The pelvis option (`Request::pelvis_from_spine`, `api::bridge::LimbIk`, "The pelvis") on the shipped
+/// model: the first generated frame of transitions cut from one clip lies nearer the clip's own next frame
+/// than the network's, whose hip rotation is about 30 degrees off there (docs/EVAL.md, "The hip rotation"),
+/// and the last frame still ends near the target (the relation is blended to the target's).
+#[test]
+fn rebuilding_the_pelvis_from_the_spine_brings_the_first_frame_nearer_the_ground_truth() {
+    let Some(model) = model() else { return };
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let walk1 = clip("dataset-1_walk_normal_001.bvh");
+    let wave = clip("dataset-2_wave-left-hand_normal_001.bvh");
+    let last = 60;
+    let (mut net, mut fixed, mut target_fixed) = (0.0f64, 0.0f64, 0.0f64);
+    let mut n_cases = 0;
+    for (c, style) in [(&walk, &walk1), (&walk1, &walk), (&wave, &walk)] {
+        let b = bridge::bind(&model, c.clone(), "gt").unwrap();
+        let gt_next = Frame::of_clip(c, last + 1);
+        for n in [20usize, 40] {
+            let req = Request::new(c.clone(), last, c.clone(), last + n, n, style.clone());
+            let plain = Transition::start(&model, req.clone()).unwrap().run();
+            let mut with = req;
+            with.pelvis_from_spine = true;
+            let mut t = Transition::start(&model, with).unwrap();
+            let frames = t.run();
+            net += dist(&b, &plain[0], &gt_next);
+            fixed += dist(&b, &frames[0], &gt_next);
+            target_fixed = target_fixed.max(t.target_error_cm(frames.last().unwrap()).unwrap());
+            n_cases += 1;
+        }
+    }
+    let (net, fixed) = (net / n_cases as f64, fixed / n_cases as f64);
+    eprintln!("first frame from the clip's next frame: network {net:.2} cm, pelvis rebuilt {fixed:.2} cm; worst landing {target_fixed:.2} cm");
+    assert!(fixed < 0.8 * net, "the rebuilt pelvis leaves the first frame {fixed:.2} cm off, the network {net:.2} cm");
+    assert!(target_fixed < TARGET_MAX_CM, "with the pelvis rebuilt a last frame misses by {target_fixed:.2} cm");
+}

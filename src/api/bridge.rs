@@ -458,6 +458,22 @@ pub fn state_to_world(
 /// bone to `c` at `c`'s predicted position: `G_j <- R(G_j o_c -> P_c - X_j) G_j`, with `X_j` FK of the
 /// already corrected parents and `o_c` the character's bone offset. The twist of each rotation stays as
 /// predicted; end effectors, the root and the spine keep their predicted rotations.
+///
+/// **The pelvis** ([`with_pelvis`](Self::with_pelvis), off unless asked for), first: the sampler hands the BPMoE the hip's rotation,
+/// and the trained sampler gets it badly wrong. On the test split the hips' world rotation is 32 degrees off
+/// (median) at the first generated frame, and 12 degrees at the 40th, while the spine's, which the BPMoE
+/// predicts, is 1 degree off at the first (docs/EVAL.md, "The hip rotation"). The hip rotation is one more
+/// input of the frozen BPMoE, and the sampler's losses weigh it as 2 of the 138 rotation entries, so training
+/// uses it to steer the BPMoE rather than to place the pelvis. So the root's world rotation is rebuilt from its
+/// child on the spine: `G_root = G_spine · D(w)`, where `D = G_spine⁻¹ G_root` is the root's rotation relative
+/// to the spine. That relation is measured in the last context frame (`D_c`) and the target (`D_t`), and
+/// `D(w)` runs from one to the other, `slerp(D_c, D_t, w)`, with `w` the transition's progress
+/// ([`set_progress`](Self::set_progress), a smoothstep of the frame index as in landing). `D` is relative, so
+/// it does not depend on the facing. The legs are then turned from the corrected pelvis as above. The state
+/// the network continues from is untouched: only the output pose changes. What it costs: the network's hip
+/// rotation also carries the pelvis' own swing, which follows the leg part's phase, and the rebuilt pelvis
+/// follows the spine instead. So under a leg frequency edit the knees' lift keeps less of the edited rhythm
+/// (`tests/edit_behaviour.rs`'s knee tests fail with it), which is why it is off by default.
 #[derive(Clone, Debug, PartialEq)]
 pub struct LimbIk {
     /// (joint, its child), parents first.
@@ -468,6 +484,19 @@ pub struct LimbIk {
     offsets: Vec<Vector3<f64>>,
     /// Slot of each joint among the J_p joints.
     slot: Vec<Option<usize>>,
+    /// The root's child on the spine (None: a skeleton whose root has no child without a foot below it).
+    spine: Option<usize>,
+    /// The pelvis correction, when asked for ([`with_pelvis`](Self::with_pelvis)).
+    pelvis: Option<Pelvis>,
+}
+
+/// The root's rotation relative to its spine child in the last context frame and the target, and the
+/// progress between them.
+#[derive(Clone, Debug, PartialEq)]
+struct Pelvis {
+    from: UnitQuaternion<f64>,
+    to: UnitQuaternion<f64>,
+    progress: f64,
 }
 
 impl LimbIk {
@@ -501,7 +530,55 @@ impl LimbIk {
             .map(|j| (j, children[j][0]))
             .filter(|&(j, c)| slot[c].is_some() && (slot[j].is_some() || heads_leg(j)))
             .collect();
-        LimbIk { pairs, parents: pose.parents.clone(), root: pose.root, offsets, slot }
+        // The root's child on the spine: of the children with no foot below them, the one with the most
+        // joints below it (Bandai: `Spine`, not the two legs).
+        let below = |c: usize| {
+            let mut n = 0usize;
+            let mut foot = false;
+            let mut stack = vec![c];
+            while let Some(q) = stack.pop() {
+                n += 1;
+                foot |= pose.feet.contains(&q);
+                stack.extend(children[q].iter().copied());
+            }
+            (n, foot)
+        };
+        let spine = children[pose.root]
+            .iter()
+            .copied()
+            .map(|c| (c, below(c)))
+            .filter(|(_, (_, foot))| !foot)
+            .max_by_key(|(_, (n, _))| *n)
+            .map(|(c, _)| c);
+        LimbIk { pairs, parents: pose.parents.clone(), root: pose.root, offsets, slot, spine, pelvis: None }
+    }
+
+    /// With the pelvis correction (type docs), from the world rotations `(J)` of the last context frame and
+    /// of the target. Unchanged for a skeleton without a spine child of the root.
+    pub fn with_pelvis(mut self, context: &[UnitQuaternion<f64>], target: &[UnitQuaternion<f64>]) -> LimbIk {
+        if let Some(sp) = self.spine {
+            let rel = |g: &[UnitQuaternion<f64>]| g[sp].inverse() * g[self.root];
+            self.pelvis = Some(Pelvis { from: rel(context), to: rel(target), progress: 0.0 });
+        }
+        self
+    }
+
+    /// Only the pelvis correction, no limb turned (a request with the pelvis correction but without limb IK).
+    pub fn without_limbs(mut self) -> LimbIk {
+        self.pairs.clear();
+        self
+    }
+
+    /// The transition's progress for the pelvis correction: 0 at the context, 1 at the target.
+    pub fn set_progress(&mut self, progress: f64) {
+        if let Some(p) = &mut self.pelvis {
+            p.progress = progress.clamp(0.0, 1.0);
+        }
+    }
+
+    /// The root's child on the spine, which the pelvis correction follows.
+    pub fn spine(&self) -> Option<usize> {
+        self.spine
     }
 
     /// The (joint, child) pairs corrected, parents first.
@@ -518,6 +595,9 @@ impl LimbIk {
             let v = |i: usize| (state[3 * k + i] + hp[i]) as f64;
             facing.unpos(&Vector3::new(v(0), v(1), v(2)))
         };
+        if let (Some(p), Some(sp)) = (&self.pelvis, self.spine) {
+            rots[self.root] = rots[sp] * crate::eval::pose::slerp(&p.from, &p.to, p.progress);
+        }
         let n = self.parents.len();
         let mut pos = vec![Vector3::zeros(); n];
         let mut next = self.pairs.iter().peekable();

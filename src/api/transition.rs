@@ -181,6 +181,9 @@ pub struct Request {
     /// Steer the root toward the target online ([`steering`](super::steering); default None: the network's
     /// own path, the paper's method).
     pub steering: Option<Steering>,
+    /// Rebuild the pelvis' rotation from the spine's ([`LimbIk`](bridge::LimbIk), "The pelvis"; default
+    /// false: the network's hip rotation, which is 30 degrees off at the first frame on our models).
+    pub pelvis_from_spine: bool,
 }
 
 impl Request {
@@ -202,6 +205,7 @@ impl Request {
             limb_ik: true,
             foot_lock: FOOT_LOCK_DEFAULT,
             steering: None,
+            pelvis_from_spine: false,
         }
     }
 }
@@ -332,7 +336,20 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         .iter()
         .map(|o| Vector3::new(o[0] as f64, o[1] as f64, o[2] as f64))
         .collect();
-    let ik = req.limb_ik.then(|| bridge::LimbIk::new(pose, offsets.clone()));
+    let world_rots = |m: &bridge::Motion, t: usize| (0..m.seq.joints).map(|j| m.seq.rot(t, j)).collect::<Vec<_>>();
+    let ik = (req.limb_ik || req.pelvis_from_spine).then(|| {
+        let ik = bridge::LimbIk::new(pose, offsets.clone());
+        let ik = if req.pelvis_from_spine {
+            ik.with_pelvis(&world_rots(&cm, last), &world_rots(&tm, req.target_frame))
+        } else {
+            ik
+        };
+        if req.limb_ik {
+            ik
+        } else {
+            ik.without_limbs()
+        }
+    });
     let foot_lock = if req.foot_lock {
         let ctx_pos: Vec<Vector3<f64>> = (last + 1 - ctx_n..=last)
             .flat_map(|t| (0..cm.seq.joints).map(move |j| (t, j)))
@@ -529,7 +546,11 @@ impl<'m> WorldBatch<'m> {
         self.steer(s);
         let part_joints = &self.model.pae.config.part_joints;
         let mut world: Vec<WorldPose> = Vec::with_capacity(self.facings.len());
+        let progress = landing::landing_weight(self.produced, self.len);
         for (b, f) in self.facings.iter().enumerate() {
+            if let Some(ik) = &mut self.iks[b] {
+                ik.set_progress(progress);
+            }
             let ik = self.iks[b].as_ref();
             let main = bridge::state_to_world(&self.out[b * s..(b + 1) * s], pose, f, ik);
             let edited = &self.edited[b];

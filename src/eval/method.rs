@@ -120,8 +120,10 @@ impl Inbetweener for Interpolation {
 /// network puts on the target is the target exactly (`api::landing`, a post-process that needs the whole
 /// transition: not the paper's method, and not online); `_landed_footlock` is both, the lock after the warp.
 /// A `_steered` method steers the root toward the target online (`api::steering` at its default setting;
-/// not the paper's method either), and `_steered_footlock` locks the feet of the steered frames.
-pub const METHODS: [&str; 21] = [
+/// not the paper's method either), and `_steered_footlock` locks the feet of the steered frames. A `_pelvis`
+/// method rebuilds the pelvis' rotation from the spine's (`api::bridge::LimbIk`, "The pelvis"), alone or
+/// before the landing warp or with steering.
+pub const METHODS: [&str; 30] = [
     "zero_velocity",
     "interpolation",
     "phasewise_1part",
@@ -143,6 +145,15 @@ pub const METHODS: [&str; 21] = [
     "phasewise_1part_steered_footlock",
     "phasewise_2part_steered_footlock",
     "phasewise_5part_steered_footlock",
+    "phasewise_1part_pelvis",
+    "phasewise_2part_pelvis",
+    "phasewise_5part_pelvis",
+    "phasewise_1part_pelvis_landed",
+    "phasewise_2part_pelvis_landed",
+    "phasewise_5part_pelvis_landed",
+    "phasewise_1part_pelvis_steered",
+    "phasewise_2part_pelvis_steered",
+    "phasewise_5part_pelvis_steered",
 ];
 
 /// The suffix of a method whose feet are locked.
@@ -151,6 +162,8 @@ const FOOT_LOCK_SUFFIX: &str = "_footlock";
 const LANDED_SUFFIX: &str = "_landed";
 /// The suffix of a method whose root is steered toward the target.
 const STEERED_SUFFIX: &str = "_steered";
+/// The suffix of a method whose pelvis is rebuilt from the spine (before `_landed` or `_steered`).
+const PELVIS_SUFFIX: &str = "_pelvis";
 
 /// The shipped bundles, resolved against this source tree at compile time.
 const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models");
@@ -160,6 +173,7 @@ const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models
 fn bundle_name(method: &str) -> Option<String> {
     let base = method.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(method);
     let base = base.strip_suffix(LANDED_SUFFIX).or_else(|| base.strip_suffix(STEERED_SUFFIX)).unwrap_or(base);
+    let base = base.strip_suffix(PELVIS_SUFFIX).unwrap_or(base);
     base.starts_with("phasewise_").then(|| base.replace('_', "-"))
 }
 
@@ -220,6 +234,8 @@ pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + 
             let mut p = Phasewise::new(name, m, name.ends_with(FOOT_LOCK_SUFFIX));
             let base = name.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(name);
             p.landed = base.ends_with(LANDED_SUFFIX);
+            let rest = base.strip_suffix(LANDED_SUFFIX).or_else(|| base.strip_suffix(STEERED_SUFFIX)).unwrap_or(base);
+            p.pelvis = rest.ends_with(PELVIS_SUFFIX);
             if base.ends_with(STEERED_SUFFIX) {
                 p.steering = Some(crate::api::Steering::default());
             }
@@ -257,6 +273,8 @@ pub struct Phasewise {
     pub landed: bool,
     /// Steer the root toward the target online (`api::steering`).
     pub steering: Option<crate::api::Steering>,
+    /// Rebuild the pelvis' rotation from the spine's (`api::bridge::LimbIk`, "The pelvis").
+    pub pelvis: bool,
 }
 
 /// Style inputs kept at most (each `2P x 119` floats, ~10 KB at P = 10).
@@ -292,6 +310,7 @@ impl Phasewise {
             foot_lock,
             landed: false,
             steering: None,
+            pelvis: false,
         }
     }
 
@@ -375,7 +394,17 @@ impl Phasewise {
             freq: vec![1.0; parts],
             // The protocol never edits (scales of 1), so no unedited chain is ever run.
             isolate: true,
-            ik: Some(bridge::LimbIk::new(pose, q.body.offsets_cm.clone())),
+            ik: Some({
+                let ik = bridge::LimbIk::new(pose, q.body.offsets_cm.clone());
+                if self.pelvis {
+                    ik.with_pelvis(
+                        &(0..q.body.joints()).map(|j| m.seq.rot(last, j)).collect::<Vec<_>>(),
+                        &(0..q.body.joints()).map(|j| tm.seq.rot(0, j)).collect::<Vec<_>>(),
+                    )
+                } else {
+                    ik
+                }
+            }),
             foot_lock: self
                 .foot_lock
                 .then(|| {

@@ -968,6 +968,12 @@ pub struct LossWeights {
     pub foot: f32,
     /// RSMT divides positions by 21 before the L1.
     pub pos_scale: f32,
+    /// An extra L1 on the hip's 6D rotation alone (a mean over its 6 entries, added to the `rot` term), on top
+    /// of its 2 of the 138 entries `rot` averages over. Without it the sampler learns to use the hip rotation
+    /// it hands the frozen BPMoE as one more control input and lets the hip itself go wrong (docs/EVAL.md,
+    /// "The hip rotation"). 0 (the paper's losses) by default; absent in older run configs.
+    #[serde(default)]
+    pub hip_rot: f32,
 }
 
 impl Default for LossWeights {
@@ -983,6 +989,7 @@ impl Default for LossWeights {
             phase_blend: 0.5,
             foot: 0.01,
             pos_scale: 1.0 / 21.0,
+            hip_rot: 0.0,
         }
     }
 }
@@ -1098,6 +1105,15 @@ pub fn rollout_loss<C>(
         };
         l1(&layout.pos, n_pos, w.pos_scale, w.pos, &mut lp.pos, &mut gd.state_next, l);
         l1(&layout.rot, n_rot, 1.0, w.rot, &mut lp.rot, &mut gd.state_next, l);
+        l1(
+            std::slice::from_ref(&layout.hip_rot),
+            layout.hip_rot.len(),
+            1.0,
+            w.hip_rot,
+            &mut lp.rot,
+            &mut gd.state_next,
+            l,
+        );
         if last {
             l1(&layout.pos, n_pos, w.pos_scale, w.last_pos, &mut lp.last_pos, &mut gd.state_next, 1);
             l1(&layout.rot, n_rot, 1.0, w.last_rot, &mut lp.last_rot, &mut gd.state_next, 1);

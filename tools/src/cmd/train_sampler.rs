@@ -83,6 +83,11 @@ pub struct Args {
     /// step count start afresh, and the earlier run is not changed.
     #[arg(long)]
     init_from: Option<PathBuf>,
+    /// Weight of an extra L1 on the hip's rotation alone (default 0, the paper's losses). Without it the
+    /// sampler uses the hip rotation it hands the BPMoE as a control input and lets the hip go 30 degrees wrong
+    /// on the first frame (docs/EVAL.md, "The hip rotation").
+    #[arg(long, value_name = "W")]
+    hip_rot_weight: Option<f32>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -203,6 +208,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         curriculum,
     );
     worker.long_share = args.long_share;
+    if let Some(w) = args.hip_rot_weight {
+        if !(w.is_finite() && w >= 0.0) {
+            bail!("--hip-rot-weight must be a finite number >= 0; got {w}");
+        }
+        worker.weights.hip_rot = w;
+    }
     if max_len > MAX_LEN {
         // Both workers on one length: lengths of 20-160 per chunk would idle a core (SamplerWorker docs).
         worker.length_per_step = Some(args.seed);
@@ -222,6 +233,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(init) = init {
         model_json["init_from"] = init;
+    }
+    if let Some(w) = args.hip_rot_weight {
+        model_json["hip_rot_weight"] = w.into();
     }
     if let Some(norm) = &style_norm {
         // The motion input's z-score, needed to feed the style encoder at inference.
