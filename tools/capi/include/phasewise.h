@@ -310,6 +310,15 @@ PwStatus pw_inbetweener_set_foot_lock(PwInbetweener *inbetweener, size_t charact
 // `inbetweener` a live handle.
 PwStatus pw_inbetweener_set_steering(PwInbetweener *inbetweener, size_t character, float max_cm_per_frame);
 
+// Whether `character`'s pelvis rotation is rebuilt from the spine's (`enabled` non-zero; 0, the default,
+// gives the network's hip rotation, which is about 30 degrees off at the first frame on the shipped model).
+// It damps a leg frequency edit's effect on the knees, so it is off by default (`docs/API.md`, The pelvis).
+// It takes effect at the next `pw_inbetweener_start`.
+//
+// # Safety
+// `inbetweener` a live handle.
+PwStatus pw_inbetweener_set_pelvis_from_spine(PwInbetweener *inbetweener, size_t character, int32_t enabled);
+
 // Whether `character`'s edits are isolated (`isolated` non-zero, the default): the parts not edited keep
 // exactly the motion they would have without the edits, at the cost of a second sampler step per frame
 // while an edit is on. 0 gives the paper's single chain, where an edited part's phases drive the whole body

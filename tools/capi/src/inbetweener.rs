@@ -54,6 +54,7 @@ struct Setup {
     seed: u64,
     foot_lock: bool,
     steering: Option<Steering>,
+    pelvis_from_spine: bool,
 }
 
 /// A started transition. It borrows the model in `Inbetweener::model` (see there).
@@ -308,6 +309,7 @@ impl Inbetweener {
             r.seed = s.seed;
             r.foot_lock = s.foot_lock;
             r.steering = s.steering;
+            r.pelvis_from_spine = s.pelvis_from_spine;
             r.swaps = s.swaps.clone();
             r.edits = s.edits.clone();
             requests.push(r);
@@ -958,6 +960,26 @@ pub unsafe extern "C" fn pw_inbetweener_set_steering(
                 Some(st)
             };
             ib.setup(character)?.steering = steering;
+            Ok(PwStatus::Ok)
+        })
+    }
+}
+
+/// Whether `character`'s pelvis rotation is rebuilt from the spine's (`enabled` non-zero; 0, the default,
+/// gives the network's hip rotation, which is about 30 degrees off at the first frame on the shipped model).
+/// It damps a leg frequency edit's effect on the knees, so it is off by default (`docs/API.md`, The pelvis).
+/// It takes effect at the next `pw_inbetweener_start`.
+///
+/// # Safety
+/// `inbetweener` a live handle.
+#[no_mangle]
+pub unsafe extern "C" fn pw_inbetweener_set_pelvis_from_spine(
+    inbetweener: *mut PwInbetweener, character: usize, enabled: i32,
+) -> PwStatus {
+    // SAFETY: forwarded.
+    unsafe {
+        call(inbetweener, |ib| {
+            ib.setup(character)?.pelvis_from_spine = enabled != 0;
             Ok(PwStatus::Ok)
         })
     }

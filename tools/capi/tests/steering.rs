@@ -1,4 +1,5 @@
-//! `pw_inbetweener_set_steering` through the C entry points: a steered character's frames equal the Rust
+//! `pw_inbetweener_set_steering` and `pw_inbetweener_set_pelvis_from_spine` through the C entry points (the
+//! pelvis option's frames equal the Rust API's too): a steered character's frames equal the Rust
 //! API's with `Request::steering` on the same request, 0 turns steering off again (the network's frames), and
 //! a negative or non-finite clamp is refused with `PW_STATUS_INVALID_ARGUMENT` and a message.
 
@@ -68,12 +69,16 @@ fn steering_through_c_matches_the_rust_api_and_bad_clamps_are_refused() {
     let steered_c = run_c(ib);
     ok(ib, unsafe { pw_inbetweener_set_steering(ib, 0, 0.0) });
     let plain_c = run_c(ib);
+    ok(ib, unsafe { pw_inbetweener_set_pelvis_from_spine(ib, 0, 1) });
+    let pelvis_c = run_c(ib);
+    ok(ib, unsafe { pw_inbetweener_set_pelvis_from_spine(ib, 0, 0) });
     unsafe { pw_inbetweener_free(ib) };
     unsafe { pw_model_free(model) };
 
-    let rust = |steering: Option<Steering>| {
+    let rust = |steering: Option<Steering>, pelvis: bool| {
         let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
         r.steering = steering;
+        r.pelvis_from_spine = pelvis;
         Transition::start(&rust_model, r).unwrap().run()
     };
     let diff = |c_rows: &[f64], want: &[phasewise::api::Frame]| {
@@ -88,8 +93,11 @@ fn steering_through_c_matches_the_rust_api_and_bad_clamps_are_refused() {
         }
         d
     };
-    let steered = rust(Some(Steering { max_cm_per_frame: 2.0, ..Steering::default() }));
-    let plain = rust(None);
+    let steered = rust(Some(Steering { max_cm_per_frame: 2.0, ..Steering::default() }), false);
+    let plain = rust(None, false);
+    let pelvis = rust(None, true);
+    assert_ne!(pelvis, plain, "the pelvis option changed nothing on the tiny bundle");
+    assert!(diff(&pelvis_c, &pelvis) < 1e-6, "pelvis: C and Rust differ by {}", diff(&pelvis_c, &pelvis));
     assert_ne!(steered, plain, "steering changed nothing on the tiny bundle");
     // BVH rows carry Euler angles in degrees with the file's precision: agreement to 1e-6 is the round trip.
     assert!(diff(&steered_c, &steered) < 1e-6, "steered: C and Rust differ by {}", diff(&steered_c, &steered));

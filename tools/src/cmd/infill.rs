@@ -97,6 +97,11 @@ pub struct RawArgs {
     /// default: the root's path is the network's.
     #[arg(long)]
     pub steer: bool,
+    /// Rebuild the pelvis' rotation from the spine's (the network's hip rotation is about 30 degrees off at the
+    /// first frame on the shipped model; `api::bridge::LimbIk`, "The pelvis"). Off by default: it also damps a
+    /// leg frequency edit's effect on the knees.
+    #[arg(long)]
+    pub pelvis_from_spine: bool,
     /// With --steer: the largest root correction of one frame, in cm (default 1).
     #[arg(long, value_name = "CM", requires = "steer", allow_hyphen_values = true)]
     pub steer_max_cm: Option<f32>,
@@ -184,6 +189,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     request.style_start = style_start;
     request.seed = seed;
     request.foot_lock = r.foot_lock;
+    request.pelvis_from_spine = r.pelvis_from_spine;
     if r.steer {
         let mut st = Steering::default();
         if let Some(cm) = r.steer_max_cm {
@@ -247,6 +253,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "foot_lock": r.foot_lock,
             "landed": r.land,
             "steered": r.steer,
+            "pelvis_from_spine": r.pelvis_from_spine,
             "network_target_error_cm": network_miss,
             "edit_mode": if r.coupled { "coupled" } else { "isolated" },
             "model": model.manifest().name,
