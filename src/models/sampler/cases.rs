@@ -304,7 +304,9 @@ fn rollout_fwd(s: &mut RolloutState, p: &Params, _x: &[Vec<f32>]) -> Vec<f32> {
     w.sampler.rollout_forward(p, &w.dec, &w.pd, &tr, &mut s.seq);
     if s.with_loss {
         let gt = PhaseTargets { amps: &w.amps, freqs: &w.freqs };
-        let lp = rollout_loss(&w.sampler.config, &w.dec.layout, &LossWeights::default(), &tr, &gt, &s.seq, &mut s.dout);
+        // The extra hip-rotation L1 on (off by default) so the check covers it too.
+        let weights = LossWeights { hip_rot: 0.5, ..LossWeights::default() };
+        let lp = rollout_loss(&w.sampler.config, &w.dec.layout, &weights, &tr, &gt, &s.seq, &mut s.dout);
         return vec![lp.total() as f32];
     }
     let wu = w.sampler.config.warmup();
