@@ -42,6 +42,13 @@ fn walk_style(walk: &Clip, body: &Body, poses: &[Pose]) -> StyleClip {
     }
 }
 
+/// A query of `l` frames after the walk's context frames 40..50, styled by the walk.
+fn walk_query<'a>(
+    body: &'a Body, parts: &'a BTreeMap<String, Vec<PartInfo>>, poses: &'a [Pose], style: &'a StyleClip, l: usize,
+) -> Query<'a> {
+    Query { body, parts, context: &poses[40..50], target: &poses[50 + l], length: l, style, seed: 0 }
+}
+
 fn models_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("phasewise_api_eval_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -158,15 +165,7 @@ fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
     let (body, poses, parts) = eval_view(&walk);
     let style = walk_style(&walk, &body, &poses);
     let l = 20;
-    let q = Query {
-        body: &body,
-        parts: &parts,
-        context: &poses[40..50],
-        target: &poses[50 + l],
-        length: l,
-        style: &style,
-        seed: 0,
-    };
+    let q = walk_query(&body, &parts, &poses, &style, l);
     let a = plain.infill(&q);
     let b = landed.infill(&q);
     assert_eq!(b.len(), l);
@@ -198,15 +197,7 @@ fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_targe
     let (body, poses, parts) = eval_view(&walk);
     let style = walk_style(&walk, &body, &poses);
     let l = 30;
-    let q = Query {
-        body: &body,
-        parts: &parts,
-        context: &poses[40..50],
-        target: &poses[50 + l],
-        length: l,
-        style: &style,
-        seed: 0,
-    };
+    let q = walk_query(&body, &parts, &poses, &style, l);
     let a = plain.infill(&q);
     let b = steered.infill(&q);
     assert_eq!(b.len(), l);

@@ -3,8 +3,7 @@
 //! frames taken with `pw_inbetweener_step`, which it leaves alone), a too-small buffer refused without
 //! advancing, and `PW_STATUS_DONE` once nothing is left.
 
-use std::ffi::{c_char, CStr, CString};
-use std::path::{Path, PathBuf};
+use std::ffi::{c_char, CStr};
 use std::ptr;
 
 use nalgebra::UnitQuaternion;
@@ -15,21 +14,8 @@ use phasewise_capi::inbetweener::*;
 use phasewise_capi::model::*;
 use phasewise_capi::PwStatus;
 
-fn clips() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/clips")
-}
-
-fn cpath(p: &Path) -> CString {
-    CString::new(p.to_str().unwrap()).unwrap()
-}
-
-fn last_error(ib: *const PwInbetweener) -> String {
-    unsafe { CStr::from_ptr(pw_inbetweener_last_error(ib)) }.to_string_lossy().into_owned()
-}
-
-fn ok(ib: *mut PwInbetweener, s: PwStatus) {
-    assert_eq!(s, PwStatus::Ok, "{}", last_error(ib));
-}
+mod handles;
+use handles::{clips, cpath, last_error, ok};
 
 fn angle(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
     a.angle_to(b)

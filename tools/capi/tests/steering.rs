@@ -3,8 +3,7 @@
 //! API's with `Request::steering` on the same request, 0 turns steering off again (the network's frames), and
 //! a negative or non-finite clamp is refused with `PW_STATUS_INVALID_ARGUMENT` and a message.
 
-use std::ffi::{c_char, CStr, CString};
-use std::path::{Path, PathBuf};
+use std::ffi::{c_char, CStr};
 use std::ptr;
 
 use phasewise::api::{testing, Model, Request, Steering, Transition};
@@ -14,21 +13,8 @@ use phasewise_capi::inbetweener::*;
 use phasewise_capi::model::*;
 use phasewise_capi::PwStatus;
 
-fn clips() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/clips")
-}
-
-fn cpath(p: &Path) -> CString {
-    CString::new(p.to_str().unwrap()).unwrap()
-}
-
-fn last_error(ib: *const PwInbetweener) -> String {
-    unsafe { CStr::from_ptr(pw_inbetweener_last_error(ib)) }.to_string_lossy().into_owned()
-}
-
-fn ok(ib: *mut PwInbetweener, s: PwStatus) {
-    assert_eq!(s, PwStatus::Ok, "{}", last_error(ib));
-}
+mod handles;
+use handles::{clips, cpath, last_error, ok};
 
 #[test]
 fn steering_through_c_matches_the_rust_api_and_bad_clamps_are_refused() {

@@ -2,21 +2,15 @@
 //! several threads at once, and two models in one process, give exactly the poses each gives alone (no global
 //! state couples them), and one handle's errors never show on another.
 
-use std::ffi::{c_char, CStr, CString};
-use std::path::{Path, PathBuf};
+use std::ffi::{c_char, CStr};
 use std::ptr;
 
 use phasewise_capi::inbetweener::*;
 use phasewise_capi::model::*;
 use phasewise_capi::PwStatus;
 
-fn clips() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/clips")
-}
-
-fn cpath(p: &Path) -> CString {
-    CString::new(p.to_str().unwrap()).unwrap()
-}
+mod handles;
+use handles::{clips, cpath, last_error, ok};
 
 /// A tiny bundle (random weights from `seed`) for the sample clips' skeleton, saved and loaded through C.
 fn load_model(name: &str, seed: u64) -> *mut PwModel {
@@ -29,14 +23,6 @@ fn load_model(name: &str, seed: u64) -> *mut PwModel {
     assert_eq!(s, PwStatus::Ok, "{:?}", unsafe { CStr::from_ptr(err.as_ptr()) });
     let _ = std::fs::remove_dir_all(&dir);
     m
-}
-
-fn last_error(ib: *const PwInbetweener) -> String {
-    unsafe { CStr::from_ptr(pw_inbetweener_last_error(ib)) }.to_string_lossy().into_owned()
-}
-
-fn ok(ib: *mut PwInbetweener, s: PwStatus) {
-    assert_eq!(s, PwStatus::Ok, "{}", last_error(ib));
 }
 
 /// All generated poses of one character, walk -> run, with `seed` and an arm edit of `amplitude`.
