@@ -198,3 +198,36 @@ fn root_and_local_split_a_shift_from_a_pose_change() {
     assert_relative_eq!(r, 2.0, epsilon = 1e-9);
     assert_relative_eq!(l, 4.0, epsilon = 1e-9);
 }
+
+/// Local L2P: a whole-body shift (ground plane and height) costs nothing; a pose change relative to the root
+/// costs what plain L2P charges for it, with the same per-coordinate weights; and the root moved alone counts
+/// as every other joint moved the opposite way.
+#[test]
+fn l2p_local_ignores_the_root_path_and_keeps_the_pose() {
+    // 2 frames, 3 joints (root = joint 1); sigma 2 on x and z, 0.5 on y (inv_std 0.5 and 2).
+    let gt: Vec<f64> = (0..18).map(|i| (i as f64 * 1.3).cos() * 30.0).collect();
+    let inv_std: Vec<f64> = (0..9).map(|i| if i % 3 == 1 { 2.0 } else { 0.5 }).collect();
+    assert_eq!(metrics::l2p_local(&gt, &gt, &inv_std, 1), (0.0, 2));
+    let mut shifted = gt.clone();
+    for j in 0..3 {
+        shifted[3 * j] += 7.0;
+        shifted[3 * j + 1] -= 3.0;
+        shifted[9 + 3 * j + 2] += 11.0;
+    }
+    let (plain, _) = metrics::l2p(&shifted, &gt, &inv_std);
+    assert!(plain > 1.0, "the shift must cost plain L2P something ({plain})");
+    let (local, n) = metrics::l2p_local(&shifted, &gt, &inv_std, 1);
+    assert_eq!(n, 2);
+    assert_relative_eq!(local, 0.0, epsilon = 1e-9);
+    // Joint 2 raised by 1.5 cm in frame 0 (weight 2): plain and local L2P both 3 for that frame.
+    let mut raised = gt.clone();
+    raised[6 + 1] += 1.5;
+    assert_relative_eq!(metrics::l2p_local(&raised, &gt, &inv_std, 1).0, 3.0, epsilon = 1e-9);
+    assert_relative_eq!(metrics::l2p(&raised, &gt, &inv_std).0, 3.0, epsilon = 1e-9);
+    // The root alone raised by 1 cm in frame 1: plain L2P sees the root's own coordinate (2), local L2P the two
+    // other joints, each 1 cm too low relative to it (sqrt(2^2 + 2^2)).
+    let mut root_up = gt.clone();
+    root_up[9 + 3 + 1] += 1.0;
+    assert_relative_eq!(metrics::l2p(&root_up, &gt, &inv_std).0, 2.0, epsilon = 1e-9);
+    assert_relative_eq!(metrics::l2p_local(&root_up, &gt, &inv_std, 1).0, 8f64.sqrt(), epsilon = 1e-9);
+}

@@ -12,7 +12,11 @@
 //! * **Where the position error lies** (ours, not the paper's): the root joint's error in cm (the
 //!   trajectory: where the character is) and MPJPE of the positions relative to the root (the pose: how it
 //!   stands), both averaged like MPJPE ([`root_and_local`]). L2P and MPJPE mix the two; a model can lose to
-//!   interpolation on one and not the other.
+//!   interpolation on one and not the other. **local L2P** is L2P of the same root-relative positions: each
+//!   predicted frame moved so its root sits on the ground truth's ([`l2p_local`]). L2P weighs a coordinate by
+//!   1 / sigma, and sigma is several times smaller vertically than on the ground plane, so L2P mostly scores
+//!   heights; the root's height counts for every joint. So the gap between L2P and local L2P is what the
+//!   root's path and height cost on the paper's metric (docs/EVAL.md, "Why the long transitions stay behind").
 //! * **NPSS** (Harvey's `fast_npss`): per (sample, feature), the full DFT over time of length T, keeping only
 //!   the REAL part, P_k = (Re X_k)^2 (a quirk of the reference code, kept so the numbers match); each P is
 //!   normalised by its own total, cumulated over k, and the EMD is the L1 distance of the two cumulative sums
@@ -92,6 +96,26 @@ pub fn root_and_local(pred: &[f64], gt: &[f64], joints: usize, root: usize) -> (
         }
     }
     ((root_sum, frames), (local_sum, frames * joints))
+}
+
+/// L2P of the root-relative positions of one sample: [`l2p`] with every predicted frame translated by
+/// `g_root - p_root`, so the root's error (ground plane and height) drops out and only the pose counts.
+/// (T, J, 3) positions with D = 3 J = `inv_std.len()`, `root` the root joint's index.
+pub fn l2p_local(pred: &[f64], gt: &[f64], inv_std: &[f64], root: usize) -> (f64, usize) {
+    let d = inv_std.len();
+    assert!(
+        d > 0 && d % 3 == 0 && 3 * root < d && pred.len() == gt.len() && pred.len() % d == 0,
+        "l2p_local: pred {} / gt {} are not (T, {}, 3) with root {root}",
+        pred.len(),
+        gt.len(),
+        d / 3
+    );
+    let mut moved = Vec::with_capacity(pred.len());
+    for (p, g) in pred.chunks_exact(d).zip(gt.chunks_exact(d)) {
+        let shift = [g[3 * root] - p[3 * root], g[3 * root + 1] - p[3 * root + 1], g[3 * root + 2] - p[3 * root + 2]];
+        moved.extend(p.chunks_exact(3).flat_map(|x| [x[0] + shift[0], x[1] + shift[1], x[2] + shift[2]]));
+    }
+    l2p(&moved, gt, inv_std)
 }
 
 /// (T, T) table of cos(2 pi k t / T), row k. The product k t is reduced mod T first, so the argument stays
@@ -217,6 +241,7 @@ pub struct MetricSums {
     pub skating_raw: (f64, usize),
     pub root: (f64, usize),
     pub local: (f64, usize),
+    pub l2p_local: (f64, usize),
 }
 
 /// A set's metrics. `None` where nothing was counted (no sample; no foot entry with w > 0).
@@ -232,6 +257,8 @@ pub struct Metrics {
     pub root_cm: Option<f64>,
     /// MPJPE of the positions relative to the root, cm.
     pub local_mpjpe_cm: Option<f64>,
+    /// L2P of the positions relative to the root ([`l2p_local`]).
+    pub l2p_local: Option<f64>,
 }
 
 impl MetricSums {
@@ -251,6 +278,8 @@ impl MetricSums {
         self.root.1 += o.root.1;
         self.local.0 += o.local.0;
         self.local.1 += o.local.1;
+        self.l2p_local.0 += o.l2p_local.0;
+        self.l2p_local.1 += o.l2p_local.1;
     }
 
     pub fn finish(&self) -> Metrics {
@@ -264,6 +293,7 @@ impl MetricSums {
             skating_raw: ratio(self.skating_raw.0, self.skating_raw.1 as f64),
             root_cm: ratio(self.root.0, self.root.1 as f64),
             local_mpjpe_cm: ratio(self.local.0, self.local.1 as f64),
+            l2p_local: ratio(self.l2p_local.0, self.l2p_local.1 as f64),
         }
     }
 }

@@ -31,6 +31,7 @@ enum Metric {
     SkatingRaw,
     Root,
     Local,
+    L2pLocal,
 }
 
 impl Metric {
@@ -43,6 +44,7 @@ impl Metric {
             Metric::SkatingRaw => "skating-raw",
             Metric::Root => "root-cm",
             Metric::Local => "local-MPJPE-cm",
+            Metric::L2pLocal => "local-L2P",
         }
     }
 
@@ -56,6 +58,7 @@ impl Metric {
             Metric::SkatingRaw => m.skating_raw,
             Metric::Root => m.root_cm,
             Metric::Local => m.local_mpjpe_cm,
+            Metric::L2pLocal => m.l2p_local,
         }
     }
 }
@@ -159,10 +162,12 @@ pub fn markdown(meta: &ReportMeta, rows: &[Row], methods: &[String], lengths: &[
         table1(&mut out, rows, methods, set, lengths, &[Metric::SkatingRaw]);
         let _ = writeln!(
             out,
-            "Where the position error lies: `root-cm`, the root joint's error (the trajectory), and \
-             `local-MPJPE-cm`, MPJPE relative to the root (the pose):\n"
+            "Where the position error lies: `root-cm`, the root joint's error (the trajectory), \
+             `local-MPJPE-cm`, MPJPE relative to the root (the pose), and `local-L2P`, L2P with each \
+             predicted frame moved onto the ground truth's root (what L2P would be with a perfect root path \
+             and height):\n"
         );
-        table1(&mut out, rows, methods, set, lengths, &[Metric::Root, Metric::Local]);
+        table1(&mut out, rows, methods, set, lengths, &[Metric::Root, Metric::Local, Metric::L2pLocal]);
     }
     if !modified.is_empty() {
         let _ = writeln!(out, "## Table 2 layout: style clips with body parts from another style\n");

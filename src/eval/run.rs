@@ -67,6 +67,7 @@ pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> Met
         skating_raw: metrics::skating(&skate_pos, j_n, feet, &zeros, SKATING_H_CM),
         root,
         local,
+        l2p_local: metrics::l2p_local(&pr_pos, &gt_pos, &norm.inv_std, sample.body.rig.root),
     }
 }
 
