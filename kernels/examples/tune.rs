@@ -4,7 +4,8 @@
 //! `... tune -- ukernel K [variant]` times the AVX-512 microkernel alone (variant 1 = the kernel used, 0 = separate
 //! broadcasts, 99 = the generic body) against the FMA probe; `... tune -- ukernel-ab K [rounds]` alternates the
 //! generic body and the asm kernel in one process; `... tune -- scale NN 1024 1024 1024 [kc mc [nc]]` times 1 against 2
-//! threads by wall time.
+//! threads by wall time; `... tune -- prefetch-ab NT 64 4096 1024` times the prepacked product with its B-panel
+//! prefetch on against off.
 use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
 use phasewise_kernels::{Isa, Par};
@@ -172,6 +173,28 @@ fn main() {
         };
         let (g1, g2) = compare(&s, &mut o, thread_cpu, run, run_packed);
         println!("{}: packed per call {g1:.1} GFLOP/s, prepacked {g2:.1}: {:.2}x", label(isa, &s, blk), g2 / g1);
+        return;
+    }
+    if a[1] == "prefetch-ab" {
+        // `tune prefetch-ab TT M N K`: the prepacked product with the B-panel prefetch on against off
+        // (`prepacked::panel_prefetch`), one thread, thread CPU time, alternating, three rounds.
+        let isa = phasewise_kernels::isa();
+        let (s, blk) = shape_args(&a, isa, "prefetch-ab");
+        let (ta, tb, m, n, k) = (s.ta, s.tb, s.m, s.n, s.k);
+        let mut o = Operands::new(&s);
+        let bp = phasewise_kernels::gemm::PackedB::pack_isa(isa, tb, k, n, &o.b, o.ldb);
+        let run = |o: &mut Operands, on: bool| {
+            phasewise_kernels::gemm::prepacked::set_panel_prefetch_for_tuning(on);
+            phasewise_kernels::gemm::sgemm_packed_isa(isa, Par::Seq, ta, m, 1.0, &o.a, o.lda, &bp, 0.0, &mut o.c, o.ldc)
+        };
+        for round in 0..3 {
+            let (on, off) = compare(&s, &mut o, thread_cpu, |o| run(o, true), |o| run(o, false));
+            println!(
+                "{} round {round}: prefetch on {on:.1} GFLOP/s, off {off:.1}: off/on {:.3}",
+                label(isa, &s, blk),
+                off / on
+            );
+        }
         return;
     }
     if a[1] == "scale" {

@@ -275,6 +275,7 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
     // Depth chunk: whole depth blocks (the panels are laid out per block of `kc`), at least one.
     let chunk = ((params::prepacked_a_block_bytes() / (4 * mc_pad)) / kc).max(1) * kc;
     let pa = scratch_region(mc_pad * chunk.min(k));
+    let prefetch = panel_prefetch();
     'mc: for ic in (0..m).step_by(mc) {
         let mcb = mc.min(m - ic);
         let mcb_pad = mcb.div_ceil(MR) * MR;
@@ -296,8 +297,10 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
                     // The panel used next (this column panel's next depth block, else the next column panel's
                     // first of this chunk) is not adjacent in memory, and the hardware prefetchers stop at 4 KiB
                     // pages: ask for it into L2, a share of its cache lines before each row tile, while this one
-                    // computes.
-                    let (next, next_kcb) = if pc + kc < k1 {
+                    // computes. Only where that pays ([`panel_prefetch`]): `lines` is 0 otherwise.
+                    let (next, next_kcb) = if !prefetch {
+                        (bp.ptr(), 0)
+                    } else if pc + kc < k1 {
                         let nk = kc.min(k - pc - kc);
                         (bp.ptr().wrapping_add((pc + kc) * bp.n_pad + jr * nk), nk)
                     } else if jr + nr < cols.end {
@@ -339,4 +342,55 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
             }
         }
     }
+}
+
+/// Whether [`sgemm_packed`] software-prefetches the next B panel into L2 while the current one computes
+/// (a share of its cache lines before each row tile).
+///
+/// Added on the Xeon of the first sessions, where the panels of the depth-inside-columns order are not adjacent
+/// and the hardware prefetchers stop at 4 KiB pages. On AMD Zen 5 it costs: `tune` with the prefetch on against
+/// off, prepacked B, one thread, three alternating rounds each, training stopped (session 13; kernels/BENCHMARKS.md):
+/// off was 1.02-1.03x at 64 x {512 x 222, 1440 x 512, 4096 x 263}, 1.01-1.08x at 64 x 4096 x 1024, 1.08-1.13x at
+/// 64 x 4096 x 544, 1.11-1.16x at the LSTM's `dx` (64 x 1024 x 4096), 0.97-1.06x at batch 256. A burst of up to
+/// 85 prefetches before each of the 6 row tiles of a 64-row block seems to queue behind its own demand loads.
+/// So it is off on AMD and on elsewhere (not re-measured on Intel since). `PHASEWISE_PREPACKED_PREFETCH=on|off`
+/// overrides; chosen on first use and cached; an unknown value falls back to the default with a warning on
+/// stderr. `tune prefetch-ab TT M N K` repeats the A/B. Results do not depend on it (a prefetch changes no value).
+pub fn panel_prefetch() -> bool {
+    use std::sync::atomic::Ordering::Relaxed;
+    match PANEL_PREFETCH.load(Relaxed) {
+        1 => return true,
+        2 => return false,
+        _ => {}
+    }
+    #[cfg(target_arch = "x86_64")]
+    let default = super::cpu_vendor() != "AuthenticAMD";
+    #[cfg(not(target_arch = "x86_64"))]
+    let default = false;
+    let on = match std::env::var("PHASEWISE_PREPACKED_PREFETCH") {
+        Ok(v) if !v.is_empty() => match v.trim().to_ascii_lowercase().as_str() {
+            "on" => true,
+            "off" => false,
+            _ => {
+                eprintln!(
+                    "warning: PHASEWISE_PREPACKED_PREFETCH={v:?} is not one of on|off; using {}",
+                    if default { "on" } else { "off" }
+                );
+                default
+            }
+        },
+        _ => default,
+    };
+    // A race of two first calls stores the same value twice.
+    PANEL_PREFETCH.store(if on { 1 } else { 2 }, Relaxed);
+    on
+}
+
+/// 0: not chosen yet; 1: on; 2: off.
+static PANEL_PREFETCH: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
+
+/// Sets [`panel_prefetch`] for the rest of the process (the `tune` A/B; not for library users).
+#[doc(hidden)]
+pub fn set_panel_prefetch_for_tuning(on: bool) {
+    PANEL_PREFETCH.store(if on { 1 } else { 2 }, std::sync::atomic::Ordering::Relaxed);
 }
