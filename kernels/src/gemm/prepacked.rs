@@ -350,8 +350,9 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
 /// Added on the Xeon of the first sessions, where the panels of the depth-inside-columns order are not adjacent
 /// and the hardware prefetchers stop at 4 KiB pages. On AMD Zen 5 it costs: `tune` with the prefetch on against
 /// off, prepacked B, one thread, three alternating rounds each, training stopped (session 13; kernels/BENCHMARKS.md):
-/// off was 1.02-1.03x at 64 x {512 x 222, 1440 x 512, 4096 x 263}, 1.01-1.08x at 64 x 4096 x 1024, 1.08-1.13x at
-/// 64 x 4096 x 544, 1.11-1.16x at the LSTM's `dx` (64 x 1024 x 4096), 0.97-1.06x at batch 256. A burst of up to
+/// off was 1.01-1.03x at 64 x {512 x 222, 1440 x 512, 4096 x 263}, 1.06-1.10x at 64 x 4096 x 1024, 1.06-1.13x at
+/// 64 x 4096 x 544, 1.16-1.19x at the LSTM's `dx` (64 x 1024 x 4096); at batch 256 1.03-1.04x (LSTM forward),
+/// 1.00-1.11x (dec544) and 0.98x (`dx`, the one loss). A burst of up to
 /// 85 prefetches before each of the 6 row tiles of a 64-row block seems to queue behind its own demand loads.
 /// So it is off on AMD and on elsewhere (not re-measured on Intel since). `PHASEWISE_PREPACKED_PREFETCH=on|off`
 /// overrides; chosen on first use and cached; an unknown value falls back to the default with a warning on
