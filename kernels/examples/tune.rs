@@ -7,7 +7,7 @@
 //! threads by wall time; `... tune -- prefetch-ab NT 64 4096 1024` times the prepacked product with its B-panel
 //! prefetch on against off.
 use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
-use phasewise_kernels::gemm::{params, sgemm_with, Blocking, Trans};
+use phasewise_kernels::gemm::{params, sgemm_with, Blocking, PackedB, Trans};
 use phasewise_kernels::{Isa, Par};
 
 use phasewise_kernels::bench::thread_cpu_seconds as thread_cpu;
@@ -23,6 +23,20 @@ fn shape_args(a: &[String], isa: Isa, name: &str) -> (Shape, Blocking) {
         blk = Blocking { kc: a[6].parse().unwrap(), mc: a[7].parse().unwrap(), nc };
     }
     (Shape { name: name.into(), ta, tb, m, n, k, prepacked: false }, blk)
+}
+
+/// The best path's product `a[2..]` with its operands and op(B) packed once (the `packed` and `prefetch-ab` modes).
+fn prepacked_case(a: &[String], name: &str) -> (Isa, Shape, Blocking, Operands, PackedB) {
+    let isa = phasewise_kernels::isa();
+    let (s, blk) = shape_args(a, isa, name);
+    let o = Operands::new(&s);
+    let bp = PackedB::pack_isa(isa, s.tb, s.k, s.n, &o.b, o.ldb);
+    (isa, s, blk, o, bp)
+}
+
+/// `C = op(A) B` with B prepacked, one thread.
+fn run_prepacked(s: &Shape, o: &mut Operands, bp: &PackedB) {
+    phasewise_kernels::gemm::sgemm_packed_isa(bp.isa(), Par::Seq, s.ta, s.m, 1.0, &o.a, o.lda, bp, 0.0, &mut o.c, o.ldc)
 }
 
 /// `avx512 NT 64x4096x1024 kc 192 mc 840 nc 1024`: what a line measured.
@@ -160,32 +174,22 @@ fn main() {
     if a[1] == "packed" {
         // `tune packed TT M N K`: the product with op(B) packed on every call against op(B) packed once
         // (`PackedB`, what a weight reused over many calls could use), one thread, thread CPU time, alternating.
-        let isa = phasewise_kernels::isa();
-        let (s, blk) = shape_args(&a, isa, "packed");
+        let (isa, s, blk, mut o, bp) = prepacked_case(&a, "packed");
         let (ta, tb, m, n, k) = (s.ta, s.tb, s.m, s.n, s.k);
-        let mut o = Operands::new(&s);
-        let bp = phasewise_kernels::gemm::PackedB::pack_isa(isa, tb, k, n, &o.b, o.ldb);
         let run = |o: &mut Operands| {
             sgemm_with(isa, blk, Par::Seq, ta, tb, m, n, k, 1.0, &o.a, o.lda, &o.b, o.ldb, 0.0, &mut o.c, o.ldc)
         };
-        let run_packed = |o: &mut Operands| {
-            phasewise_kernels::gemm::sgemm_packed_isa(isa, Par::Seq, ta, m, 1.0, &o.a, o.lda, &bp, 0.0, &mut o.c, o.ldc)
-        };
-        let (g1, g2) = compare(&s, &mut o, thread_cpu, run, run_packed);
+        let (g1, g2) = compare(&s, &mut o, thread_cpu, run, |o| run_prepacked(&s, o, &bp));
         println!("{}: packed per call {g1:.1} GFLOP/s, prepacked {g2:.1}: {:.2}x", label(isa, &s, blk), g2 / g1);
         return;
     }
     if a[1] == "prefetch-ab" {
         // `tune prefetch-ab TT M N K`: the prepacked product with the B-panel prefetch on against off
         // (`prepacked::panel_prefetch`), one thread, thread CPU time, alternating, three rounds.
-        let isa = phasewise_kernels::isa();
-        let (s, blk) = shape_args(&a, isa, "prefetch-ab");
-        let (ta, tb, m, n, k) = (s.ta, s.tb, s.m, s.n, s.k);
-        let mut o = Operands::new(&s);
-        let bp = phasewise_kernels::gemm::PackedB::pack_isa(isa, tb, k, n, &o.b, o.ldb);
+        let (isa, s, blk, mut o, bp) = prepacked_case(&a, "prefetch-ab");
         let run = |o: &mut Operands, on: bool| {
             phasewise_kernels::gemm::prepacked::set_panel_prefetch_for_tuning(on);
-            phasewise_kernels::gemm::sgemm_packed_isa(isa, Par::Seq, ta, m, 1.0, &o.a, o.lda, &bp, 0.0, &mut o.c, o.ldc)
+            run_prepacked(&s, o, &bp)
         };
         for round in 0..3 {
             let (on, off) = compare(&s, &mut o, thread_cpu, |o| run(o, true), |o| run(o, false));
