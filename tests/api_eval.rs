@@ -7,7 +7,7 @@ use phasewise::api::testing;
 use phasewise::data::build::clip_frames;
 use phasewise::data::features::{foot_floors, SeqFrames};
 use phasewise::data::{PartInfo, Settings};
-use phasewise::eval::method::{self, MethodError, Query, StyleClip};
+use phasewise::eval::method::{self, Inbetweener, MethodError, Query, StyleClip};
 use phasewise::eval::pose::{Body, Pose};
 use phasewise::motion::{bvh, profile, Clip};
 use std::collections::BTreeMap;
@@ -46,7 +46,7 @@ fn walk_style(walk: &Clip, body: &Body, poses: &[Pose]) -> StyleClip {
 fn walk_query<'a>(
     body: &'a Body, parts: &'a BTreeMap<String, Vec<PartInfo>>, poses: &'a [Pose], style: &'a StyleClip, l: usize,
 ) -> Query<'a> {
-    Query { body, parts, context: &poses[40..50], target: &poses[50 + l], length: l, style, seed: 0 }
+    Query { body, parts, context: &poses[40..50], target: &poses[50 + l], length: l, style, seed: 0, lead: None }
 }
 
 fn models_dir(tag: &str) -> PathBuf {
@@ -84,7 +84,9 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
             "phasewise_2part_steered_footlock",
             "phasewise_2part_pelvis",
             "phasewise_2part_pelvis_landed",
-            "phasewise_2part_pelvis_steered"
+            "phasewise_2part_pelvis_steered",
+            "phasewise_2part_steered_landed",
+            "phasewise_2part_pelvis_steered_landed"
         ]
     );
     assert_eq!(
@@ -112,6 +114,7 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
         length: l,
         style: &style,
         seed: 77,
+        lead: None,
     };
     let one = m.infill(&query(40, 12));
     assert_eq!(one.len(), 12);
@@ -210,5 +213,52 @@ fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_targe
     let mut both = method::create("phasewise_2part_steered_footlock", Some(&dir)).unwrap();
     let c = both.infill(&q);
     assert!(c.iter().zip(&b).all(|(x, y)| (x.root - y.root).norm() < 1e-9), "the lock moved the steered root");
+    // Steered then landed: the steered frames warped onto the target. Frame 1 moves by the smoothstep's share
+    // w_1 of the landing frame's miss, which is at most frame L's miss plus one frame's step (under 10 cm
+    // here); frame L ends nearer the target than the steered frame L.
+    let mut sl = method::create("phasewise_2part_steered_landed", Some(&dir)).unwrap();
+    let e = sl.infill(&q);
+    let miss = |p: &Pose| (p.root - q.target.root).norm();
+    assert!(miss(&e[l - 1]) < miss(&b[l - 1]), "landing did not bring the steered frame L nearer the target");
+    let bound = phasewise::api::landing::landing_weight(1, l + 1) * (miss(&b[l - 1]) + 10.0);
+    let moved = (e[0].root - b[0].root).norm();
+    assert!(
+        moved > 0.0 && moved <= bound,
+        "frame 1 of the steered, landed transition moved {moved} cm (bound {bound})"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// With lead frames (`ContextPhases::Centered`) the context phases are labelled from the window centred on
+/// each context frame: frames up to 30 after the last context frame change the transition, frames beyond
+/// them do not, and without lead frames (online) the result is another one.
+#[test]
+fn the_lead_frames_feed_the_context_phases_through_the_centred_window_only() {
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let dir = models_dir("lead");
+    testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
+    let mut m = method::create("phasewise_2part", Some(&dir)).unwrap();
+    let (body, poses, parts) = eval_view(&walk);
+    assert!(poses.len() >= 100, "the walk is too short for this test");
+    let style = walk_style(&walk, &body, &poses);
+    let l = 12;
+    let online = m.infill(&walk_query(&body, &parts, &poses, &style, l));
+    // Context 40..50: the centred windows read frames 10..=79.
+    let with = |lead: &[Pose], last: usize, m: &mut Box<dyn Inbetweener + Send>| {
+        m.infill(&Query { lead: Some((lead, last)), ..walk_query(&body, &parts, &poses, &style, l) })
+    };
+    let centred = with(&poses[10..80], 39, &mut m);
+    assert_ne!(centred, online, "the lead frames changed nothing");
+    let wider = with(&poses[0..100], 49, &mut m);
+    let d = centred
+        .iter()
+        .zip(&wider)
+        .map(|(x, y)| x.local.iter().zip(&y.local).map(|(a, c)| a.angle_to(c)).fold((x.root - y.root).norm(), f64::max))
+        .fold(0.0, f64::max);
+    assert!(d < 1e-9, "frames beyond the centred windows changed the transition by {d}");
+    // A frame 25 after the context is inside the windows; changing it changes the phases.
+    let mut moved: Vec<Pose> = poses[10..80].to_vec();
+    moved[39 + 25] = poses[40].clone();
+    assert_ne!(with(&moved, 39, &mut m), centred, "a frame inside the centred windows was not read");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -6,7 +6,7 @@ use phasewise::data::window::{WindowKind, EVAL_CONTEXT};
 use phasewise::data::{Dataset, Split};
 use phasewise::eval::method::{self, Inbetweener, MethodError, Query};
 use phasewise::eval::pose::slerp;
-use phasewise::eval::protocol::{self, L2pNorm, StylePool, TestSet};
+use phasewise::eval::protocol::{self, ContextPhases, L2pNorm, StylePool, TestSet};
 use phasewise::eval::report::{self, ReportMeta};
 use phasewise::eval::run::{self, GROUND_TRUTH};
 use std::path::{Path, PathBuf};
@@ -139,6 +139,7 @@ fn baselines_hold_or_interpolate() {
         length: 10,
         style: &s.style_clip,
         seed: 0,
+        lead: None,
     };
     let zv = method::ZeroVelocity.infill(&q);
     assert_eq!(zv.len(), 10);
@@ -235,4 +236,33 @@ fn unknown_and_unbuilt_methods_are_refused_with_the_list() {
         _ => panic!("phasewise_2part has no bundle there"),
     }
     assert!(protocol::load_data(Path::new("/nonexistent/eval-data"), "bandai", &|_, _| {}).is_err());
+}
+
+/// Each sample keeps the sequence's frames from 30 before its first context frame to 30 after its last
+/// (clipped to the sequence) for the centred context phases, and only `Centered` hands them to a method.
+#[test]
+fn samples_keep_the_frames_around_their_context_for_the_centred_phases() {
+    let ds = data();
+    let set = seen(&[10, 40]);
+    assert_eq!(set.context_phases, ContextPhases::Centered, "the reference protocol's phases are the default");
+    let mut clipped = 0;
+    for s in set.samples.values().flatten() {
+        let body = protocol::sequence_body(ds, s.seq);
+        let frames = ds.frames(s.seq);
+        let first = s.start;
+        let lo = first.saturating_sub(protocol::LEAD_FRAMES);
+        let hi = (first + EVAL_CONTEXT + protocol::LEAD_FRAMES).min(frames.frames);
+        clipped += usize::from(lo == 0 || hi == frames.frames);
+        assert_eq!(s.lead.len(), hi - lo);
+        assert_eq!(s.lead_last, first + EVAL_CONTEXT - 1 - lo);
+        for (k, p) in s.lead.iter().enumerate() {
+            assert_eq!(p, &body.pose_at(&frames, lo + k), "lead frame {k} is not sequence frame {}", lo + k);
+        }
+        // The context ends at lead_last.
+        assert_eq!(&s.lead[s.lead_last + 1 - EVAL_CONTEXT..=s.lead_last], s.context());
+        let (lead, last) = s.lead_for(ContextPhases::Centered).expect("centered hands the lead over");
+        assert_eq!((lead.len(), last), (s.lead.len(), s.lead_last));
+        assert!(s.lead_for(ContextPhases::Online).is_none(), "online must not see anything after the context");
+    }
+    assert!(clipped > 0, "no window starts near a sequence's start: the clipping went untested");
 }

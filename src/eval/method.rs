@@ -58,6 +58,10 @@ pub struct Query<'a> {
     pub length: usize,
     pub style: &'a StyleClip,
     pub seed: u64,
+    /// Frames of the clip around the context for labelling the context frames' phases, and the index of the
+    /// last context frame in them (`protocol::ContextPhases::Centered`; the reference protocol's phases).
+    /// None: the phases read only the context frames. Only the phases may read these frames.
+    pub lead: Option<(&'a [Pose], usize)>,
 }
 
 pub trait Inbetweener {
@@ -122,8 +126,9 @@ impl Inbetweener for Interpolation {
 /// A `_steered` method steers the root toward the target online (`api::steering` at its default setting;
 /// not the paper's method either), and `_steered_footlock` locks the feet of the steered frames. A `_pelvis`
 /// method rebuilds the pelvis' rotation from the spine's (`api::bridge::LimbIk`, "The pelvis"), alone or
-/// before the landing warp or with steering.
-pub const METHODS: [&str; 30] = [
+/// before the landing warp or with steering. A `_steered_landed` method steers while it generates and then
+/// warps the result onto the target. The suffixes come in this order: `[_pelvis][_steered][_landed][_footlock]`.
+pub const METHODS: [&str; 36] = [
     "zero_velocity",
     "interpolation",
     "phasewise_1part",
@@ -154,6 +159,12 @@ pub const METHODS: [&str; 30] = [
     "phasewise_1part_pelvis_steered",
     "phasewise_2part_pelvis_steered",
     "phasewise_5part_pelvis_steered",
+    "phasewise_1part_steered_landed",
+    "phasewise_2part_steered_landed",
+    "phasewise_5part_steered_landed",
+    "phasewise_1part_pelvis_steered_landed",
+    "phasewise_2part_pelvis_steered_landed",
+    "phasewise_5part_pelvis_steered_landed",
 ];
 
 /// The suffix of a method whose feet are locked.
@@ -171,9 +182,10 @@ const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models
 /// The bundle directory name of a phasewise method (`phasewise_2part` and `phasewise_2part_footlock` ->
 /// `phasewise-2part`).
 fn bundle_name(method: &str) -> Option<String> {
-    let base = method.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(method);
-    let base = base.strip_suffix(LANDED_SUFFIX).or_else(|| base.strip_suffix(STEERED_SUFFIX)).unwrap_or(base);
-    let base = base.strip_suffix(PELVIS_SUFFIX).unwrap_or(base);
+    let mut base = method;
+    for suffix in [FOOT_LOCK_SUFFIX, LANDED_SUFFIX, STEERED_SUFFIX, PELVIS_SUFFIX] {
+        base = base.strip_suffix(suffix).unwrap_or(base);
+    }
     base.starts_with("phasewise_").then(|| base.replace('_', "-"))
 }
 
@@ -234,11 +246,12 @@ pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + 
             let mut p = Phasewise::new(name, m, name.ends_with(FOOT_LOCK_SUFFIX));
             let base = name.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(name);
             p.landed = base.ends_with(LANDED_SUFFIX);
-            let rest = base.strip_suffix(LANDED_SUFFIX).or_else(|| base.strip_suffix(STEERED_SUFFIX)).unwrap_or(base);
-            p.pelvis = rest.ends_with(PELVIS_SUFFIX);
+            let base = base.strip_suffix(LANDED_SUFFIX).unwrap_or(base);
             if base.ends_with(STEERED_SUFFIX) {
                 p.steering = Some(crate::api::Steering::default());
             }
+            let base = base.strip_suffix(STEERED_SUFFIX).unwrap_or(base);
+            p.pelvis = base.ends_with(PELVIS_SUFFIX);
             Ok(Box::new(p))
         }
         n => Err(MethodError::Unknown { name: n.into(), available: list() }),
@@ -251,9 +264,11 @@ const EVAL_BATCH: usize = 64;
 /// A phasewise model bundle as an evaluation method.
 ///
 /// Per query, in the library API's conventions (`api::bridge`): the window frame faces the last context
-/// frame; the context states are featurised from the 10 context poses; the context phases come from those
-/// 10 poses only ([`PhaseWindow::Online`]: the query holds nothing else, and the frames after the context
-/// are the ground truth being scored), so each PAE window is reflected inside them; the target state is the
+/// frame; the context states are featurised from the 10 context poses; the context phases are the PAE's
+/// labels of the context frames from the query's lead frames ([`PhaseWindow::Centered`], the reference
+/// protocol's: up to 30 frames after the context, which in the protocol are the ground truth, read for the
+/// phases only), or without lead frames from the 10 context poses alone ([`PhaseWindow::Online`]: each PAE
+/// window reflected inside them, far less accurate: docs/EVAL.md, "Context phases"); the target state is the
 /// target pose with its velocity set to the mean displacement per frame from the last context frame (the
 /// query has no frame before the target); the style input is the PAE's phases of the query's 120-frame style
 /// clip. The latent noise is zero (RSMT's test condition), so the query's seed is not used. The sampler runs
@@ -347,7 +362,23 @@ impl Phasewise {
         let len = q.length + 1;
         let facing = bridge::window_frame(&m, last, ctx_n, &q.target.root, len);
         let states = bridge::states(&m, 0, ctx_n, &facing, pose);
-        let phases = bridge::context_phases(model, &m, last, ctx_n, PhaseWindow::Online);
+        let phases = match q.lead {
+            None => bridge::context_phases(model, &m, last, ctx_n, PhaseWindow::Online),
+            Some((lead, lead_last)) => {
+                assert!(
+                    lead_last + 1 >= ctx_n && lead_last < lead.len(),
+                    "{}: the query's lead frames do not hold its context",
+                    self.name
+                );
+                let (lp, lr, lc) = Self::frames(q.body, lead);
+                let lm = Motion {
+                    seq: crate::data::features::SeqFrames::new(lead.len(), q.body.joints(), &lp, &lr),
+                    rig: &q.body.rig,
+                    contacts: &lc,
+                };
+                bridge::context_phases(model, &lm, lead_last, ctx_n, PhaseWindow::Centered)
+            }
+        };
         let (tp, tr, tc) = Self::frames(q.body, std::slice::from_ref(q.target));
         let tm = Motion {
             seq: crate::data::features::SeqFrames::new(1, q.body.joints(), &tp, &tr),

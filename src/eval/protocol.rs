@@ -15,6 +15,13 @@
 //! * **Part-modified sets** (the paper's Table 2): the seen windows, their style clip with the local
 //!   rotations of some parts (both arms; the left arm; the right leg) replaced frame by frame by those of a
 //!   120-frame clip of another style (seeded); positions follow through FK with the style clip's own bones.
+//! * **Context phases** ([`ContextPhases`]): the phase vectors a model is given for its 10 context frames. The
+//!   reference protocol (RSMT's `benchmarkStyle100_withStyle.py`) passes the dataset's phases, computed by the
+//!   phase model over whole sequences, so each context frame's phase reads the 61-frame window centred on it,
+//!   including up to 30 frames after the context: [`ContextPhases::Centered`], the default, gives exactly the
+//!   training labels. [`ContextPhases::Online`] reads nothing after the last context frame (windows reflected
+//!   there). Each sample keeps the sequence's frames around its context for this ([`Sample::lead`]); they
+//!   feed the phases only, never the poses a method is given.
 //! * **L2P normalisation**: sigma per faced global position coordinate (J x 3) over every frame of every
 //!   train manifold window (61 frames, step 40, augmentations included, as `norm.frame`), each window faced
 //!   at its frame 9 as the features are ([`L2pNorm::fit`]).
@@ -109,6 +116,30 @@ impl L2pNorm {
     }
 }
 
+/// Which frames the phases of a sample's context frames are computed from (module docs).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum ContextPhases {
+    /// The reference protocol's: the sequence's labels, each context frame's phase from the window centred
+    /// on it (up to 30 frames after the context are read, for the phases only).
+    #[default]
+    Centered,
+    /// Only the 10 context frames (nothing after the last context frame is read).
+    Online,
+}
+
+impl ContextPhases {
+    pub fn label(self) -> &'static str {
+        match self {
+            ContextPhases::Centered => "centered",
+            ContextPhases::Online => "online",
+        }
+    }
+}
+
+/// Frames of the sequence the centred context phases may read on each side of the context: half the phase
+/// autoencoder's 61-frame window.
+pub const LEAD_FRAMES: usize = 30;
+
 /// One scored window.
 #[derive(Clone, Debug)]
 pub struct Sample {
@@ -123,6 +154,11 @@ pub struct Sample {
     /// The GT window's facing (frame 9), applied to prediction and GT alike before scoring.
     pub facing: FacingFrame,
     pub style_clip: Arc<StyleClip>,
+    /// The sequence's frames from up to [`LEAD_FRAMES`] before the first context frame to up to
+    /// [`LEAD_FRAMES`] after the last (clipped to the sequence), for [`ContextPhases::Centered`]; and the index
+    /// of the last context frame (window frame 9) in them.
+    pub lead: Arc<[Pose]>,
+    pub lead_last: usize,
 }
 
 impl Sample {
@@ -135,6 +171,10 @@ impl Sample {
     pub fn target(&self) -> &Pose {
         &self.poses[EVAL_CONTEXT + self.length]
     }
+    /// What a method's query gets to label its context phases from under `mode` (None: only the context).
+    pub fn lead_for(&self, mode: ContextPhases) -> Option<(&[Pose], usize)> {
+        (mode == ContextPhases::Centered).then(|| (&self.lead[..], self.lead_last))
+    }
 }
 
 /// One test set: its samples per transition length.
@@ -145,6 +185,8 @@ pub struct TestSet {
     pub samples: BTreeMap<usize, Vec<Sample>>,
     /// Windows per length left out because no style clip of their style exists.
     pub dropped: BTreeMap<usize, usize>,
+    /// The context phases the methods are given on this set.
+    pub context_phases: ContextPhases,
 }
 
 /// The part-modified sets: (set name, parts of the 5-part scheme replaced, description).
@@ -275,6 +317,7 @@ pub fn build_set(
         description: description.into(),
         samples: BTreeMap::new(),
         dropped: BTreeMap::new(),
+        context_phases: ContextPhases::default(),
     };
     for &l in lengths {
         let kind = WindowKind::Eval(l as u32);
@@ -301,6 +344,10 @@ pub fn build_set(
             let poses: Arc<[Pose]> =
                 (start..start + EVAL_CONTEXT + l + 1).map(|t| body.pose_at(&seq_frames, t)).collect();
             let facing = ds.window_facing(&w);
+            let last = start + EVAL_CONTEXT - 1;
+            let lead_lo = start.saturating_sub(LEAD_FRAMES);
+            let lead_hi = (last + 1 + LEAD_FRAMES).min(ds.sequences[seq].frames);
+            let lead: Arc<[Pose]> = (lead_lo..lead_hi).map(|t| body.pose_at(&seq_frames, t)).collect();
             samples.push(Sample {
                 seq,
                 start,
@@ -311,6 +358,8 @@ pub fn build_set(
                 poses,
                 facing,
                 style_clip,
+                lead,
+                lead_last: last - lead_lo,
             });
         }
         set.samples.insert(l, samples);
@@ -328,6 +377,7 @@ pub fn modified_sets(seen: &TestSet, styles: &mut StylePool, parts5: &[PartInfo]
             description: format!("seen windows, {what}"),
             samples: BTreeMap::new(),
             dropped: seen.dropped.clone(),
+            context_phases: seen.context_phases,
         };
         for (&l, samples) in &seen.samples {
             let mut v = Vec::with_capacity(samples.len());

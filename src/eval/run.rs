@@ -160,6 +160,7 @@ pub fn evaluate_workers(
                                         length: l,
                                         style: &s.style_clip,
                                         seed: seed ^ (i as u64),
+                                        lead: s.lead_for(set.context_phases),
                                     };
                                     let pred = m.infill(&q);
                                     let sums = score(s, &pred, norm, cos);
