@@ -68,6 +68,8 @@ fn usage_mistakes_are_one_line() {
     mistake(&["gradcheck", "--filter", "no_such_case_anywhere"], "no gradient-check case matches", None, None);
     mistake(&["bench", "gemm", "--quick", "--isa", "nosuch"], "nosuch", None, None);
     mistake(&["bench", "gemm", "--only"], "value is required", None, None);
+    // The context-phase mode names its choices.
+    mistake(&["eval", "--data", "x.cache", "--context-phases", "sideways"], "centered", None, None);
     // Stages without their arguments (today: not built yet; later: required arguments missing).
     for args in [&["train"][..], &["train", "phase"], &["train", "moe"], &["train", "sampler"], &["phase"], &["eval"]] {
         mistake(args, "", None, None);
