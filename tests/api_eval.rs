@@ -49,6 +49,14 @@ fn walk_query<'a>(
     Query { body, parts, context: &poses[40..50], target: &poses[50 + l], length: l, style, seed: 0, lead: None }
 }
 
+/// The walk clip, and a fresh models folder holding a tiny 2-part bundle trained on it (5 steps per stage).
+fn walk_and_tiny_bundle(tag: &str) -> (Clip, PathBuf) {
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let dir = models_dir(tag);
+    testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
+    (walk, dir)
+}
+
 fn models_dir(tag: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("phasewise_api_eval_{tag}_{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -158,9 +166,7 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
 /// the network's landing frame L + 1 is the target.
 #[test]
 fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
-    let walk = clip("dataset-2_walk_normal_013.bvh");
-    let dir = models_dir("landed");
-    testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
+    let (walk, dir) = walk_and_tiny_bundle("landed");
     assert!(method::available(Some(&dir)).contains(&"phasewise_2part_landed"));
     let mut plain = method::create("phasewise_2part", Some(&dir)).unwrap();
     let mut landed = method::create("phasewise_2part_landed", Some(&dir)).unwrap();
@@ -191,9 +197,7 @@ fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
 /// the target while it generates, so the network's own frames change (not only a warp of them afterwards).
 #[test]
 fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_target() {
-    let walk = clip("dataset-2_walk_normal_013.bvh");
-    let dir = models_dir("steered");
-    testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
+    let (walk, dir) = walk_and_tiny_bundle("steered");
     let mut plain = method::create("phasewise_2part", Some(&dir)).unwrap();
     let mut steered = method::create("phasewise_2part_steered", Some(&dir)).unwrap();
     assert_eq!(steered.name(), "phasewise_2part_steered");
@@ -234,9 +238,7 @@ fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_targe
 /// them do not, and without lead frames (online) the result is another one.
 #[test]
 fn the_lead_frames_feed_the_context_phases_through_the_centred_window_only() {
-    let walk = clip("dataset-2_walk_normal_013.bvh");
-    let dir = models_dir("lead");
-    testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
+    let (walk, dir) = walk_and_tiny_bundle("lead");
     let mut m = method::create("phasewise_2part", Some(&dir)).unwrap();
     let (body, poses, parts) = eval_view(&walk);
     assert!(poses.len() >= 100, "the walk is too short for this test");
