@@ -216,6 +216,8 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
     for key in ["method", "length", "set", "windows", "l2p", "mpjpe_cm", "npss", "skating"] {
         assert!(first.get(key).is_some(), "JSON has `{key}`: {first}");
     }
+    // Each row says which context phases its set gave the methods (the default: the reference's).
+    assert_eq!(first["context_phases"], "centered", "{first}");
 }
 
 #[test]

@@ -77,6 +77,8 @@ pub struct Row {
     pub method: String,
     pub set: String,
     pub length: usize,
+    /// The set's context-phase mode (`protocol::ContextPhases::label`): rows of two modes do not compare.
+    pub context_phases: &'static str,
     #[serde(flatten)]
     pub metrics: Metrics,
 }
@@ -117,7 +119,13 @@ pub fn evaluate(
 fn row(name: &str, set: &TestSet, length: usize, per: &[MetricSums]) -> Row {
     let mut sum = MetricSums::default();
     per.iter().for_each(|m| sum.add(m));
-    Row { method: name.to_string(), set: set.name.clone(), length, metrics: sum.finish() }
+    Row {
+        method: name.to_string(),
+        set: set.name.clone(),
+        length,
+        context_phases: set.context_phases.label(),
+        metrics: sum.finish(),
+    }
 }
 
 /// Scores one method with several instances of it (one per worker thread, e.g. one per `--threads`): worker
