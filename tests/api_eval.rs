@@ -77,8 +77,8 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     }
     testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
     // The bundle serves its method, the same method with the foot lock (`api::footlock`) after it, and
-    // with the landing warp (`api::landing`), with the root steered (`api::steering`), and with the pelvis
-    // rebuilt from the spine (`api::bridge::LimbIk`).
+    // with the landing warp (`api::landing`), with the root steered or kept on the line (`api::steering`),
+    // and with the pelvis rebuilt from the spine (`api::bridge::LimbIk`).
     assert_eq!(
         method::available(Some(&dir)),
         vec![
@@ -94,7 +94,11 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
             "phasewise_2part_pelvis_landed",
             "phasewise_2part_pelvis_steered",
             "phasewise_2part_steered_landed",
-            "phasewise_2part_pelvis_steered_landed"
+            "phasewise_2part_pelvis_steered_landed",
+            "phasewise_2part_tracked",
+            "phasewise_2part_pelvis_tracked",
+            "phasewise_2part_tracked_landed",
+            "phasewise_2part_pelvis_tracked_landed"
         ]
     );
     assert_eq!(
@@ -230,6 +234,36 @@ fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_targe
         moved > 0.0 && moved <= bound,
         "frame 1 of the steered, landed transition moved {moved} cm (bound {bound})"
     );
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// `phasewise_2part_tracked` (`api::steering::Tracking`): the same bundle as `phasewise_2part`, its root pulled
+/// onto interpolation's straight line while it generates: on the ground plane every frame is nearer the line
+/// than the network's own, by at least the default gain's share of the network's distance at frame 1 (the
+/// first correction, before the network has reacted to any), and the tracked, landed method ends nearer the
+/// target than the tracked one.
+#[test]
+fn the_tracked_method_keeps_the_root_on_the_straight_line() {
+    let (walk, dir) = walk_and_tiny_bundle("tracked");
+    let mut plain = method::create("phasewise_2part", Some(&dir)).unwrap();
+    let mut tracked = method::create("phasewise_2part_tracked", Some(&dir)).unwrap();
+    let mut line = method::create("interpolation", None).unwrap();
+    let (body, poses, parts) = eval_view(&walk);
+    let style = walk_style(&walk, &body, &poses);
+    let l = 30;
+    let q = walk_query(&body, &parts, &poses, &style, l);
+    let (a, b, straight) = (plain.infill(&q), tracked.infill(&q), line.infill(&q));
+    let off = |p: &Pose, k: usize| (p.root.x - straight[k].root.x).hypot(p.root.z - straight[k].root.z);
+    let d = phasewise::api::Tracking::default();
+    let first = (off(&a[0], 0) * d.gain as f64).min(d.max_cm_per_frame as f64);
+    assert!(off(&a[0], 0) > 1.0, "the tiny bundle was expected to leave the line at once ({})", off(&a[0], 0));
+    assert!((off(&a[0], 0) - off(&b[0], 0) - first).abs() < 1e-3, "frame 1: {} -> {}", off(&a[0], 0), off(&b[0], 0));
+    let mean = |x: &[Pose]| (0..l).map(|k| off(&x[k], k)).sum::<f64>() / l as f64;
+    assert!(mean(&b) < 0.5 * mean(&a), "tracked {} cm from the line on average, the network {}", mean(&b), mean(&a));
+    let mut tl = method::create("phasewise_2part_pelvis_tracked_landed", Some(&dir)).unwrap();
+    let c = tl.infill(&q);
+    let miss = |p: &Pose| (p.root - q.target.root).norm();
+    assert!(miss(&c[l - 1]) < miss(&b[l - 1]), "landing did not bring the tracked frame L nearer the target");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -33,7 +33,7 @@ pub mod transition;
 
 pub use bridge::{Frame, PhaseWindow};
 pub use bundle::{Bundle, Manifest, Model};
-pub use steering::Steering;
+pub use steering::{Steering, Tracking};
 pub use transition::{BatchTransition, Edits, PartEdit, Request, StyleSwap, Transition};
 
 /// The longest transition a request may ask for (frames). The sampler's time-to-arrival embedding saturates at
@@ -91,6 +91,8 @@ pub enum ApiError {
     BadEdit { part: String, what: String },
     #[error("bad steering (gain {gain}, max {max_cm_per_frame} cm per frame): the gain must be from 0 to 1 and the largest correction per frame a positive finite number of cm")]
     BadSteering { gain: f32, max_cm_per_frame: f32 },
+    #[error("bad line tracking (gain {gain}, max {max_cm_per_frame} cm per frame): the gain must be from 0 to 1 and the largest correction per frame a positive finite number of cm")]
+    BadTracking { gain: f32, max_cm_per_frame: f32 },
     #[error("{what}")]
     Batch { what: String },
     #[error("character {index}: {source}")]

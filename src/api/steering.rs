@@ -102,6 +102,104 @@ impl RootSteer {
     }
 }
 
+/// Line tracking: the root follows interpolation's straight line from the last context frame to the target,
+/// the pose and the gait stay the network's. Why (docs/EVAL.md, "Line tracking"): over 120-160 frames the
+/// network's root strays 13-15 cm from the ground truth's even when steered, against the straight line's
+/// 11, and L2P, which scores global positions, counts that stray at every joint; with the root's ground
+/// position put on the line, the network's pose scores ahead of interpolation's. A game that drives the root
+/// from its own trajectory and asks the in-betweener for the body is the same split.
+///
+/// After the network's frame k of N (frame N is on the target), the line's point is
+/// `ℓ_k = s + (g - s) k / N` with `s` the last context frame's root and `g` the target's (interpolation's
+/// parametrisation exactly). Then:
+/// * ground plane (x, z): the root moves by `gain · (ℓ_k - h_k)`, its length clamped to `max_cm_per_frame`,
+///   in the output and in the state the next step starts from, as steering does (the network's offset to
+///   the target sees the correction). At gain 1 and a clamp above the network's drift per frame the root is
+///   on the line; a lower gain keeps part of the network's sway;
+/// * height (y), when `height` is set: the output's root height is moved by the difference of the line's
+///   mean height and the network's own over the last [`VELOCITY_WINDOW`] frames (the context's heights fill
+///   the window at first). The window is about a gait cycle, so this removes the network's drift in height
+///   (it sinks 0.6-1.0 cm on average over long transitions) and keeps its bob. Only the output moves: the
+///   network's own state keeps its heights, so the correction never feeds back into its window mean.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Tracking {
+    /// Share of the root's ground-plane distance from the line removed per frame (0..=1).
+    pub gain: f32,
+    /// Largest ground-plane correction of one frame (cm).
+    pub max_cm_per_frame: f32,
+    /// Whether the root's mean height follows the line's too.
+    pub height: bool,
+}
+
+impl Default for Tracking {
+    fn default() -> Self {
+        Tracking { gain: 0.25, max_cm_per_frame: 3.0, height: true }
+    }
+}
+
+impl Tracking {
+    /// Whether both numbers are finite and in range (gain 0..=1, the clamp positive); the API refuses others.
+    pub fn is_valid(&self) -> bool {
+        (0.0..=1.0).contains(&self.gain) && self.max_cm_per_frame.is_finite() && self.max_cm_per_frame > 0.0
+    }
+}
+
+/// One character's line-tracking state ([`Tracking`]).
+#[derive(Clone, Debug)]
+pub(crate) struct RootTrack {
+    setting: Tracking,
+    /// The last context frame's root and the target's, facing frame (cm).
+    start: [f32; 3],
+    target: [f32; 3],
+    /// The network's root heights and the line's, oldest first, at most [`VELOCITY_WINDOW`] each.
+    heights: std::collections::VecDeque<f32>,
+    line_heights: std::collections::VecDeque<f32>,
+    /// N, and the frames generated so far.
+    frames: usize,
+    step: usize,
+}
+
+impl RootTrack {
+    /// `context_heights`: the context frames' root heights (cm), oldest first; `start` is the last one's root.
+    pub fn new(setting: Tracking, start: [f32; 3], target: [f32; 3], context_heights: &[f32], frames: usize) -> Self {
+        let recent: Vec<f32> = context_heights.iter().rev().take(VELOCITY_WINDOW).rev().copied().collect();
+        RootTrack {
+            setting,
+            start,
+            target,
+            heights: recent.iter().copied().collect(),
+            line_heights: recent.into_iter().collect(),
+            frames: frames.max(1),
+            step: 0,
+        }
+    }
+
+    /// After the network's next frame, whose root is at `root` (facing frame, before any correction of this
+    /// frame's): the ground-plane shift to add to the root (output and state) and the height shift to add to
+    /// the output's root.
+    pub fn correction(&mut self, root: [f32; 3]) -> ([f32; 2], f32) {
+        self.step += 1;
+        // Past the last frame (a caller stepping on) the line stays at the target.
+        let a = self.step.min(self.frames) as f32 / self.frames as f32;
+        let line: Vec<f32> = (0..3).map(|i| self.start[i] + (self.target[i] - self.start[i]) * a).collect();
+        let mut c = [self.setting.gain * (line[0] - root[0]), self.setting.gain * (line[2] - root[2])];
+        let len = (c[0] * c[0] + c[1] * c[1]).sqrt();
+        if len > self.setting.max_cm_per_frame {
+            let k = self.setting.max_cm_per_frame / len;
+            c = [c[0] * k, c[1] * k];
+        }
+        for (window, y) in [(&mut self.heights, root[1]), (&mut self.line_heights, line[1])] {
+            if window.len() == VELOCITY_WINDOW {
+                window.pop_front();
+            }
+            window.push_back(y);
+        }
+        let mean = |w: &std::collections::VecDeque<f32>| w.iter().sum::<f32>() / w.len() as f32;
+        let dy = if self.setting.height { mean(&self.line_heights) - mean(&self.heights) } else { 0.0 };
+        (c, dy)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -137,6 +235,61 @@ mod tests {
         }
         let mut off = RootSteer::new(Steering { gain: 0.0, max_cm_per_frame: 0.5 }, [1000.0, 0.0], &[], 10);
         assert_eq!(off.correction([0.0, 0.0], [1.0, 0.0]), [0.0, 0.0]);
+    }
+
+    /// A root that walks beside the line at the line's own speed comes onto it geometrically: at gain g each
+    /// frame removes the share g of what is left, and gain 1 with a clamp that never binds puts it on the
+    /// line at once; the clamp bounds every frame's correction.
+    #[test]
+    fn tracking_pulls_the_root_onto_the_line_at_its_gain_and_the_clamp_bounds_it() {
+        let (n, side) = (40usize, 12.0f32);
+        let (start, target) = ([0.0f32, 90.0, 0.0], [120.0f32, 90.0, 0.0]);
+        for (gain, clamp) in [(0.25f32, 100.0f32), (1.0, 100.0), (1.0, 0.5)] {
+            let setting = Tracking { gain, max_cm_per_frame: clamp, height: false };
+            let mut t = RootTrack::new(setting, start, target, &[90.0; 10], n);
+            let mut off = side;
+            for k in 1..=n {
+                // The network steps along the line and keeps its sideways offset.
+                let x = 120.0 * k as f32 / n as f32;
+                let (c, dy) = t.correction([x, 90.0, off]);
+                assert_eq!(dy, 0.0, "height tracking is off");
+                assert!(c[0].abs() < 1e-4, "gain {gain}: no correction along the line expected, got {c:?}");
+                let want = (gain * off).min(clamp);
+                assert!((-c[1] - want).abs() < 1e-4, "gain {gain}, clamp {clamp}, frame {k}: {c:?}, want {want}");
+                off += c[1];
+            }
+            let left = if clamp < 100.0 { side - clamp * n as f32 } else { side * (1.0 - gain).powi(n as i32) };
+            assert!((off - left.max(0.0)).abs() < 1e-3, "gain {gain}, clamp {clamp}: {off} left, want {left}");
+        }
+        let off = Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: false };
+        let mut t = RootTrack::new(off, start, target, &[], n);
+        assert_eq!(t.correction([5.0, 80.0, 7.0]), ([0.0, 0.0], 0.0));
+    }
+
+    /// Height tracking removes a drift and keeps a bob of one window's period: a network that sinks 0.05 cm per
+    /// frame while it bobs is moved, after a window, to the line's height plus its own bob (less the window's
+    /// constant lag behind a steady drift).
+    #[test]
+    fn height_tracking_removes_the_drift_and_keeps_the_bob() {
+        let w = VELOCITY_WINDOW;
+        let bob = |k: usize| 1.2 * (2.0 * std::f32::consts::PI * k as f32 / w as f32).sin();
+        let n = 4 * w;
+        let context: Vec<f32> = (0..w).map(|k| 90.0 + bob(k)).collect();
+        let setting = Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: true };
+        let mut t = RootTrack::new(setting, [0.0, 90.0, 0.0], [0.0, 90.0, 300.0], &context, n);
+        for k in 1..=n {
+            let y = 90.0 + bob(w + k) - 0.05 * k as f32;
+            let (_, dy) = t.correction([0.0, y, 0.0]);
+            if k >= w {
+                // The window holds the network's last w frames: their mean is 90 - 0.05 (k - (w - 1) / 2).
+                let sink = 0.05 * (k as f32 - (w as f32 - 1.0) / 2.0);
+                assert!((dy - sink).abs() < 1e-3, "frame {k}: moved by {dy}, the drift's mean is {sink}");
+                // So the output is the line's height plus the bob, less the window's lag behind a steady drift:
+                // (w - 1) / 2 frames of it.
+                let lag = 0.05 * (w as f32 - 1.0) / 2.0;
+                assert!((y + dy - (90.0 + bob(w + k) - lag)).abs() < 1e-3, "frame {k}: output {}", y + dy);
+            }
+        }
     }
 
     /// A sway that repeats every window's length cancels in the average: a root that sways sideways on its

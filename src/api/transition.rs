@@ -35,7 +35,7 @@ use super::bundle::Model;
 use super::engine::{Engine, EngineInputs};
 use super::footlock::FootLock;
 use super::landing;
-use super::steering::{RootSteer, Steering};
+use super::steering::{RootSteer, RootTrack, Steering, Tracking};
 use super::{ApiError, MAX_EDIT_SCALE, MAX_LENGTH};
 use crate::data::features::FacingFrame;
 use crate::models::sampler::PartEdits;
@@ -181,6 +181,9 @@ pub struct Request {
     /// Steer the root toward the target online ([`steering`](super::steering); default None: the network's
     /// own path, the paper's method).
     pub steering: Option<Steering>,
+    /// Keep the root on interpolation's straight line to the target, the body the network's
+    /// ([`Tracking`]; default None). With steering too, steering corrects first.
+    pub tracking: Option<Tracking>,
     /// Rebuild the pelvis' rotation from the spine's ([`LimbIk`](bridge::LimbIk), "The pelvis"; default
     /// false: the network's hip rotation, which is 30 degrees off at the first frame on our models).
     pub pelvis_from_spine: bool,
@@ -205,6 +208,7 @@ impl Request {
             limb_ik: true,
             foot_lock: FOOT_LOCK_DEFAULT,
             steering: None,
+            tracking: None,
             pelvis_from_spine: false,
         }
     }
@@ -232,6 +236,8 @@ pub(crate) struct Prepared {
     pub foot_lock: Option<FootLock>,
     /// The character's steering (None: the network's own root path).
     pub steering: Option<Steering>,
+    /// The character's line tracking (None: off).
+    pub tracking: Option<Tracking>,
 }
 
 /// The latent noise of a seed (module docs).
@@ -298,6 +304,9 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
     }
     if let Some(st) = req.steering.filter(|st| !st.is_valid()) {
         return Err(ApiError::BadSteering { gain: st.gain, max_cm_per_frame: st.max_cm_per_frame });
+    }
+    if let Some(t) = req.tracking.filter(|t| !t.is_valid()) {
+        return Err(ApiError::BadTracking { gain: t.gain, max_cm_per_frame: t.max_cm_per_frame });
     }
     let (amp, freq) = req.edits.resolve(model)?;
     let ctx_n = model.context_frames();
@@ -372,6 +381,7 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         ik,
         foot_lock,
         steering: req.steering,
+        tracking: req.tracking,
     };
     let target_world: WorldPose =
         (tm.hip(req.target_frame), (0..tm.seq.joints).map(|j| tm.seq.rot(req.target_frame, j)).collect());
@@ -400,6 +410,7 @@ pub(crate) struct WorldBatch<'m> {
     iks: Vec<Option<bridge::LimbIk>>,
     locks: Vec<Option<FootLock>>,
     steers: Vec<Option<RootSteer>>,
+    tracks: Vec<Option<RootTrack>>,
     edits: PartEdits,
     len: usize,
     produced: usize,
@@ -447,6 +458,16 @@ impl<'m> WorldBatch<'m> {
                 Some(RootSteer::new(st, ground(&c.target[hp.clone()]), &vels, len))
             })
             .collect();
+        let tracks = chars
+            .iter()
+            .map(|c| {
+                let t = c.tracking?;
+                let last = &c.states[c.states.len() - s..];
+                let heights: Vec<f32> = c.states.chunks_exact(s).map(|x| x[hp.start + 1]).collect();
+                let at = |x: &[f32]| [x[hp.start], x[hp.start + 1], x[hp.start + 2]];
+                Some(RootTrack::new(t, at(last), at(&c.target), &heights, len))
+            })
+            .collect();
         WorldBatch {
             model,
             engine,
@@ -458,6 +479,7 @@ impl<'m> WorldBatch<'m> {
             iks: chars.iter().map(|c| c.ik.clone()).collect(),
             locks: chars.iter().map(|c| c.foot_lock.clone()).collect(),
             steers,
+            tracks,
             edits,
             len,
             produced: 0,
@@ -523,6 +545,24 @@ impl<'m> WorldBatch<'m> {
             if let Some(plain) = &mut self.plain {
                 shift(&mut self.plain_out);
                 shift(plain.state_mut());
+            }
+        }
+        for (b, track) in self.tracks.iter_mut().enumerate() {
+            let Some(track) = track else { continue };
+            let row = &self.out[b * s + hp.start..b * s + hp.start + 3];
+            let (c, dy) = track.correction([row[0], row[1], row[2]]);
+            let shift = |x: &mut [f32]| {
+                x[b * s + hp.start] += c[0];
+                x[b * s + hp.start + 2] += c[1];
+            };
+            shift(&mut self.out);
+            shift(self.engine.state_mut());
+            // The height moves in the output only (`Tracking`): the state keeps the network's own.
+            self.out[b * s + hp.start + 1] += dy;
+            if let Some(plain) = &mut self.plain {
+                shift(&mut self.plain_out);
+                shift(plain.state_mut());
+                self.plain_out[b * s + hp.start + 1] += dy;
             }
         }
     }

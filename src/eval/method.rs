@@ -127,8 +127,11 @@ impl Inbetweener for Interpolation {
 /// not the paper's method either), and `_steered_footlock` locks the feet of the steered frames. A `_pelvis`
 /// method rebuilds the pelvis' rotation from the spine's (`api::bridge::LimbIk`, "The pelvis"), alone or
 /// before the landing warp or with steering. A `_steered_landed` method steers while it generates and then
-/// warps the result onto the target. The suffixes come in this order: `[_pelvis][_steered][_landed][_footlock]`.
-pub const METHODS: [&str; 36] = [
+/// warps the result onto the target. A `_tracked` method keeps the root on interpolation's straight line to
+/// the target, the body the network's (`api::steering::Tracking` at its default setting; not the paper's
+/// method), alone, with the pelvis rebuilt, or before the landing warp. The suffixes come in this order:
+/// `[_pelvis][_steered|_tracked][_landed][_footlock]`.
+pub const METHODS: [&str; 48] = [
     "zero_velocity",
     "interpolation",
     "phasewise_1part",
@@ -165,6 +168,18 @@ pub const METHODS: [&str; 36] = [
     "phasewise_1part_pelvis_steered_landed",
     "phasewise_2part_pelvis_steered_landed",
     "phasewise_5part_pelvis_steered_landed",
+    "phasewise_1part_tracked",
+    "phasewise_2part_tracked",
+    "phasewise_5part_tracked",
+    "phasewise_1part_pelvis_tracked",
+    "phasewise_2part_pelvis_tracked",
+    "phasewise_5part_pelvis_tracked",
+    "phasewise_1part_tracked_landed",
+    "phasewise_2part_tracked_landed",
+    "phasewise_5part_tracked_landed",
+    "phasewise_1part_pelvis_tracked_landed",
+    "phasewise_2part_pelvis_tracked_landed",
+    "phasewise_5part_pelvis_tracked_landed",
 ];
 
 /// The suffix of a method whose feet are locked.
@@ -173,6 +188,8 @@ const FOOT_LOCK_SUFFIX: &str = "_footlock";
 const LANDED_SUFFIX: &str = "_landed";
 /// The suffix of a method whose root is steered toward the target.
 const STEERED_SUFFIX: &str = "_steered";
+/// The suffix of a method whose root tracks the straight line to the target.
+const TRACKED_SUFFIX: &str = "_tracked";
 /// The suffix of a method whose pelvis is rebuilt from the spine (before `_landed` or `_steered`).
 const PELVIS_SUFFIX: &str = "_pelvis";
 
@@ -183,7 +200,7 @@ const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models
 /// `phasewise-2part`).
 fn bundle_name(method: &str) -> Option<String> {
     let mut base = method;
-    for suffix in [FOOT_LOCK_SUFFIX, LANDED_SUFFIX, STEERED_SUFFIX, PELVIS_SUFFIX] {
+    for suffix in [FOOT_LOCK_SUFFIX, LANDED_SUFFIX, STEERED_SUFFIX, TRACKED_SUFFIX, PELVIS_SUFFIX] {
         base = base.strip_suffix(suffix).unwrap_or(base);
     }
     base.starts_with("phasewise_").then(|| base.replace('_', "-"))
@@ -251,6 +268,10 @@ pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + 
                 p.steering = Some(crate::api::Steering::default());
             }
             let base = base.strip_suffix(STEERED_SUFFIX).unwrap_or(base);
+            if base.ends_with(TRACKED_SUFFIX) {
+                p.tracking = Some(crate::api::Tracking::default());
+            }
+            let base = base.strip_suffix(TRACKED_SUFFIX).unwrap_or(base);
             p.pelvis = base.ends_with(PELVIS_SUFFIX);
             Ok(Box::new(p))
         }
@@ -288,6 +309,8 @@ pub struct Phasewise {
     pub landed: bool,
     /// Steer the root toward the target online (`api::steering`).
     pub steering: Option<crate::api::Steering>,
+    /// Keep the root on the straight line to the target (`api::steering::Tracking`).
+    pub tracking: Option<crate::api::Tracking>,
     /// Rebuild the pelvis' rotation from the spine's (`api::bridge::LimbIk`, "The pelvis").
     pub pelvis: bool,
 }
@@ -325,6 +348,7 @@ impl Phasewise {
             foot_lock,
             landed: false,
             steering: None,
+            tracking: None,
             pelvis: false,
         }
     }
@@ -448,6 +472,7 @@ impl Phasewise {
                 })
                 .flatten(),
             steering: self.steering,
+            tracking: self.tracking,
         }
     }
 }
