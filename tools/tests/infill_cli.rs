@@ -154,6 +154,26 @@ fn infill_land_ends_on_the_target_keyframe() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// `--track` keeps the root on the straight line to the target (`api::steering::Tracking`): the summary says
+/// so, and the last frame ends nearer the target than the network's own (the tiny bundle strays by far).
+#[test]
+fn infill_track_pulls_the_root_onto_the_line_to_the_target() {
+    let d = temp_dir("track");
+    let (plain_out, tracked_out) = (d.join("plain.bvh"), d.join("tracked.bvh"));
+    let o = run(&strs(&infill(&plain_out, &["--json"])));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let plain: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(plain["tracked"], false);
+    let o = run(&strs(&infill(&tracked_out, &["--json", "--track"])));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let tracked: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(tracked["tracked"], true);
+    let (miss, near) = (plain["target_error_cm"].as_f64().unwrap(), tracked["target_error_cm"].as_f64().unwrap());
+    assert!(miss > 5.0, "the tiny bundle was expected to miss (by {miss} cm)");
+    assert!(near < miss, "tracked {near} cm from the target, the network alone {miss}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
 #[test]
 fn infill_refuses_mistakes_in_one_line_and_writes_nothing() {
     let d = temp_dir("mistakes");

@@ -310,6 +310,17 @@ PwStatus pw_inbetweener_set_foot_lock(PwInbetweener *inbetweener, size_t charact
 // `inbetweener` a live handle.
 PwStatus pw_inbetweener_set_steering(PwInbetweener *inbetweener, size_t character, float max_cm_per_frame);
 
+// Whether `character`'s root is kept on the straight line from its last context frame to its target
+// (`enabled` non-zero; `phasewise::api::steering::Tracking` at its default setting): each frame the root is
+// pulled a quarter of the way onto the line, at most 3 cm, and its mean height over the last 30 frames
+// follows the line's, while the body stays the network's. For long transitions, where the network's own
+// path strays (`docs/EVAL.md`, Line tracking). 0, the default, turns it off. It takes effect at the next
+// `pw_inbetweener_start`.
+//
+// # Safety
+// `inbetweener` a live handle.
+PwStatus pw_inbetweener_set_tracking(PwInbetweener *inbetweener, size_t character, int32_t enabled);
+
 // Whether `character`'s pelvis rotation is rebuilt from the spine's (`enabled` non-zero; 0, the default,
 // gives the network's hip rotation, which is about 30 degrees off at the first frame on the shipped model).
 // It damps a leg frequency edit's effect on the knees, so it is off by default (`docs/API.md`, The pelvis).

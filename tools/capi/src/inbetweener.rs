@@ -15,7 +15,7 @@ use std::ffi::{c_char, CString};
 use std::path::Path;
 use std::sync::Arc;
 
-use phasewise::api::{bridge, BatchTransition, Edits, Model, Request, Steering, StyleSwap, MAX_LENGTH};
+use phasewise::api::{bridge, BatchTransition, Edits, Model, Request, Steering, StyleSwap, Tracking, MAX_LENGTH};
 use phasewise::motion::{bvh, Clip, Skeleton};
 
 use crate::channels::{rows_to_clip, RowWriter};
@@ -54,6 +54,7 @@ struct Setup {
     seed: u64,
     foot_lock: bool,
     steering: Option<Steering>,
+    tracking: Option<Tracking>,
     pelvis_from_spine: bool,
 }
 
@@ -309,6 +310,7 @@ impl Inbetweener {
             r.seed = s.seed;
             r.foot_lock = s.foot_lock;
             r.steering = s.steering;
+            r.tracking = s.tracking;
             r.pelvis_from_spine = s.pelvis_from_spine;
             r.swaps = s.swaps.clone();
             r.edits = s.edits.clone();
@@ -960,6 +962,28 @@ pub unsafe extern "C" fn pw_inbetweener_set_steering(
                 Some(st)
             };
             ib.setup(character)?.steering = steering;
+            Ok(PwStatus::Ok)
+        })
+    }
+}
+
+/// Whether `character`'s root is kept on the straight line from its last context frame to its target
+/// (`enabled` non-zero; `phasewise::api::steering::Tracking` at its default setting): each frame the root is
+/// pulled a quarter of the way onto the line, at most 3 cm, and its mean height over the last 30 frames
+/// follows the line's, while the body stays the network's. For long transitions, where the network's own
+/// path strays (`docs/EVAL.md`, Line tracking). 0, the default, turns it off. It takes effect at the next
+/// `pw_inbetweener_start`.
+///
+/// # Safety
+/// `inbetweener` a live handle.
+#[no_mangle]
+pub unsafe extern "C" fn pw_inbetweener_set_tracking(
+    inbetweener: *mut PwInbetweener, character: usize, enabled: i32,
+) -> PwStatus {
+    // SAFETY: forwarded.
+    unsafe {
+        call(inbetweener, |ib| {
+            ib.setup(character)?.tracking = (enabled != 0).then(Tracking::default);
             Ok(PwStatus::Ok)
         })
     }

@@ -1,12 +1,12 @@
-//! `pw_inbetweener_set_steering` and `pw_inbetweener_set_pelvis_from_spine` through the C entry points (the
-//! pelvis option's frames equal the Rust API's too): a steered character's frames equal the Rust
+//! `pw_inbetweener_set_steering`, `pw_inbetweener_set_tracking` and `pw_inbetweener_set_pelvis_from_spine`
+//! through the C entry points (the tracking and pelvis options' frames equal the Rust API's too): a steered character's frames equal the Rust
 //! API's with `Request::steering` on the same request, 0 turns steering off again (the network's frames), and
 //! a negative or non-finite clamp is refused with `PW_STATUS_INVALID_ARGUMENT` and a message.
 
 use std::ffi::{c_char, CStr};
 use std::ptr;
 
-use phasewise::api::{testing, Model, Request, Steering, Transition};
+use phasewise::api::{testing, Model, Request, Steering, Tracking, Transition};
 use phasewise::motion::bvh;
 use phasewise_capi::channels::rows_to_clip;
 use phasewise_capi::inbetweener::*;
@@ -17,7 +17,7 @@ mod handles;
 use handles::{clips, cpath, last_error, ok};
 
 #[test]
-fn steering_through_c_matches_the_rust_api_and_bad_clamps_are_refused() {
+fn steering_and_tracking_through_c_match_the_rust_api_and_bad_clamps_are_refused() {
     let walk_path = clips().join("dataset-2_walk_normal_013.bvh");
     let walk = bvh::load(&walk_path).unwrap();
     let dir = std::env::temp_dir().join(format!("phasewise-capi-steering-{}", std::process::id()));
@@ -58,9 +58,19 @@ fn steering_through_c_matches_the_rust_api_and_bad_clamps_are_refused() {
     ok(ib, unsafe { pw_inbetweener_set_pelvis_from_spine(ib, 0, 1) });
     let pelvis_c = run_c(ib);
     ok(ib, unsafe { pw_inbetweener_set_pelvis_from_spine(ib, 0, 0) });
+    ok(ib, unsafe { pw_inbetweener_set_tracking(ib, 0, 1) });
+    let tracked_c = run_c(ib);
+    ok(ib, unsafe { pw_inbetweener_set_tracking(ib, 0, 0) });
+    let untracked_c = run_c(ib);
+    assert_ne!(unsafe { pw_inbetweener_set_tracking(ib, 1, 1) }, PwStatus::Ok, "character 1 does not exist");
     unsafe { pw_inbetweener_free(ib) };
     unsafe { pw_model_free(model) };
 
+    let rust_tracked = {
+        let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
+        r.tracking = Some(Tracking::default());
+        Transition::start(&rust_model, r).unwrap().run()
+    };
     let rust = |steering: Option<Steering>, pelvis: bool| {
         let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
         r.steering = steering;
@@ -88,5 +98,12 @@ fn steering_through_c_matches_the_rust_api_and_bad_clamps_are_refused() {
     // BVH rows carry Euler angles in degrees with the file's precision: agreement to 1e-6 is the round trip.
     assert!(diff(&steered_c, &steered) < 1e-6, "steered: C and Rust differ by {}", diff(&steered_c, &steered));
     assert!(diff(&plain_c, &plain) < 1e-6, "steering 0: C and Rust differ by {}", diff(&plain_c, &plain));
+    assert_ne!(rust_tracked, plain, "tracking changed nothing on the tiny bundle");
+    assert!(
+        diff(&tracked_c, &rust_tracked) < 1e-6,
+        "tracked: C and Rust differ by {}",
+        diff(&tracked_c, &rust_tracked)
+    );
+    assert!(diff(&untracked_c, &plain) < 1e-6, "tracking 0: C and Rust differ by {}", diff(&untracked_c, &plain));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -25,7 +25,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _};
 use clap::{ArgMatches, FromArgMatches};
-use phasewise::api::{Edits, Model, Request, Steering, StyleSwap, Transition};
+use phasewise::api::{Edits, Model, Request, Steering, StyleSwap, Tracking, Transition};
 use phasewise::motion::{bvh, kinematics, Clip};
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
 use serde_json::json;
@@ -105,6 +105,12 @@ pub struct RawArgs {
     /// With --steer: the largest root correction of one frame, in cm (default 1).
     #[arg(long, value_name = "CM", requires = "steer", allow_hyphen_values = true)]
     pub steer_max_cm: Option<f32>,
+    /// Keep the root on the straight line from the last context frame to the target, the body the network's
+    /// (online: each frame's root is pulled a quarter of the way onto the line, at most 3 cm, and its mean
+    /// height over the last 30 frames follows the line's; `api::steering::Tracking`). For long transitions,
+    /// where the network's own path strays (docs/EVAL.md, "Line tracking"). Off by default.
+    #[arg(long)]
+    pub track: bool,
 }
 
 /// `phasewise infill`'s arguments: clap's parse plus the flags in command-line order, so each `--amp` and
@@ -197,6 +203,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         request.steering = Some(st);
     }
+    if r.track {
+        request.tracking = Some(Tracking::default());
+    }
     request.edits = to_edits(&edits).isolated(!r.coupled);
     for sw in &swaps {
         let clip = load(&sw.path)?;
@@ -253,6 +262,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "foot_lock": r.foot_lock,
             "landed": r.land,
             "steered": r.steer,
+            "tracked": r.track,
             "pelvis_from_spine": r.pelvis_from_spine,
             "network_target_error_cm": network_miss,
             "edit_mode": if r.coupled { "coupled" } else { "isolated" },
