@@ -2,7 +2,8 @@
 //! context frame to the target, the body the network's, through the API. On a tiny random-weight bundle
 //! (whose root strays by metres): gain 1 with a clamp that never binds puts every frame's root on the line's
 //! point on the ground plane; the height's correction is exactly the documented window-mean difference, in the
-//! output only; gain 0 without height changes nothing; bad settings are refused.
+//! output only; gain 0 without height changes nothing; bad settings are refused. On the shipped model, a
+//! 120-frame transition cut from one walk stays nearer the ground truth's path tracked than alone.
 
 use phasewise::api::{testing, ApiError, Frame, Model, Request, Tracking, Transition};
 use phasewise::motion::{bvh, Clip};
@@ -89,4 +90,31 @@ fn bad_tracking_settings_are_refused_with_an_error() {
             Ok(_) => panic!("gain {gain}, max {max} was accepted"),
         }
     }
+}
+
+/// The shipped model on a long transition cut from one walk (120 frames, so the ground truth is the clip's own
+/// frames): tracked, the root's ground position stays nearer the ground truth's over the transition than the
+/// network's own. Measured (session 15): 16.2 cm on average for the network alone, 3.1 tracked; the bound is
+/// half the network's, a margin for a retrained bundle.
+#[test]
+fn on_the_shipped_model_tracking_keeps_a_long_transition_nearer_the_ground_truths_path() {
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let model = Model::load(&std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("assets/models/phasewise-2part"))
+        .expect("the shipped bundle");
+    let j = root_joint(&walk);
+    let (last, n) = (40usize, 120usize);
+    let req = || Request::new(walk.clone(), last, walk.clone(), last + n, n, walk.clone());
+    let plain = run(&model, req());
+    let mut t = req();
+    t.tracking = Some(Tracking::default());
+    let tracked = run(&model, t);
+    let off = |frames: &[Frame]| {
+        (1..=n)
+            .map(|k| (frames[k - 1].translations[j] - Frame::of_clip(&walk, last + k).translations[j]).xz().norm())
+            .sum::<f64>()
+            / n as f64
+    };
+    let (a, b) = (off(&plain), off(&tracked));
+    eprintln!("mean root ground distance from the ground truth over {n} frames: network {a:.2}, tracked {b:.2}");
+    assert!(b < 0.5 * a, "tracked {b:.2} from the ground truth's path on average, the network alone {a:.2}");
 }
