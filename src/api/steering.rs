@@ -49,7 +49,24 @@ impl Default for Steering {
 impl Steering {
     /// Whether both numbers are finite and in range (gain 0..=1, the clamp positive); the API refuses others.
     pub fn is_valid(&self) -> bool {
-        (0.0..=1.0).contains(&self.gain) && self.max_cm_per_frame.is_finite() && self.max_cm_per_frame > 0.0
+        valid_gain_and_clamp(self.gain, self.max_cm_per_frame)
+    }
+}
+
+/// The settings both corrections accept: a gain from 0 to 1 and a positive finite clamp (cm per frame).
+fn valid_gain_and_clamp(gain: f32, max_cm_per_frame: f32) -> bool {
+    (0.0..=1.0).contains(&gain) && max_cm_per_frame.is_finite() && max_cm_per_frame > 0.0
+}
+
+/// `c` scaled down to length `max` if it is longer.
+fn clamp_length(c: [f32; 2], max: f32) -> [f32; 2] {
+    let len = (c[0] * c[0] + c[1] * c[1]).sqrt();
+    if len > max {
+        // One factor for both coordinates, as the reports of sessions 12-15 were computed.
+        let k = max / len;
+        [c[0] * k, c[1] * k]
+    } else {
+        c
     }
 }
 
@@ -92,13 +109,8 @@ impl RootSteer {
         // Past the last frame (a caller stepping on) nothing is left to spread over: correct what is left.
         let left = self.frames.saturating_sub(self.step) as f32;
         let miss = [self.target[0] - (root[0] + left * mean[0]), self.target[1] - (root[1] + left * mean[1])];
-        let mut c = [self.setting.gain * miss[0] / (left + 1.0), self.setting.gain * miss[1] / (left + 1.0)];
-        let len = (c[0] * c[0] + c[1] * c[1]).sqrt();
-        if len > self.setting.max_cm_per_frame {
-            let k = self.setting.max_cm_per_frame / len;
-            c = [c[0] * k, c[1] * k];
-        }
-        c
+        let c = [self.setting.gain * miss[0] / (left + 1.0), self.setting.gain * miss[1] / (left + 1.0)];
+        clamp_length(c, self.setting.max_cm_per_frame)
     }
 }
 
@@ -140,7 +152,7 @@ impl Default for Tracking {
 impl Tracking {
     /// Whether both numbers are finite and in range (gain 0..=1, the clamp positive); the API refuses others.
     pub fn is_valid(&self) -> bool {
-        (0.0..=1.0).contains(&self.gain) && self.max_cm_per_frame.is_finite() && self.max_cm_per_frame > 0.0
+        valid_gain_and_clamp(self.gain, self.max_cm_per_frame)
     }
 }
 
@@ -182,12 +194,8 @@ impl RootTrack {
         // Past the last frame (a caller stepping on) the line stays at the target.
         let a = self.step.min(self.frames) as f32 / self.frames as f32;
         let line: Vec<f32> = (0..3).map(|i| self.start[i] + (self.target[i] - self.start[i]) * a).collect();
-        let mut c = [self.setting.gain * (line[0] - root[0]), self.setting.gain * (line[2] - root[2])];
-        let len = (c[0] * c[0] + c[1] * c[1]).sqrt();
-        if len > self.setting.max_cm_per_frame {
-            let k = self.setting.max_cm_per_frame / len;
-            c = [c[0] * k, c[1] * k];
-        }
+        let c = [self.setting.gain * (line[0] - root[0]), self.setting.gain * (line[2] - root[2])];
+        let c = clamp_length(c, self.setting.max_cm_per_frame);
         for (window, y) in [(&mut self.heights, root[1]), (&mut self.line_heights, line[1])] {
             if window.len() == VELOCITY_WINDOW {
                 window.pop_front();
