@@ -526,9 +526,10 @@ impl<'m> WorldBatch<'m> {
         }
     }
 
-    /// Moves each steered character's root by its correction ([`steering`](super::steering)), in the output
-    /// and in the state the next step starts from; the unedited chain of isolated edits gets the same shift,
-    /// so the two chains keep one root path.
+    /// Moves each steered character's root by its correction ([`steering`](super::steering)), then each
+    /// tracked character's by its own ([`Tracking`]), in the output and in the state the next step starts from
+    /// (tracking's height in the output only); the unedited chain of isolated edits gets the same shifts, so
+    /// the two chains keep one root path.
     fn steer(&mut self, s: usize) {
         let pose = &self.model.decoder.pose;
         let (hp, hv) = (pose.hip_pos(), pose.hip_vel());
