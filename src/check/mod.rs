@@ -31,6 +31,7 @@ pub fn all_cases() -> Vec<Case> {
     let mut v = cases_core::cases();
     v.extend(cases_layers::cases());
     v.extend(crate::models::pae::gradcheck_cases());
+    v.extend(crate::models::context_phase::gradcheck_cases());
     v.extend(crate::models::moe::gradcheck_cases());
     v.extend(crate::models::sampler::gradcheck_cases());
     v

@@ -2,6 +2,7 @@
 //! the body-part phase autoencoder (`pae`), the mixture-of-experts next-pose model (`moe`), and the motion
 //! sampler (`sampler`) with its style encoder (`style`).
 
+pub mod context_phase;
 pub mod moe;
 pub mod pae;
 pub mod sampler;

@@ -10,6 +10,7 @@ pub mod inspect;
 pub mod parts;
 pub mod phase;
 pub mod train;
+pub mod train_context_phase;
 pub mod train_moe;
 pub mod train_phase;
 pub mod train_sampler;

@@ -6,7 +6,7 @@ use std::path::{Path, PathBuf};
 use indicatif::{ProgressBar, ProgressStyle};
 use phasewise::train::common;
 
-use super::{train_moe, train_phase, train_sampler};
+use super::{train_context_phase, train_moe, train_phase, train_sampler};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -22,6 +22,9 @@ enum Stage {
     Moe(train_moe::Args),
     /// Stage 2: the motion sampler (BPMoE frozen).
     Sampler(train_sampler::Args),
+    /// The context phase estimator: the context frames' phases from those frames alone (what inference and
+    /// the sampler's training read instead of the autoencoder's centred windows).
+    ContextPhase(train_context_phase::Args),
     /// Redraw a run's loss plot (train and validation loss per step) from its loss.csv.
     Plot(PlotArgs),
 }
@@ -55,6 +58,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Stage::Phase(a) => train_phase::run(a),
         Stage::Moe(a) => train_moe::run(a),
         Stage::Sampler(a) => train_sampler::run(a),
+        Stage::ContextPhase(a) => train_context_phase::run(a),
         Stage::Plot(a) => plot(a),
     }
 }
