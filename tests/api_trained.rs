@@ -4,7 +4,7 @@
 //!
 //! The transitions are cut from inside one clip (context ending at frame 60, target = frame 60 + N of the
 //! same clip, so the target is reachable and the ground truth lies between), N in the training range 20-40,
-//! styled by another clip, seed 0, default (centred) phase window.
+//! styled by another clip, seed 0, default (online) phase window.
 
 use phasewise::api::bridge::BoundClip;
 use phasewise::api::{bridge, Frame, Model, Request, Transition};

@@ -164,9 +164,9 @@ fn style_swap_and_phase_window_are_inputs() {
     r.swaps = vec![StyleSwap { part: "arms".into(), clip: f.walk.clone(), start: 20 }];
     assert!(max_diff(&run(r), &plain) > 1e-6, "a style swap changed nothing");
     let mut r = request(4);
-    assert_eq!(r.phase_window, PhaseWindow::Centered, "the default phase window");
-    r.phase_window = PhaseWindow::Online;
-    assert!(max_diff(&run(r), &plain) > 1e-6, "the online phase window changed nothing");
+    assert_eq!(r.phase_window, PhaseWindow::Online, "the default phase window reads nothing past the context");
+    r.phase_window = PhaseWindow::Centered;
+    assert!(max_diff(&run(r), &plain) > 1e-6, "the centred phase window changed nothing");
 }
 
 fn err(req: Request) -> ApiError {

@@ -216,8 +216,8 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
     for key in ["method", "length", "set", "windows", "l2p", "mpjpe_cm", "npss", "skating"] {
         assert!(first.get(key).is_some(), "JSON has `{key}`: {first}");
     }
-    // Each row says which context phases its set gave the methods (the default: the reference's).
-    assert_eq!(first["context_phases"], "centered", "{first}");
+    // Each row says which context phases its set gave the methods (the default: a user's, online).
+    assert_eq!(first["context_phases"], "online", "{first}");
 }
 
 #[test]
@@ -246,7 +246,7 @@ fn unknown_and_unbuilt_methods_are_refused_with_the_list() {
 fn samples_keep_the_frames_around_their_context_for_the_centred_phases() {
     let ds = data();
     let set = seen(&[10, 40]);
-    assert_eq!(set.context_phases, ContextPhases::Centered, "the reference protocol's phases are the default");
+    assert_eq!(set.context_phases, ContextPhases::Online, "a user's phases, from the context alone, are the default");
     let mut clipped = 0;
     for s in set.samples.values().flatten() {
         let body = protocol::sequence_body(ds, s.seq);

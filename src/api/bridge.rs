@@ -15,11 +15,13 @@
 //!   ctx context frames (velocities against the clip's own previous frame, as the dataset's windows inside a
 //!   sequence) and for the target (the target clip's frame as it stands in its own world coordinates,
 //!   expressed in the context's window frame; its velocity from the target clip's previous frame).
-//! * **Context phases** ([`PhaseWindow`]): the PAE's labels (A, S) of the ctx context frames as phase vectors
-//!   (`data::phase_labels::phase_vector`). Each frame is labelled from the 61-frame window centred on it, as
-//!   the dataset's labels are: [`PhaseWindow::Centered`] (the default) reads the up to 30 frames after the
-//!   last context frame too, and gives exactly the training labels; [`PhaseWindow::Online`] reads only the
-//!   clip's frames up to the last context frame (windows reflected there; far less accurate, see its docs).
+//! * **Context phases** ([`PhaseWindow`]): the phase vectors of the ctx context frames. By default
+//!   ([`PhaseWindow::Online`]) they come from the bundle's context phase estimator (`models::context_phase`),
+//!   which reads the ctx context frames and nothing else, exactly as the sampler's training computed them; a
+//!   bundle without one falls back to the PAE run on the frames up to the last context frame. The reference
+//!   protocol's [`PhaseWindow::Centered`] gives the PAE's labels (`data::phase_labels::phase_vector`), each
+//!   frame labelled from the 61-frame window centred on it, so it reads up to 30 frames after the last context
+//!   frame: frames a user does not have.
 //! * **Style input** ([`style_input`]): PAE labels of a 120-frame stretch of the style clip (frames
 //!   `start..start+120`, labelled with up to 30 more frames on each side, as the dataset's labels of its style
 //!   windows), phase vectors of its frames 1..120, channel-major `(2P, 119)`, as `train::sampler::style_clip`.
@@ -47,22 +49,20 @@ use crate::motion::{Clip, Skeleton};
 
 /// Which frames of the context clip the context phases are computed from.
 ///
-/// Measured with the shipped 2-part PAE against the training labels (the PAE over the whole clip), at the last
-/// context frame, as mean norm of the phase-vector error / mean norm of the phase vector
-/// (`tests/api_phase_window.rs`: 44 frames of the shipped clips; in brackets a one-off run on the Bandai
-/// cache's original sequences, every 7th: 284 and 1314 frames): [`Online`](PhaseWindow::Online) 0.94 (0.92);
-/// extrapolating a causal window's centre phase 30 frames with the PAE's frequency 0.67 (0.67);
-/// [`Centered`](PhaseWindow::Centered) gives the labels exactly (0 difference). The PAE's phase of a frame
-/// needs the motion around it, so the default reads it.
+/// Measured on the test split of the Bandai cache (both folders; `phasewise train context-phase` prints it),
+/// as the mean norm of the phase-vector error over the mean norm of the label's phase vector at the last context
+/// frame: the shipped 2-part estimator 0.34; the PAE on the frames up to the last context frame (reflected
+/// windows, the fallback) 0.95; [`Centered`](PhaseWindow::Centered) gives the labels exactly.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum PhaseWindow {
-    /// Only frames up to the last context frame (online-safe: nothing after the context is read). The
-    /// PAE window of a frame within 30 frames of the last context frame is reflected at it.
-    Online,
-    /// The default: frames `first - 30 ..= last + 30` of the clip where it has them (first and last context
-    /// frame; 30 = half the PAE window), the same labels the trainers read (windows centred on each frame,
-    /// reflected only at the clip's ends).
+    /// The default: nothing after the last context frame is read. With a context phase estimator in the
+    /// bundle, the ctx context frames alone; without one, the PAE over frames `first - 30 ..= last` where the
+    /// clip has them, each window reflected at the last context frame.
     #[default]
+    Online,
+    /// The reference protocol's: frames `first - 30 ..= last + 30` of the clip where it has them (first and
+    /// last context frame; 30 = half the PAE window), the same labels the trainers read (windows centred on
+    /// each frame, reflected only at the clip's ends). It reads up to 30 frames past the context.
     Centered,
 }
 
@@ -364,6 +364,10 @@ fn phase_rows(labels: &SequenceLabels, m: usize, range: std::ops::Range<usize>) 
 pub fn context_phases(model: &Model, m: &Motion, last: usize, context: usize, window: PhaseWindow) -> Vec<f32> {
     let half = model.pae.config.window / 2;
     let first = last + 1 - context;
+    if let (PhaseWindow::Online, Some(est)) = (window, &model.context_phase) {
+        assert_eq!(est.config.context, context, "the estimator's context is the bundle's (checked at load)");
+        return est.estimate(&model.pae_params, &m.until(last + 1).seq, m.rig, first);
+    }
     let end = match window {
         PhaseWindow::Online => last + 1,
         PhaseWindow::Centered => (last + 1 + half).min(m.seq.frames),

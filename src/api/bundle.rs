@@ -6,6 +6,9 @@
 //!                              what trained each network (stage, steps, seed, which weights)
 //! <bundle>/profile.toml        the skeleton profile (so a user profile travels with its model)
 //! <bundle>/pae.safetensors     the body-part phase autoencoder      (weights only, `phasewise train phase`)
+//!                              and, where the bundle has one, the context phase estimator that stands in for
+//!                              it on the context frames (`phasewise train context-phase`; its slots beside
+//!                              the PAE's, its config under `"context_phase"`)
 //! <bundle>/moe.safetensors     the BPMoE (its decoder is what runs)  (weights only, `phasewise train moe`)
 //! <bundle>/sampler.safetensors the motion sampler                    (weights only, `phasewise train sampler`)
 //! ```
@@ -30,6 +33,7 @@ use super::engine::MoeDecoderStep;
 use super::ApiError;
 use crate::data::hash::fnv64;
 use crate::io::checkpoint::{self, Checkpoint};
+use crate::models::context_phase::{ContextPhase, ContextPhaseConfig};
 use crate::models::moe::{self, Moe, MoeCheckpointConfig};
 use crate::models::pae::{Pae, PaeConfig};
 use crate::models::sampler::{Sampler, SamplerConfig};
@@ -95,6 +99,9 @@ pub struct Files {
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Provenance {
     pub pae: String,
+    /// The context phase estimator, where the bundle has one (it travels in pae.safetensors).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub context_phase: Option<String>,
     pub moe: String,
     pub sampler: String,
 }
@@ -232,15 +239,33 @@ impl Bundle {
     /// motion style input's normalisation (a sampler with `StyleInput::Motion` needs it; `None` otherwise).
     #[allow(clippy::too_many_arguments)]
     pub fn from_networks(
-        name: &str, profile: &Profile, pae: &Pae, pae_params: &Params, moe_cfg: &MoeCheckpointConfig,
-        moe_params: &Params, sampler: &Sampler, sampler_params: &Params, style_norm: Option<&MotionStyleNorm>,
-        sampler_size: &str, trained: Provenance, notes: Option<String>,
+        name: &str, profile: &Profile, pae: &Pae, pae_params: &Params, context_phase: Option<(&ContextPhase, &Params)>,
+        moe_cfg: &MoeCheckpointConfig, moe_params: &Params, sampler: &Sampler, sampler_params: &Params,
+        style_norm: Option<&MotionStyleNorm>, sampler_size: &str, trained: Provenance, notes: Option<String>,
     ) -> Result<Bundle, ApiError> {
         let ck = |file: &str, p: &Params, cfg: serde_json::Value| {
             checkpoint::to_bytes(p, &cfg.to_string(), None)
                 .map_err(|source| ApiError::Checkpoint { file: file.into(), source })
         };
-        let pae_bytes = ck(PAE_FILE, pae_params, serde_json::json!({ "model": pae.config }))?;
+        let pae_bytes = match context_phase {
+            None => ck(PAE_FILE, pae_params, serde_json::json!({ "model": pae.config }))?,
+            Some((est, est_params)) => {
+                // One arena in load order (the PAE's slots, then the estimator's), filled by slot name.
+                let mut p = Params::new();
+                let _ = Pae::new(&mut p, pae.config.clone(), &mut Rng::new(0));
+                let _ = ContextPhase::new(&mut p, est.config.clone(), &mut Rng::new(0));
+                let ids: Vec<_> = p.iter().map(|(id, slot)| (id, slot.name.clone())).collect();
+                for (id, name) in ids {
+                    let src = [est_params, pae_params]
+                        .into_iter()
+                        .find_map(|q| q.id(&name).map(|i| q.value(i).to_vec()))
+                        .expect("every slot of the merged arena is in one of its two sources");
+                    p.value_mut(id).copy_from_slice(&src);
+                }
+                let cfg = serde_json::json!({ "model": pae.config, "context_phase": est.config });
+                ck(PAE_FILE, &p, cfg)?
+            }
+        };
         let moe_bytes = ck(MOE_FILE, moe_params, serde_json::json!({ "model": moe_cfg }))?;
         let sampler_cfg = SamplerCheckpointConfig {
             kind: "sampler".into(),
@@ -287,7 +312,8 @@ impl Bundle {
     /// a still-running `checkpoint.safetensors`). `name` defaults to `phasewise-<n>part` (or
     /// `phasewise-motion-style` for a sampler with the motion style encoder).
     pub fn from_training(
-        pae_dir: &Path, moe_dir: &Path, sampler_dir: &Path, name: Option<&str>, notes: Option<String>,
+        pae_dir: &Path, context_phase_dir: Option<&Path>, moe_dir: &Path, sampler_dir: &Path, name: Option<&str>,
+        notes: Option<String>,
     ) -> Result<Bundle, ApiError> {
         let (pae_file, moe_file, sampler_file) = (resolve(pae_dir)?, resolve(moe_dir)?, resolve(sampler_dir)?);
         let open = |f: &Path| -> Result<Checkpoint, ApiError> {
@@ -297,7 +323,15 @@ impl Bundle {
         };
         let (pae_ck, moe_ck, sampler_ck) = (open(&pae_file)?, open(&moe_file)?, open(&sampler_file)?);
         let shown = |f: &Path| f.display().to_string();
-        let (pae, pae_params, _) = pae_from(&pae_ck, &shown(&pae_file))?;
+        let (pae, pae_params, _, _) = pae_from(&pae_ck, &shown(&pae_file))?;
+        let context_phase = match context_phase_dir {
+            None => None,
+            Some(dir) => {
+                let f = resolve(dir)?;
+                let c = open(&f)?;
+                Some((context_phase_from(&c, &shown(&f))?, provenance("context-phase", &c, &f, "")))
+            }
+        };
         let (moe_cfg, _, moe_params) = moe_from(&moe_ck, &shown(&moe_file))?;
         let (sampler, sampler_params, sampler_cfg) = sampler_from(&sampler_ck, &shown(&sampler_file))?;
         // The sampler records the BPMoE directory it was trained through; where that still exists here, it
@@ -338,6 +372,7 @@ impl Bundle {
         };
         let trained = Provenance {
             pae: provenance("phase", &pae_ck, &pae_file, ""),
+            context_phase: context_phase.as_ref().map(|(_, p)| p.clone()),
             moe: provenance("moe", &moe_ck, &moe_file, ""),
             sampler: provenance("sampler", &sampler_ck, &sampler_file, &format!("; BPMoE {moe_note}")),
         };
@@ -346,6 +381,7 @@ impl Bundle {
             &profile,
             &pae,
             &pae_params,
+            context_phase.as_ref().map(|((e, p), _)| (e, p)),
             &moe_cfg,
             &moe_params,
             &sampler,
@@ -431,15 +467,40 @@ fn model_json(ck: &Checkpoint, file: &str) -> Result<serde_json::Value, ApiError
     Ok(v.get("model").cloned().unwrap_or(v))
 }
 
-fn pae_from(ck: &Checkpoint, file: &str) -> Result<(Pae, Params, PaeConfig), ApiError> {
+/// The PAE of a checkpoint and, when its config has one (a bundle's pae.safetensors), the context phase
+/// estimator stored beside it, both in one arena.
+fn pae_from(ck: &Checkpoint, file: &str) -> Result<(Pae, Params, PaeConfig, Option<ContextPhase>), ApiError> {
     let config: PaeConfig = serde_json::from_value(model_json(ck, file)?).map_err(|e| ApiError::Component {
         file: file.into(),
         what: format!("not a phase-autoencoder model ({e}); pass the output of `phasewise train phase`"),
     })?;
+    let v: serde_json::Value = serde_json::from_str(ck.config()).unwrap_or_default();
+    let est_config: Option<ContextPhaseConfig> = match v.get("context_phase") {
+        None => None,
+        Some(c) => Some(serde_json::from_value(c.clone()).map_err(|e| ApiError::Component {
+            file: file.into(),
+            what: format!("its context phase estimator's config does not parse ({e}); rebuild the bundle"),
+        })?),
+    };
     let mut p = Params::new();
     let pae = Pae::new(&mut p, config.clone(), &mut Rng::new(0));
+    let est = est_config.map(|c| ContextPhase::new(&mut p, c, &mut Rng::new(0)));
     ck.load_into(&mut p, |_| Ok(())).map_err(|source| ApiError::Checkpoint { file: file.into(), source })?;
-    Ok((pae, p, config))
+    Ok((pae, p, config, est))
+}
+
+/// A context phase estimator written by `phasewise train context-phase`.
+fn context_phase_from(ck: &Checkpoint, file: &str) -> Result<(ContextPhase, Params), ApiError> {
+    let run = model_json(ck, file)?;
+    let config: ContextPhaseConfig =
+        serde_json::from_value(run.get("model").cloned().unwrap_or(run)).map_err(|e| ApiError::Component {
+            file: file.into(),
+            what: format!("not a context phase estimator ({e}); pass the output of `phasewise train context-phase`"),
+        })?;
+    let mut p = Params::new();
+    let est = ContextPhase::new(&mut p, config, &mut Rng::new(0));
+    ck.load_into(&mut p, |_| Ok(())).map_err(|source| ApiError::Checkpoint { file: file.into(), source })?;
+    Ok((est, p))
 }
 
 fn moe_from(ck: &Checkpoint, file: &str) -> Result<(MoeCheckpointConfig, Moe, Params), ApiError> {
@@ -474,6 +535,8 @@ pub struct Model {
     pub(crate) manifest: Manifest,
     pub(crate) profile: Profile,
     pub(crate) pae: Pae,
+    /// Its slots live in `pae_params` (the bundle stores them in the PAE's file).
+    pub(crate) context_phase: Option<ContextPhase>,
     pub(crate) pae_params: Params,
     pub(crate) decoder: MoeDecoderStep,
     pub(crate) moe_params: Params,
@@ -508,7 +571,7 @@ impl Model {
         let open = |file: &str, bytes: Vec<u8>| {
             Checkpoint::from_bytes(bytes).map_err(|source| ApiError::Checkpoint { file: file.into(), source })
         };
-        let (pae, pae_params, pc) = pae_from(&open(PAE_FILE, b.pae)?, PAE_FILE)?;
+        let (pae, pae_params, pc, context_phase) = pae_from(&open(PAE_FILE, b.pae)?, PAE_FILE)?;
         let (mc, moe, moe_params) = moe_from(&open(MOE_FILE, b.moe)?, MOE_FILE)?;
         let (sampler, sampler_params, sc) = sampler_from(&open(SAMPLER_FILE, b.sampler)?, SAMPLER_FILE)?;
         let scheme =
@@ -632,9 +695,42 @@ impl Model {
         if man.style_frames < crate::models::style::STYLE_FRAMES_LOST + 2 {
             return Err(mismatch(format!("a style clip of {} frames is shorter than the style CNN", man.style_frames)));
         }
+        if let Some(est) = &context_phase {
+            let c = &est.config;
+            let want = super::super::models::context_phase::joints_of(&pc.part_joints);
+            if c.profile != man.profile || c.parts != man.parts || c.channels != man.channels {
+                return Err(mismatch(format!(
+                    "the context phase estimator is for {} parts x {} channels of `{}`, the PAE {} x {} of `{}`",
+                    c.parts, c.channels, c.profile, man.parts, man.channels, man.profile
+                )));
+            }
+            if c.context != man.context || c.joints != want {
+                return Err(mismatch(format!(
+                    "the context phase estimator reads {} frames of joints {:?}, the bundle's context is {} frames of the PAE's joints {want:?}",
+                    c.context, c.joints, man.context
+                )));
+            }
+        }
         let decoder = MoeDecoderStep::new(moe.decoder, mc.layout);
         let style_norm = sc.style_norm;
-        Ok(Model { manifest: man, profile, pae, pae_params, decoder, moe_params, sampler, sampler_params, style_norm })
+        Ok(Model {
+            manifest: man,
+            profile,
+            pae,
+            pae_params,
+            context_phase,
+            decoder,
+            moe_params,
+            sampler,
+            sampler_params,
+            style_norm,
+        })
+    }
+
+    /// Whether the bundle has a context phase estimator (without one, online context phases come from the PAE
+    /// on the frames up to the last context frame, far less accurately: `api::PhaseWindow`).
+    pub fn has_context_phase_estimator(&self) -> bool {
+        self.context_phase.is_some()
     }
 
     pub fn manifest(&self) -> &Manifest {

@@ -97,12 +97,13 @@ fn build(
     let sampler = Sampler::new(&mut sampler_p, scfg, &mut rng);
     let what = format!("random weights (seed {seed}), tiny widths: for tests only");
     let pae_what = if trained_pae.is_some() { "a trained PAE (given)".to_string() } else { what.clone() };
-    let trained = Provenance { pae: pae_what, moe: what.clone(), sampler: what };
+    let trained = Provenance { pae: pae_what, context_phase: None, moe: what.clone(), sampler: what };
     Bundle::from_networks(
         &format!("tiny-{parts}part"),
         &prof,
         &pae,
         &pae_p,
+        None,
         &moe_ck,
         &moe_p,
         &sampler,

@@ -1,8 +1,9 @@
 //! Transitions: a request (context, target, length, style, seed, edits) in, world frames out, one per step.
 //!
 //! * **Context**: the `model.context_frames()` (10) frames of `Request::context` ending at `context_frame`;
-//!   the first generated frame continues from `context_frame`. Their phases are labelled with the PAE from the
-//!   clip's frames `context_frame - 39 ..= context_frame + 30` where it has them ([`PhaseWindow`]).
+//!   the first generated frame continues from `context_frame`. Their phases come from those frames alone (the
+//!   bundle's context phase estimator; [`PhaseWindow`]): nothing after `context_frame` is read, unless the
+//!   reference protocol's [`PhaseWindow::Centered`] is asked for.
 //! * **Target**: frame `target_frame` of `Request::target`, as it stands in that clip's world coordinates
 //!   (not moved next to the context). The N-th (last) generated frame should land on it.
 //! * **Style**: `model.style_frames()` (120) frames of `Request::style` from `style_start`; a [`StyleSwap`]
@@ -170,7 +171,7 @@ pub struct Request {
     pub swaps: Vec<StyleSwap>,
     /// Edits of the first step (change them later with `set_edits`).
     pub edits: Edits,
-    /// Which frames the context phases read (default [`PhaseWindow::Centered`]: up to 30 after the context).
+    /// Which frames the context phases read (default [`PhaseWindow::Online`]: none after the context).
     pub phase_window: PhaseWindow,
     /// Turn the limbs toward the model's predicted joint positions ([`LimbIk`](bridge::LimbIk), default
     /// true); false gives FK of the predicted rotations alone.

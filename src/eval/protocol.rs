@@ -18,9 +18,9 @@
 //! * **Context phases** ([`ContextPhases`]): the phase vectors a model is given for its 10 context frames. The
 //!   reference protocol (RSMT's `benchmarkStyle100_withStyle.py`) passes the dataset's phases, computed by the
 //!   phase model over whole sequences, so each context frame's phase reads the 61-frame window centred on it,
-//!   including up to 30 frames after the context: [`ContextPhases::Centered`], the default, gives exactly the
-//!   training labels. [`ContextPhases::Online`] reads nothing after the last context frame (windows reflected
-//!   there). Each sample keeps the sequence's frames around its context for this ([`Sample::lead`]); they
+//!   including up to 30 frames after the context: [`ContextPhases::Centered`] gives exactly the labels.
+//!   [`ContextPhases::Online`], the default, reads nothing after the last context frame: the phases a user's
+//!   inference computes (the bundle's context phase estimator over the 10 context frames). Each sample keeps the sequence's frames around its context for this ([`Sample::lead`]); they
 //!   feed the phases only, never the poses a method is given.
 //! * **L2P normalisation**: sigma per faced global position coordinate (J x 3) over every frame of every
 //!   train manifold window (61 frames, step 40, augmentations included, as `norm.frame`), each window faced
@@ -121,9 +121,9 @@ impl L2pNorm {
 pub enum ContextPhases {
     /// The reference protocol's: the sequence's labels, each context frame's phase from the window centred
     /// on it (up to 30 frames after the context are read, for the phases only).
-    #[default]
     Centered,
-    /// Only the 10 context frames (nothing after the last context frame is read).
+    /// The default, a user's: only the 10 context frames (nothing after the last context frame is read).
+    #[default]
     Online,
 }
 

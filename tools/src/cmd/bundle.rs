@@ -1,5 +1,5 @@
-//! `phasewise bundle --pae DIR --moe DIR --sampler DIR -o DIR`: pack the three trained networks into one model
-//! bundle (model.toml, profile.toml and weights-only checkpoints; `phasewise::api::bundle` documents the
+//! `phasewise bundle --pae DIR [--context-phase DIR] --moe DIR --sampler DIR -o DIR`: pack the trained
+//! networks into one model bundle (model.toml, profile.toml and weights-only checkpoints; `phasewise::api::bundle` documents the
 //! layout and what loading checks). The bundle is loaded back before this command reports success.
 
 use std::path::PathBuf;
@@ -11,6 +11,11 @@ pub struct Args {
     /// The phase autoencoder (directory written by `phasewise train phase`, or its .safetensors file).
     #[arg(long)]
     pae: PathBuf,
+    /// The context phase estimator (directory written by `phasewise train context-phase`): what gives the
+    /// context frames' phases from those frames alone. Without it, online inference runs the PAE on the frames
+    /// up to the last context frame, which is far less accurate.
+    #[arg(long, value_name = "DIR")]
+    context_phase: Option<PathBuf>,
     /// The BPMoE (directory written by `phasewise train moe`, or its .safetensors file).
     #[arg(long)]
     moe: PathBuf,
@@ -29,7 +34,14 @@ pub struct Args {
 }
 
 pub fn run(a: Args) -> anyhow::Result<()> {
-    let bundle = Bundle::from_training(&a.pae, &a.moe, &a.sampler, a.name.as_deref(), a.note.clone())?;
+    let bundle = Bundle::from_training(
+        &a.pae,
+        a.context_phase.as_deref(),
+        &a.moe,
+        &a.sampler,
+        a.name.as_deref(),
+        a.note.clone(),
+    )?;
     bundle.save(&a.output)?;
     let model = Model::load(&a.output)?;
     let m = model.manifest();

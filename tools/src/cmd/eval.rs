@@ -57,10 +57,11 @@ pub struct Args {
     /// Keep at most this many windows per length (evenly spaced), for quick runs.
     #[arg(long)]
     max_windows: Option<usize>,
-    /// The phases of the context frames a model is given: `centered` (the reference protocol's, RSMT's
-    /// dataset phases: each context frame labelled from the window centred on it, which reads up to 30 frames
-    /// after the context, for the phases only) or `online` (the 10 context frames alone).
-    #[arg(long, value_enum, default_value = "centered")]
+    /// The phases of the context frames a model is given: `online` (the default: from the 10 context frames
+    /// alone, as a user's inference computes them) or `centered` (the reference protocol's, RSMT's dataset
+    /// phases: each context frame labelled from the window centred on it, which reads up to 30 frames after
+    /// the context, for the phases only).
+    #[arg(long, value_enum, default_value = "online")]
     context_phases: ContextPhasesArg,
 }
 
@@ -336,8 +337,8 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     meta.notes.push("Scored frames: the L frames strictly between the last context frame (9) and the target (10 + L), as Harvey et al.; positions and rotations faced at frame 9. Skating measures every foot joint against one ground plane per sample, the lowest foot joint's floor (docs/EVAL.md); the raw-|y| variant is RSMT's.".into());
     meta.notes.push(match protocol::ContextPhases::from(a.context_phases) {
-        protocol::ContextPhases::Centered => "Context phases: `centered` (the reference protocol's, as RSMT's benchmark passes the dataset's phases): each context frame's phase is the PAE's label from the 61-frame window centred on it, which reads up to 30 frames after the context (for the phases only; the methods' poses are the context and the target). `--context-phases online` reads the 10 context frames alone.".to_string(),
-        protocol::ContextPhases::Online => "Context phases: `online`: each context frame's phase from the 10 context frames alone (PAE windows reflected at the last context frame; stricter than the reference protocol, which labels them from the whole sequence).".to_string(),
+        protocol::ContextPhases::Centered => "Context phases: `centered` (the reference protocol's, as RSMT's benchmark passes the dataset's phases): each context frame's phase is the PAE's label from the 61-frame window centred on it, which READS UP TO 30 FRAMES AFTER THE CONTEXT (for the phases only; the methods' poses are the context and the target). A user does not have those frames; the default `--context-phases online` reads the 10 context frames alone.".to_string(),
+        protocol::ContextPhases::Online => "Context phases: `online` (what a user's inference does): each context frame's phase from the 10 context frames alone, by the bundle's context phase estimator (a bundle without one: the PAE with its windows reflected at the last context frame). Nothing after the last context frame is read.".to_string(),
     });
     meta.notes.extend(timing_lines.iter().map(|l| format!("Timing (the machine's load is in the header): {l}")));
     meta.notes.push("Style-blind methods (zero_velocity, interpolation) score the same on the part-modified sets as on `seen`: only the style clip changes there.".into());
