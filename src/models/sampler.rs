@@ -974,6 +974,11 @@ pub struct LossWeights {
     /// "The hip rotation"). 0 (the paper's losses) by default; absent in older run configs.
     #[serde(default)]
     pub hip_rot: f32,
+    /// An extra L1 on the hip's position alone (a mean over its 3 entries, scaled as every position, added to
+    /// the `pos` term), on top of its 3 entries among the positions `pos` averages over: the root's path,
+    /// which decides the long transitions' global error. 0 (the paper's losses) by default.
+    #[serde(default)]
+    pub root_pos: f32,
 }
 
 impl Default for LossWeights {
@@ -990,6 +995,7 @@ impl Default for LossWeights {
             foot: 0.01,
             pos_scale: 1.0 / 21.0,
             hip_rot: 0.0,
+            root_pos: 0.0,
         }
     }
 }
@@ -1111,6 +1117,15 @@ pub fn rollout_loss<C>(
             1.0,
             w.hip_rot,
             &mut lp.rot,
+            &mut gd.state_next,
+            l,
+        );
+        l1(
+            std::slice::from_ref(&layout.hip_pos),
+            layout.hip_pos.len(),
+            w.pos_scale,
+            w.root_pos,
+            &mut lp.pos,
             &mut gd.state_next,
             l,
         );

@@ -34,6 +34,7 @@ use std::sync::Arc;
 use crate::data::phase_labels::PhaseLabels;
 use crate::data::window::{cut_windows, Window, WindowKind, MANIFOLD_LEN, MANIFOLD_STEP};
 use crate::data::{Dataset, Split};
+use crate::models::context_phase::ContextPhase;
 use crate::models::moe::{Moe, MoeStepCache, PoseLayout};
 use crate::models::sampler::moe_step::MoeStep;
 use crate::models::sampler::{
@@ -70,6 +71,37 @@ pub struct WindowData {
     pub amps: Vec<f32>,
     pub freqs: Vec<f32>,
     pub frames: usize,
+    /// Where the window's first frame is in the dataset (sequence and frame), for [`ContextPhases`].
+    pub seq: u32,
+    pub start: u32,
+}
+
+/// The context frames' phases as inference computes them: the context phase estimator
+/// (`models::context_phase`) run on each chunk's own context frames, in place of the labels' phases of those
+/// frames (which the autoencoder took from windows reaching 30 frames past the context). The transition's
+/// phase targets stay the labels.
+pub struct ContextPhases {
+    pub ds: Arc<Dataset>,
+    pub estimator: ContextPhase,
+    pub params: Params,
+}
+
+impl std::fmt::Debug for ContextPhases {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ContextPhases").field("config", &self.estimator.config).finish_non_exhaustive()
+    }
+}
+
+impl ContextPhases {
+    /// Overwrites frames `0..ctx` of the `(T, B, 2P)` phases of batch row `bi` with the estimate from the
+    /// context frames `start .. start + ctx` of sequence `seq`.
+    fn fill(&self, seq: usize, start: usize, bi: usize, b: usize, phases: &mut [f32]) {
+        let est = self.estimator.estimate(&self.params, &self.ds.frames(seq), &self.ds.rig, start);
+        let w = self.estimator.config.phase_dim();
+        for f in 0..self.estimator.config.context {
+            phases[(f * b + bi) * w..(f * b + bi + 1) * w].copy_from_slice(&est[f * w..(f + 1) * w]);
+        }
+    }
 }
 
 /// Everything the workers share.
@@ -92,6 +124,9 @@ pub struct SamplerData {
     pub max_len: usize,
     /// Long-transition training: `train_chunks` index these sources, not `windows`.
     pub long: Option<LongCrops>,
+    /// The context frames' phases from the estimator (inference's), or `None`: the labels' (the reference
+    /// protocol's, reading 30 frames past the context).
+    pub context_phases: Option<ContextPhases>,
 }
 
 /// The train split as sources of `10 + max_len` frames, cropped per chunk at gather time (module docs).
@@ -124,7 +159,7 @@ fn window_data(ds: &Dataset, pose: &PoseLayout, labels: &PhaseLabels, w: &Window
     let mut phases = vec![0.0; t * 2 * width];
     phase_vector(&labels.amp[r.clone()], &labels.shift[r.clone()], &mut phases);
     let amps = labels.amp[r.clone()].iter().map(|a| AMPLITUDE_SCALE * a).collect();
-    WindowData { states, phases, amps, freqs: labels.dshift[r].to_vec(), frames: t }
+    WindowData { states, phases, amps, freqs: labels.dshift[r].to_vec(), frames: t, seq: w.seq, start: w.start }
 }
 
 /// Style clip phases as `(2P, T-1)` channel-major, frames 1..T (RSMT drops the first frame).
@@ -224,6 +259,7 @@ impl SamplerData {
             style_norm,
             max_len: MAX_LEN,
             long: None,
+            context_phases: None,
         })
     }
 
@@ -301,6 +337,9 @@ pub struct SamplerWorker {
     /// chunk and the step waits for the slowest, so with lengths of 20-160 frames per-chunk draws leave a
     /// core idle much of the time (measured: the first long fine-tune ran at 1.2 cores of 2). `None`: per chunk (RSMT's 20-40, every earlier run).
     pub length_per_step: Option<u64>,
+    /// Train through the frozen decoder with its hip-rotation conditions detached
+    /// (`models::sampler::moe_step`, "A detached hip rotation"): the hip rotation learns from its own targets.
+    pub hip_rotation_detached: bool,
     seq: SeqCache<MoeStepCache>,
     dout: Vec<StepGrads>,
     moe_grads: Option<Grads>,
@@ -367,6 +406,7 @@ impl SamplerWorker {
             curriculum_steps,
             long_share: None,
             length_per_step: None,
+            hip_rotation_detached: false,
             seq: SeqCache::default(),
             dout: Vec::new(),
             moe_grads: None,
@@ -437,6 +477,10 @@ impl SamplerWorker {
                 bt.amps[(f * b + bi) * p..(f * b + bi + 1) * p].copy_from_slice(&w.amps[src * p..(src + 1) * p]);
                 bt.freqs[(f * b + bi) * p..(f * b + bi + 1) * p].copy_from_slice(&w.freqs[src * p..(src + 1) * p]);
             }
+            if let Some(cp) = &self.data.context_phases {
+                assert_eq!(cp.estimator.config.context, cfg.context, "the estimator's context is the sampler's");
+                cp.fill(w.seq as usize, w.start as usize + start, bi, b, &mut bt.phases);
+            }
             // Another clip of the same style (the shuffle within a style batch).
             let clips = &self.data.style_clips[style];
             let k = if train { rng.below(clips.len()) } else { (bi + 1) % clips.len() };
@@ -460,7 +504,8 @@ impl SamplerWorker {
     ) -> crate::models::sampler::LossParts {
         let bt = self.gather(chunk, len, rng, train);
         let tr = bt.transition(chunk.len(), len, self.data.style_frames);
-        let dec = MoeStep::new(&self.moe.decoder, &self.pose);
+        let mut dec = MoeStep::new(&self.moe.decoder, &self.pose);
+        dec.hip_rotation_detached = self.hip_rotation_detached;
         self.sampler.rollout_forward(p, &dec, &self.moe_params, &tr, &mut self.seq);
         let gt = bt.targets();
         let lp = rollout_loss(&self.sampler.config, &dec.layout, &self.weights, &tr, &gt, &self.seq, &mut self.dout);

@@ -232,7 +232,7 @@ fn case_phase_update() -> Report {
 /// A tiny state layout: positions 0..6, a foot velocity triple at 6..9, the hip 6D rotation 9..15 (also
 /// the only rotation block).
 pub fn tiny_layout() -> StateLayout {
-    StateLayout { state_dim: 15, pos: vec![0..6], rot: vec![9..15], hip_rot: 9..15, foot_vel: vec![6] }
+    StateLayout { state_dim: 15, pos: vec![0..6], rot: vec![9..15], hip_rot: 9..15, hip_pos: 3..6, foot_vel: vec![6] }
 }
 
 /// A tiny sampler with a frozen stand-in decoder, and a random transition (batch 2, L frames).
@@ -304,8 +304,8 @@ fn rollout_fwd(s: &mut RolloutState, p: &Params, _x: &[Vec<f32>]) -> Vec<f32> {
     w.sampler.rollout_forward(p, &w.dec, &w.pd, &tr, &mut s.seq);
     if s.with_loss {
         let gt = PhaseTargets { amps: &w.amps, freqs: &w.freqs };
-        // The extra hip-rotation L1 on (off by default) so the check covers it too.
-        let weights = LossWeights { hip_rot: 0.5, ..LossWeights::default() };
+        // The extra hip-rotation and root-path L1s on (off by default) so the check covers them too.
+        let weights = LossWeights { hip_rot: 0.5, root_pos: 0.7, ..LossWeights::default() };
         let lp = rollout_loss(&w.sampler.config, &w.dec.layout, &weights, &tr, &gt, &s.seq, &mut s.dout);
         return vec![lp.total() as f32];
     }

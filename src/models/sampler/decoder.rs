@@ -20,6 +20,8 @@ pub struct StateLayout {
     pub rot: Vec<Range<usize>>,
     /// The hip's 6D rotation (6 entries): `hip_next[3..9] = state_t[hip_rot] + predicted delta`.
     pub hip_rot: Range<usize>,
+    /// The hip's position (3 entries, cm, in the window frame): the root-path loss.
+    pub hip_pos: Range<usize>,
     /// Start of each foot joint's velocity triple (cm per frame): the foot-contact loss.
     pub foot_vel: Vec<usize>,
 }

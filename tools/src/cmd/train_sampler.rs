@@ -6,14 +6,15 @@ use std::sync::Arc;
 use anyhow::{bail, Context};
 use phasewise::data::phase_labels::PhaseLabels;
 use phasewise::data::Dataset;
+use phasewise::models::context_phase;
 use phasewise::models::moe::{self, load_moe};
 use phasewise::models::sampler::{macs, param_count};
 use phasewise::models::style::StyleInput;
 use phasewise::optim::Schedule;
 use phasewise::train::common::{self, RunOptions};
 use phasewise::train::sampler::{
-    build_model, config_for, default_train_config, tta_cap_for, warm_start, with_style_input, SamplerData,
-    SamplerWorker, MAX_LEN, MAX_MAX_LEN, MIN_LEN,
+    build_model, config_for, default_train_config, tta_cap_for, warm_start, with_style_input, ContextPhases,
+    SamplerData, SamplerWorker, MAX_LEN, MAX_MAX_LEN, MIN_LEN,
 };
 
 use super::train::{print_outcome, progress_bar};
@@ -88,6 +89,24 @@ pub struct Args {
     /// on the first frame (docs/EVAL.md, "The hip rotation").
     #[arg(long, value_name = "W")]
     hip_rot_weight: Option<f32>,
+    /// Pass no gradient from the frozen BPMoE's hip-rotation inputs back to the sampler, so the hip rotation
+    /// is learned from its own targets and cannot serve as a control of the BPMoE (the cause of a pelvis that
+    /// snaps at the first generated frame).
+    #[arg(long)]
+    detach_hip_rotation: bool,
+    /// The context phase estimator (`phasewise train context-phase`): the context frames' phases are its
+    /// estimate from the context frames alone, as inference computes them. Without it they are the labels',
+    /// which read 30 frames past the context (the reference protocol).
+    #[arg(long, value_name = "DIR")]
+    context_phase: Option<PathBuf>,
+    /// Weight of the last frame's position loss (default 1, RSMT's; its rotation loss gets half of it): how
+    /// hard the network is pushed to land on the keyframe itself.
+    #[arg(long, value_name = "W")]
+    last_frame_weight: Option<f32>,
+    /// Weight of an extra L1 on the hip's position alone, every frame (default 0, the paper's losses): the
+    /// root's path, which decides the global error of long transitions.
+    #[arg(long, value_name = "W")]
+    root_weight: Option<f32>,
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -160,6 +179,30 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.threads
         );
     }
+    let mut data = data;
+    if let Some(dir) = &args.context_phase {
+        let (estimator, params) = context_phase::load(dir).map_err(anyhow::Error::msg)?;
+        let c = &estimator.config;
+        if c.profile != ds.profile || c.parts != parts || c.phase_dim() != 2 * part_channels.iter().sum::<usize>() {
+            bail!(
+                "the context phase estimator is for {} parts x {} channels of profile {}, the BPMoE's labels are {parts} parts x {} of {}; train one on these labels",
+                c.parts,
+                c.channels,
+                c.profile,
+                part_channels[0],
+                ds.profile
+            );
+        }
+        if c.context != config.context {
+            bail!(
+                "the context phase estimator reads {} frames, the sampler {}; train one for {}",
+                c.context,
+                config.context,
+                config.context
+            );
+        }
+        data.context_phases = Some(ContextPhases { ds: Arc::clone(&ds), estimator, params });
+    }
     let style_norm = data.style_norm.clone();
     let (sampler, mut params) = build_model(config.clone(), args.seed);
     let init = match &args.init_from {
@@ -214,6 +257,20 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         worker.weights.hip_rot = w;
     }
+    worker.hip_rotation_detached = args.detach_hip_rotation;
+    if let Some(w) = args.root_weight {
+        if !(w.is_finite() && w >= 0.0) {
+            bail!("--root-weight must be a finite number >= 0; got {w}");
+        }
+        worker.weights.root_pos = w;
+    }
+    if let Some(w) = args.last_frame_weight {
+        if !(w.is_finite() && w >= 0.0) {
+            bail!("--last-frame-weight must be a finite number >= 0; got {w}");
+        }
+        worker.weights.last_pos = w;
+        worker.weights.last_rot = 0.5 * w;
+    }
     if max_len > MAX_LEN {
         // Both workers on one length: lengths of 20-160 per chunk would idle a core (SamplerWorker docs).
         worker.length_per_step = Some(args.seed);
@@ -236,6 +293,18 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if let Some(w) = args.hip_rot_weight {
         model_json["hip_rot_weight"] = w.into();
+    }
+    if args.detach_hip_rotation {
+        model_json["detach_hip_rotation"] = true.into();
+    }
+    if let Some(dir) = &args.context_phase {
+        model_json["context_phase"] = dir.display().to_string().into();
+    }
+    if let Some(w) = args.root_weight {
+        model_json["root_weight"] = w.into();
+    }
+    if let Some(w) = args.last_frame_weight {
+        model_json["last_frame_weight"] = w.into();
     }
     if let Some(norm) = &style_norm {
         // The motion input's z-score, needed to feed the style encoder at inference.
