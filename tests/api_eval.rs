@@ -185,6 +185,11 @@ fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
     // The L frames before the target: the last of them is pulled toward the target, the first barely moves.
     let gap = |p: &Pose| (p.root - q.target.root).norm();
     assert!(gap(&b[l - 1]) < gap(&a[l - 1]), "landing did not bring frame L nearer the target");
+    // Each hands over the frame it generated onto the keyframe: the network's own, and the landed one's is the
+    // keyframe itself.
+    let (own, warped) = (plain.landing().expect("the network's landing"), landed.landing().expect("landed"));
+    assert!(gap(&own) > 1e-3, "a random-weight network landed exactly");
+    assert!(gap(&warped) < 1e-6, "the landing warp's last frame is {} cm from the keyframe", gap(&warped));
     // Landed and locked: the same bundle; the lock turns rotations only, so the root path is the landed one.
     let mut both = method::create("phasewise_2part_landed_footlock", Some(&dir)).unwrap();
     assert_eq!(both.name(), "phasewise_2part_landed_footlock");

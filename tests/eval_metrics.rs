@@ -231,3 +231,15 @@ fn l2p_local_ignores_the_root_path_and_keeps_the_pose() {
     assert_relative_eq!(metrics::l2p(&root_up, &gt, &inv_std).0, 2.0, epsilon = 1e-9);
     assert_relative_eq!(metrics::l2p_local(&root_up, &gt, &inv_std, 1).0, 8f64.sqrt(), epsilon = 1e-9);
 }
+
+#[test]
+fn the_median_and_the_mean_joint_distance_by_hand() {
+    use phasewise::eval::metrics::{mean_joint_distance, median};
+    assert_eq!(median(&[]), None);
+    assert_eq!(median(&[3.0, 1.0, 2.0]), Some(2.0));
+    assert_eq!(median(&[4.0, 1.0, 3.0, 2.0]), Some(2.5));
+    // Two joints: one 5 cm off (3-4-5), one on the spot.
+    let a = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0];
+    let b = [3.0, 4.0, 0.0, 1.0, 1.0, 1.0];
+    assert!((mean_joint_distance(&a, &b) - 2.5).abs() < 1e-12);
+}

@@ -174,6 +174,11 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
     for r in &gt {
         assert_eq!(r.method, GROUND_TRUTH);
         assert_eq!((r.metrics.l2p, r.metrics.mpjpe_cm, r.metrics.npss), (Some(0.0), Some(0.0), Some(0.0)), "{r:?}");
+        assert_eq!(r.metrics.first_frame_cm, Some(0.0), "{r:?}");
+        // The angle of a rotation to itself: 0 up to acos's rounding near 1.
+        assert!(r.metrics.first_root_deg.unwrap() < 1e-6, "{r:?}");
+        // Only a method that generates the keyframe's frame has a landing.
+        assert_eq!(r.metrics.land_cm, None, "{r:?}");
         assert!(r.metrics.windows > 0);
     }
     let mut zv = method::create("zero_velocity", None).unwrap();
@@ -187,6 +192,10 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
         assert!(i.metrics.mpjpe_cm.unwrap() < z.metrics.mpjpe_cm.unwrap());
         // A held pose never moves its feet: no skating at all.
         assert_eq!(z.metrics.skating.unwrap_or(0.0), 0.0);
+        // Holding the last context frame is one frame's motion off at the first generated frame; interpolation's
+        // first step is a 1 / (L + 1) share of the way to the target, nearer the ground truth on walks.
+        let (zf, ifr) = (z.metrics.first_frame_cm.unwrap(), i.metrics.first_frame_cm.unwrap());
+        assert!(zf > 0.0 && ifr > 0.0 && ifr < zf, "L = {}: first frame {ifr} cm vs held {zf} cm", z.length);
     }
     // The report puts them in one table with the GT row showing only skating.
     let meta = ReportMeta {

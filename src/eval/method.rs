@@ -79,6 +79,11 @@ pub trait Inbetweener {
     fn infill_batch(&mut self, qs: &[Query]) -> Vec<Vec<Pose>> {
         qs.iter().map(|q| self.infill(q)).collect()
     }
+    /// After [`infill`](Self::infill), the pose the method generated onto the target keyframe itself, for a
+    /// method that generates one (a learned model runs L + 1 frames); None for the rest (the default).
+    fn landing(&self) -> Option<Pose> {
+        None
+    }
 }
 
 /// Holds the last context frame (Harvey et al.'s zero-velocity baseline).
@@ -302,6 +307,8 @@ pub struct Phasewise {
     /// Style inputs by a digest of the style clip's body and poses: every length of a test set pairs a
     /// window with the same style clip, and labelling 120 frames with the PAE is most of a query's setup.
     style_cache: std::collections::HashMap<u64, Vec<f32>>,
+    /// The landing poses (frame L + 1) of the last `infill_batch`, in query order ([`Inbetweener::landing`]).
+    landings: Vec<Pose>,
     /// Lock the feet after the limb IK (`api::footlock`).
     foot_lock: bool,
     /// Warp each transition so that the network's landing frame (L + 1) is the target exactly
@@ -345,6 +352,7 @@ impl Phasewise {
             name,
             model,
             style_cache: std::collections::HashMap::new(),
+            landings: Vec::new(),
             foot_lock,
             landed: false,
             steering: None,
@@ -506,6 +514,10 @@ impl Inbetweener for Phasewise {
         self.infill_batch(std::slice::from_ref(q)).remove(0)
     }
 
+    fn landing(&self) -> Option<Pose> {
+        self.landings.first().cloned()
+    }
+
     fn infill_batch(&mut self, qs: &[Query]) -> Vec<Vec<Pose>> {
         let mut out = Vec::with_capacity(qs.len());
         let mut i = 0;
@@ -519,8 +531,8 @@ impl Inbetweener for Phasewise {
             let group = &qs[i..j];
             let preps: Vec<Prepared> = group.iter().map(|q| self.prepare(q)).collect();
             let mut batch = WorldBatch::start(&self.model, &preps, l + 1);
-            // World poses per query: L, or with landing all L + 1 (the last is where the network lands).
-            let steps = if self.landed { l + 1 } else { l };
+            // World poses per query: all L + 1 (the last is where the network lands).
+            let steps = l + 1;
             let mut worlds: Vec<Vec<WorldPose>> = vec![Vec::with_capacity(steps); group.len()];
             for _ in 0..steps {
                 // Landing warps the network's frames first; the foot lock (if any) then runs on the warped
@@ -542,7 +554,12 @@ impl Inbetweener for Phasewise {
                     }
                 }
             }
+            if i == 0 {
+                self.landings.clear();
+            }
             for (mut w, q) in worlds.into_iter().zip(group) {
+                let (root, rots) = &w[l];
+                self.landings.push(q.body.pose_from_globals(*root, rots));
                 w.truncate(l);
                 out.push(w.iter().map(|(root, rots)| q.body.pose_from_globals(*root, rots)).collect());
             }

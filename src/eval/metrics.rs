@@ -242,6 +242,40 @@ pub struct MetricSums {
     pub root: (f64, usize),
     pub local: (f64, usize),
     pub l2p_local: (f64, usize),
+    /// The first generated frame's mean joint distance to the ground truth's, cm (sum, samples).
+    pub first: (f64, usize),
+    /// Per sample, the angle between the generated and the true world rotation of the root at the first
+    /// generated frame, degrees (a median is reported).
+    pub first_root_deg: Vec<f64>,
+    /// The network's own landing frame (the one it generates onto the target, not scored with the L frames):
+    /// its mean joint distance to the target keyframe, cm (sum, samples). Only methods that generate one.
+    pub land: (f64, usize),
+}
+
+/// The median of `v` (None when empty).
+pub fn median(v: &[f64]) -> Option<f64> {
+    if v.is_empty() {
+        return None;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    let n = s.len();
+    Some(if n % 2 == 1 { s[n / 2] } else { 0.5 * (s[n / 2 - 1] + s[n / 2]) })
+}
+
+/// Mean over joints of the distance between two `(J, 3)` position sets.
+pub fn mean_joint_distance(a: &[f64], b: &[f64]) -> f64 {
+    assert!(a.len() == b.len() && a.len() % 3 == 0 && !a.is_empty(), "mean_joint_distance: shapes");
+    let j = a.len() / 3;
+    (0..j)
+        .map(|k| {
+            ((a[3 * k] - b[3 * k]).powi(2)
+                + (a[3 * k + 1] - b[3 * k + 1]).powi(2)
+                + (a[3 * k + 2] - b[3 * k + 2]).powi(2))
+            .sqrt()
+        })
+        .sum::<f64>()
+        / j as f64
 }
 
 /// A set's metrics. `None` where nothing was counted (no sample; no foot entry with w > 0).
@@ -259,6 +293,13 @@ pub struct Metrics {
     pub local_mpjpe_cm: Option<f64>,
     /// L2P of the positions relative to the root ([`l2p_local`]).
     pub l2p_local: Option<f64>,
+    /// The first generated frame's mean joint distance to the ground truth's next frame, cm.
+    pub first_frame_cm: Option<f64>,
+    /// The median angle of the root's world rotation error at the first generated frame, degrees.
+    pub first_root_deg: Option<f64>,
+    /// The network's own landing frame's mean joint distance to the target keyframe, cm (methods that
+    /// generate it; with the landing warp it is 0).
+    pub land_cm: Option<f64>,
 }
 
 impl MetricSums {
@@ -280,6 +321,11 @@ impl MetricSums {
         self.local.1 += o.local.1;
         self.l2p_local.0 += o.l2p_local.0;
         self.l2p_local.1 += o.l2p_local.1;
+        self.first.0 += o.first.0;
+        self.first.1 += o.first.1;
+        self.first_root_deg.extend_from_slice(&o.first_root_deg);
+        self.land.0 += o.land.0;
+        self.land.1 += o.land.1;
     }
 
     pub fn finish(&self) -> Metrics {
@@ -294,6 +340,9 @@ impl MetricSums {
             root_cm: ratio(self.root.0, self.root.1 as f64),
             local_mpjpe_cm: ratio(self.local.0, self.local.1 as f64),
             l2p_local: ratio(self.l2p_local.0, self.l2p_local.1 as f64),
+            first_frame_cm: ratio(self.first.0, self.first.1 as f64),
+            first_root_deg: median(&self.first_root_deg),
+            land_cm: ratio(self.land.0, self.land.1 as f64),
         }
     }
 }

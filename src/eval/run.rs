@@ -68,7 +68,20 @@ pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> Met
         root,
         local,
         l2p_local: metrics::l2p_local(&pr_pos, &gt_pos, &norm.inv_std, sample.body.rig.root),
+        first: (metrics::mean_joint_distance(&pr_pos[..j_n * 3], &gt_pos[..j_n * 3]), 1),
+        first_root_deg: vec![{
+            let r = sample.body.rig.root;
+            pred[0].local[r].angle_to(&sample.truth()[0].local[r]).to_degrees()
+        }],
+        land: (0.0, 0),
     }
+}
+
+/// The landing metric of one sample: the mean joint distance (cm) of the pose a method generated onto the
+/// target keyframe from the keyframe itself.
+pub fn landing_sums(sample: &Sample, landing: &Pose) -> (f64, usize) {
+    let flat = |p: &Pose| sample.body.fk(p).pos.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
+    (metrics::mean_joint_distance(&flat(landing), &flat(sample.target())), 1)
 }
 
 /// One line of the results.
@@ -171,7 +184,10 @@ pub fn evaluate_workers(
                                         lead: s.lead_for(set.context_phases),
                                     };
                                     let pred = m.infill(&q);
-                                    let sums = score(s, &pred, norm, cos);
+                                    let mut sums = score(s, &pred, norm, cos);
+                                    if let Some(land) = m.landing() {
+                                        sums.land = landing_sums(s, &land);
+                                    }
                                     tick();
                                     (i, sums)
                                 })
