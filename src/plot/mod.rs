@@ -10,6 +10,9 @@
 //! - [`skeleton`]: stick figures from global joint positions, and contact sheets of poses over time (rows
 //!   such as "unedited" / "legs amp x2.5" at one shared scale, context and target frames highlighted).
 //!
+//! - [`viewer`]: motion in 3D: a self-contained HTML page that plays clips on a ground grid with an orbiting
+//!   camera, and an animated GIF of the same scene in a three-quarter view.
+//!
 //! The raster is opaque RGB; translucency exists only while drawing ([`Canvas::blend`] with an alpha).
 //!
 //! Output is deterministic: the same input gives the same bytes (no clocks, no hashing, no threads).
@@ -59,6 +62,7 @@ mod chart;
 pub mod edits;
 pub mod font;
 pub mod skeleton;
+pub mod viewer;
 
 pub use canvas::{palette, Align, Canvas, Color, PlotError, Rect, VAlign, MAX_SIDE, PALETTE};
 pub use chart::{
