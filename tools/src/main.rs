@@ -38,6 +38,8 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Pack a trained phase autoencoder, BPMoE and sampler into one model bundle.
     Bundle(cmd::bundle::Args),
+    /// See the motion: write a self-contained HTML page (and optionally a GIF) that plays BVH clips in 3D.
+    View(cmd::view::Args),
 }
 
 fn main() {
@@ -75,6 +77,7 @@ fn main() {
         Command::Phase(a) => cmd::phase::run(a),
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bundle(a) => cmd::bundle::run(a),
+        Command::View(a) => cmd::view::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {}", one_line(&format!("{e:#}")));

@@ -13,3 +13,4 @@ pub mod train;
 pub mod train_moe;
 pub mod train_phase;
 pub mod train_sampler;
+pub mod view;
