@@ -8,11 +8,13 @@
 //! - `inbetween.png`: a contact sheet, the unedited transition above the edited one,
 //! - `edit.png`: what the edit changes over the transition (the plot of `plot::edits`),
 //! - `landed.bvh`: the unedited transition warped onto the keyframe (`api::landing`, a post-process): its
-//!   last frame is the run's keyframe exactly, where the network's own ends some cm away.
+//!   last frame is the run's keyframe exactly, where the network's own ends some cm away,
+//! - `view.html`: a page that plays the unedited, edited and landed transitions side by side in 3D, the
+//!   target keyframe as a ghost (`phasewise view`); `--gif PATH` adds the same as an animated GIF.
 //!
 //! If the shipped bundle is missing (a partial checkout), it says so and falls back to the **interpolation
 //! baseline** (root translation lerped, local rotations slerped from the last context frame to the target),
-//! writing `inbetween.bvh` and `inbetween.png` only, so the user path (BVH loading, profile binding, the
+//! writing `inbetween.bvh`, `inbetween.png` and `view.html` only, so the user path (BVH loading, profile binding, the
 //! transition layout, BVH export on the source skeleton, the contact sheet) still runs.
 
 use std::path::{Path, PathBuf};
@@ -23,8 +25,9 @@ use phasewise::motion::{bvh, kinematics, profile, Clip};
 use phasewise::plot::edits::{edit_chart, edit_figure, Curve, Landmarks, Measures, Quantity};
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
 
-use super::infill::{generate, sheet_png, write_all_or_nothing, DEFAULT_BUNDLE};
+use super::infill::{check_output, generate, sheet_png, write_all_or_nothing, DEFAULT_BUNDLE};
 use super::inspect::print_out;
+use super::view::{gif_bytes, transition_scene};
 
 /// Context frames of the interpolation baseline (the model's own count is in its bundle: 10 too).
 const CONTEXT: usize = 10;
@@ -50,6 +53,9 @@ pub struct Args {
     /// Model bundle directory; default: the shipped assets/models/phasewise-2part.
     #[arg(long, value_name = "DIR")]
     model: Option<PathBuf>,
+    /// Also write an animated GIF of the transitions (a three-quarter view, as the page shows them).
+    #[arg(long, value_name = "demo.gif")]
+    gif: Option<PathBuf>,
 }
 
 /// The repository's `assets/` folder: beside this source tree when it is there (a build from a clone), else
@@ -100,6 +106,9 @@ fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Wri
     if !have_model && explicit {
         bail!("{} is not a model bundle (no model.toml in it); pass a bundle directory, or leave out --model for the shipped one", model_dir.display());
     }
+    if let Some(g) = args.gif.as_deref().filter(|g| g.parent() != Some(args.out.as_path())) {
+        check_output("--gif", g, &[])?;
+    }
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
     let (written, mut text) = if have_model {
@@ -121,6 +130,7 @@ fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Wri
 
 fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Result<Written> {
     let n = args.frames;
+    let keyframe = to.clone();
     let request = Request::new(from.clone(), FROM.1, to, TO.1, n, from);
     let mut edited_request = request.clone();
     edited_request.edits = Edits::none().amplitude(EDIT_PART, EDIT_AMP);
@@ -141,22 +151,37 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Resul
         .to_vec();
     let chart = edit_figure(&format!("what {label} changes over the transition"), charts).render().to_png_bytes();
 
+    let shown = [
+        ("unedited".to_string(), &plain.clip, plain.target_error_cm),
+        (label.clone(), &edited.clip, edited.target_error_cm),
+        ("landed".to_string(), &landed.clip, landed.target_error_cm),
+    ];
+    let scene = transition_scene(&title, model.profile(), &shown, ctx, (&keyframe, TO.1))?;
+
     let out = &args.out;
-    let paths = [
+    let mut paths = vec![
         out.join("inbetween.bvh"),
         out.join("edited.bvh"),
         out.join("inbetween.png"),
         out.join("edit.png"),
         out.join("landed.bvh"),
+        out.join("view.html"),
     ];
     let (a, b, c) = (bvh::to_string(&plain.clip), bvh::to_string(&edited.clip), bvh::to_string(&landed.clip));
-    write_all_or_nothing(&[
+    let (html, gif) = (scene.to_html(), args.gif.as_ref().map(|_| gif_bytes(&scene)));
+    paths.extend(args.gif.clone());
+    let mut files: Vec<(&Path, &[u8])> = vec![
         (&paths[0], a.as_bytes()),
         (&paths[1], b.as_bytes()),
         (&paths[2], &sheet),
         (&paths[3], &chart),
         (&paths[4], c.as_bytes()),
-    ])?;
+        (&paths[5], html.as_bytes()),
+    ];
+    if let Some(g) = &gif {
+        files.push((&paths[6], g));
+    }
+    write_all_or_nothing(&files)?;
     let summary = format!(
         "walk -> run: {ctx} context + {n} generated frames at {:.0} fps; last frame {:.2} cm from the target \
          (edited: {:.2} cm; landed.bvh, warped onto it: {:.2} cm), mean over joints\n",
@@ -165,11 +190,7 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Resul
         edited.target_error_cm,
         landed.target_error_cm
     );
-    Ok(Written {
-        files: paths.to_vec(),
-        target_error_cm: Some((plain.target_error_cm, edited.target_error_cm)),
-        summary,
-    })
+    Ok(Written { files: paths, target_error_cm: Some((plain.target_error_cm, edited.target_error_cm)), summary })
 }
 
 fn baseline(args: &Args, from: &Clip, to: &Clip) -> anyhow::Result<Written> {
@@ -191,15 +212,24 @@ fn baseline(args: &Args, from: &Clip, to: &Clip) -> anyhow::Result<Written> {
     opts.view = View::Front;
     let rows = [SheetRow::new("interpolation", &pos).with_transition(CONTEXT, CONTEXT + args.frames - 1)];
     let sheet = contact_sheet(&rows, &opts).to_png_bytes();
-    let paths = [args.out.join("inbetween.bvh"), args.out.join("inbetween.png")];
+    let shown = [("interpolation".to_string(), &out, 0.0)];
+    let scene = transition_scene(&opts.title, &prof, &shown, CONTEXT, (to, TO.1))?;
+    let (html, gif) = (scene.to_html(), args.gif.as_ref().map(|_| gif_bytes(&scene)));
+    let mut paths = vec![args.out.join("inbetween.bvh"), args.out.join("inbetween.png"), args.out.join("view.html")];
+    paths.extend(args.gif.clone());
     let text = bvh::to_string(&out);
-    write_all_or_nothing(&[(&paths[0], text.as_bytes()), (&paths[1], &sheet)])?;
+    let mut files: Vec<(&Path, &[u8])> =
+        vec![(&paths[0], text.as_bytes()), (&paths[1], &sheet), (&paths[2], html.as_bytes())];
+    if let Some(g) = &gif {
+        files.push((&paths[3], g));
+    }
+    write_all_or_nothing(&files)?;
     let summary = format!(
         "{CONTEXT} context + {} generated frames at {:.0} fps (interpolation baseline)\n",
         args.frames,
         out.fps()
     );
-    Ok(Written { files: paths.to_vec(), target_error_cm: None, summary })
+    Ok(Written { files: paths, target_error_cm: None, summary })
 }
 
 /// The context frames followed by `frames` frames that go linearly (root translation) and by slerp (local
@@ -245,9 +275,9 @@ mod tests {
     #[test]
     fn without_a_bundle_the_demo_falls_back_to_the_baseline_that_lands_on_the_target() {
         let out = temp("baseline");
-        let args = Args { out: out.clone(), frames: 12, model: None };
+        let args = Args { out: out.clone(), frames: 12, model: None, gif: None };
         let w = run_with(&args, &out.join("no-such-bundle"), false).unwrap();
-        assert_eq!(w.files.len(), 2);
+        assert_eq!(w.files.len(), 3);
         assert!(w.target_error_cm.is_none());
         let got = bvh::load(&out.join("inbetween.bvh")).unwrap();
         let walk = bvh::load(&assets().join("clips").join(FROM.0)).unwrap();
@@ -275,9 +305,9 @@ mod tests {
             return;
         }
         let out = temp("model");
-        let args = Args { out: out.clone(), frames: 30, model: None };
+        let args = Args { out: out.clone(), frames: 30, model: None, gif: Some(out.join("demo.gif")) };
         let w = run_with(&args, &dir, false).unwrap();
-        assert_eq!(w.files.len(), 5);
+        assert_eq!(w.files.len(), 7);
         let (plain, edited) = w.target_error_cm.unwrap();
         eprintln!("demo: last frame {plain:.2} cm from the target, edited {edited:.2} cm");
         let walk = bvh::load(&assets().join("clips").join(FROM.0)).unwrap();
@@ -306,13 +336,18 @@ mod tests {
             assert!(landed.rotation(9, j).angle_to(&walk.rotation(FROM.1, j)) < 1e-4, "joint {j} context");
             assert!(landed.rotation(last, j).angle_to(&runc.rotation(TO.1, j)) < 1e-4, "joint {j} not landed");
         }
+        // view.html plays the three transitions with the keyframe; demo.gif stays small enough for a README.
+        let html = std::fs::read_to_string(&w.files[5]).unwrap();
+        assert!(html.contains("\"landed\"") && html.contains("target keyframe"), "view.html's scene");
+        let gif = std::fs::metadata(&w.files[6]).unwrap().len();
+        assert!(gif > 10_000 && gif <= 2 * 1024 * 1024, "demo.gif is {gif} bytes");
         std::fs::remove_dir_all(&out).ok();
     }
 
     #[test]
     fn an_explicit_model_that_is_not_a_bundle_is_an_error_not_a_fallback() {
         let out = temp("explicit");
-        let args = Args { out: out.clone(), frames: 12, model: Some(out.join("nope")) };
+        let args = Args { out: out.clone(), frames: 12, model: Some(out.join("nope")), gif: None };
         let err = run_with(&args, &out.join("nope"), true).unwrap_err().to_string();
         assert!(err.contains("not a model bundle"), "{err}");
         assert!(!out.exists(), "nothing is created for a mistake");
@@ -321,7 +356,8 @@ mod tests {
     #[test]
     fn demo_refuses_a_zero_length() {
         let err =
-            run(Args { out: std::env::temp_dir().join("phasewise-demo-never"), frames: 0, model: None }).unwrap_err();
+            run(Args { out: std::env::temp_dir().join("phasewise-demo-never"), frames: 0, model: None, gif: None })
+                .unwrap_err();
         assert!(err.to_string().contains("--frames"));
     }
 }

@@ -3,7 +3,7 @@
 //! ```text
 //! phasewise infill --from A.bvh:FRAME --to B.bvh:FRAME --frames N --style S.bvh
 //!                  [--part NAME [--amp X] [--freq Y]]... [--swap PART=T.bvh]... [--seed K]
-//!                  -o out.bvh [--png sheet.png] [--json] [--model DIR]
+//!                  -o out.bvh [--png sheet.png] [--html view.html] [--gif view.gif] [--json] [--model DIR]
 //! ```
 //!
 //! - Context: the 10 frames of A up to and including FRAME (so FRAME >= 9). Target: frame FRAME of B, as it
@@ -15,6 +15,8 @@
 //!   another clip (paper §4.3). Part names are the model's (`phasewise parts` lists a profile's).
 //! - `--seed K` draws the latent noise (the same seed gives the same frames); 0, the default, is no noise.
 //! - `--png` writes a contact sheet; with edits it shows the unedited transition next to the edited one.
+//!   `--html` writes the same clips as a 3D viewer page, the target as a ghost, and `--gif` as an animated GIF
+//!   (`phasewise view`).
 //! - `--json` prints a summary: frames written, target error in cm, the edits applied.
 //!
 //! Every mistake is one `error: ...` line and a non-zero exit, and nothing is written: the outputs are
@@ -72,6 +74,12 @@ pub struct RawArgs {
     /// Also write a PNG contact sheet (unedited next to edited when there are edits).
     #[arg(long, value_name = "sheet.png")]
     pub png: Option<PathBuf>,
+    /// Also write a self-contained 3D viewer page of the result (unedited next to edited when there are edits).
+    #[arg(long, value_name = "view.html")]
+    pub html: Option<PathBuf>,
+    /// Also write an animated GIF of the result (a three-quarter view, as the page shows it).
+    #[arg(long, value_name = "view.gif")]
+    pub gif: Option<PathBuf>,
     /// Print a JSON summary (frames written, target error in cm, edits applied) instead of text.
     #[arg(long)]
     pub json: bool,
@@ -185,6 +193,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         inputs.push(&r.output);
         check_output("--png", png, &inputs)?;
     }
+    inputs.push(&r.output);
+    inputs.extend(r.png.as_deref());
+    for (flag, p) in [("--html", &r.html), ("--gif", &r.gif)] {
+        if let Some(p) = p {
+            check_output(flag, p, &inputs)?;
+            inputs.push(p);
+        }
+    }
 
     let model = load_model(r.model.as_deref())?;
     let load = |p: &Path| bvh::load(p);
@@ -213,13 +229,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let edited = !edits.is_empty() || !swaps.is_empty();
     // The unedited version is only needed for the picture's comparison row.
-    let plain_request = (edited && r.png.is_some()).then(|| {
+    let pictured = r.png.is_some() || r.html.is_some() || r.gif.is_some();
+    let plain_request = (edited && pictured).then(|| {
         let mut q = request.clone();
         q.edits = Edits::none();
         q.swaps.clear();
         q
     });
     // With --land, the network's own miss is reported next to the landed one.
+    let keyframe = (r.html.is_some() || r.gif.is_some()).then(|| request.target.slice(to.frame, to.frame + 1));
     let network_miss = r.land.then(|| generate(&model, request.clone(), false)).transpose()?.map(|g| g.target_error_cm);
     let done = generate(&model, request, r.land)?;
     let plain = plain_request.map(|q| generate(&model, q, r.land)).transpose()?;
@@ -246,6 +264,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let (Some(p), Some(b)) = (&r.png, &png_bytes) {
         files.push((p, b));
     }
+    let (html, gif) = match &keyframe {
+        Some(key) => {
+            let mut shown = Vec::new();
+            if let Some(p) = &plain {
+                shown.push(("unedited".to_string(), &p.clip, p.target_error_cm));
+            }
+            let label = if edited { edit_label(&edits, &swaps) } else { "in-between".into() };
+            shown.push((label, &done.clip, done.target_error_cm));
+            let title = format!("{} -> {}, {frames} frames", clip_name(&from.path), clip_name(&to.path));
+            let scene =
+                super::view::transition_scene(&title, model.profile(), &shown, model.context_frames(), (key, 0))?;
+            (r.html.as_ref().map(|_| scene.to_html()), r.gif.as_ref().map(|_| super::view::gif_bytes(&scene)))
+        }
+        None => (None, None),
+    };
+    if let (Some(p), Some(b)) = (&r.html, &html) {
+        files.push((p, b.as_bytes()));
+    }
+    if let (Some(p), Some(b)) = (&r.gif, &gif) {
+        files.push((p, b));
+    }
     write_all_or_nothing(&files)?;
 
     let ctx = model.context_frames();
@@ -253,6 +292,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let summary = json!({
             "output": r.output.display().to_string(),
             "png": r.png.as_ref().map(|p| p.display().to_string()),
+            "html": r.html.as_ref().map(|p| p.display().to_string()),
+            "gif": r.gif.as_ref().map(|p| p.display().to_string()),
             "frames_written": done.clip.frames(),
             "context_frames": ctx,
             "generated_frames": frames,
@@ -288,6 +329,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(p) = &r.png {
         text +=
             &format!("wrote {} (contact sheet{})\n", p.display(), if edited { ": unedited above edited" } else { "" });
+    }
+    for p in r.html.iter().chain(&r.gif) {
+        text += &format!("wrote {} (3D view{})\n", p.display(), if edited { ": unedited beside edited" } else { "" });
     }
     if edited {
         text += &format!("edits: {}\n", edit_label(&edits, &swaps));
