@@ -137,6 +137,8 @@
   }
 
   function draw() {
+    // The text below the picture first: a line that grows would otherwise resize the canvas after drawing.
+    updateControls();
     resize();
     g.setTransform(dpr, 0, 0, dpr, 0, 0);
     g.globalAlpha = 1;
@@ -189,7 +191,6 @@
       }
     }
     drawCount += 1;
-    updateControls();
     document.documentElement.dataset.frame = String(frame);
     document.documentElement.dataset.ready = 'true';
   }
@@ -311,6 +312,13 @@
   $('layout').addEventListener('click', () => setLayout(layoutName === 'side' ? 'overlay' : 'side'));
   $('reset').addEventListener('click', () => { fit(); draw(); });
   window.addEventListener('resize', draw);
+  // Any other change of the canvas' size (the page's text reflowing) redraws at the new size.
+  if (window.ResizeObserver) {
+    new ResizeObserver(() => {
+      const r = canvas.getBoundingClientRect();
+      if (Math.round(r.width) !== W || Math.round(r.height) !== H) draw();
+    }).observe(canvas);
+  }
   window.addEventListener('keydown', (e) => {
     if (e.target && e.target.tagName === 'SELECT') return;
     if (e.key === ' ') { e.preventDefault(); playing ? pause() : play(); }
