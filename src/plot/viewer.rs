@@ -273,7 +273,7 @@ impl Camera {
 
     /// Camera coordinates to pixels of a `width x height` picture (y down), or `None` behind the near plane.
     pub fn camera_to_px(&self, c: [f64; 3], width: f64, height: f64) -> Option<(f64, f64)> {
-        if !(c[2] >= NEAR_CM) {
+        if c[2].is_nan() || c[2] < NEAR_CM {
             return None;
         }
         let focal = (height / 2.0) / (self.fov_y / 2.0).tan();
