@@ -360,8 +360,85 @@ fn the_page_draws_each_clip_where_forward_kinematics_puts_it_and_loads_nothing()
             key.shown.iter().filter(|&&j| shot.near(project(&state["camera"], offset, pose[j]).unwrap(), 2, grey));
         assert!(hits.count() * 10 >= key.shown.len() * 7, "the keyframe's ghost in lane {c}");
     }
+    check_controls(&mut b);
     check_quiet(&b, &[page]);
-    eprintln!("bandai page: {} checks in {:.1} s", 6, start.elapsed().as_secs_f64());
+    eprintln!("bandai page: 6 frames checked and the controls used in {:.1} s", start.elapsed().as_secs_f64());
+}
+
+/// The mouse moves the camera as the page says (drag orbits, shift-drag and right-drag pan, the wheel zooms),
+/// play advances the frames, and the layout button toggles; after each, the figures still stand where the
+/// camera the page reports puts them.
+fn check_controls(b: &mut Browser) {
+    let camera = |b: &mut Browser| b.eval("phasewiseViewer.camera").unwrap();
+    let mouse = |b: &mut Browser, kind: &str, x: f64, y: f64, button: &str, modifiers: u32| {
+        let buttons = match button {
+            "left" => 1,
+            "right" => 2,
+            _ => 0,
+        };
+        let pressed = if kind == "mouseReleased" { 0 } else { buttons };
+        let params = json!({ "type": kind, "x": x, "y": y, "button": button, "buttons": pressed,
+                             "clickCount": 1, "modifiers": modifiers });
+        b.call("Input.dispatchMouseEvent", params).unwrap();
+    };
+    let drag = |b: &mut Browser, button: &str, modifiers: u32| {
+        let c = camera(b);
+        let (x, y) = (c["left"].as_f64().unwrap() + 300.0, c["top"].as_f64().unwrap() + 200.0);
+        mouse(b, "mousePressed", x, y, button, modifiers);
+        for k in 1..=5 {
+            mouse(b, "mouseMoved", x + 20.0 * k as f64, y + 6.0 * k as f64, button, modifiers);
+        }
+        mouse(b, "mouseReleased", x + 100.0, y + 30.0, button, modifiers);
+    };
+    let get = |c: &Value, k: &str| c[k].as_f64().unwrap();
+    b.eval("phasewiseViewer.setFrame(15)").unwrap();
+    let before = camera(b);
+    drag(b, "left", 0);
+    let orbited = camera(b);
+    assert!((get(&orbited, "yaw") - get(&before, "yaw")).abs() > 0.5, "a drag orbits: {before} -> {orbited}");
+    assert!(get(&orbited, "pitch") != get(&before, "pitch"), "a drag tilts too");
+    assert_eq!(orbited["target"], before["target"], "an orbit keeps the target");
+    for (button, modifiers) in [("left", 8), ("right", 0)] {
+        let before = camera(b);
+        drag(b, button, modifiers);
+        let panned = camera(b);
+        assert_ne!(panned["target"], before["target"], "{button} drag, modifiers {modifiers}, pans");
+        assert_eq!(panned["yaw"], before["yaw"], "a pan does not orbit");
+    }
+    let before = camera(b);
+    let (x, y) = (get(&before, "left") + 400.0, get(&before, "top") + 300.0);
+    b.call("Input.dispatchMouseEvent", json!({ "type": "mouseWheel", "x": x, "y": y, "deltaX": 0, "deltaY": 200 }))
+        .unwrap();
+    let zoomed = camera(b);
+    assert!(get(&zoomed, "distance") > get(&before, "distance") * 1.2, "the wheel zooms out: {before} -> {zoomed}");
+    // The moved camera still draws the figures where FK and the reported camera put them.
+    let clips = [
+        Expected::of_file(&real("dataset-1_walk_normal_002.bvh"), "walk", COLORS[0]),
+        Expected::of_file(&real("dataset-1_run_normal_001.bvh"), "run", COLORS[1]),
+    ];
+    b.eval("phasewiseViewer.setFrame(16)").unwrap();
+    let c = camera(b);
+    let shot = Shot { width: WIDTH, height: HEIGHT, rgb: b.screenshot().unwrap().2 };
+    let offsets = b.eval("phasewiseViewer.offsets").unwrap();
+    for (i, clip) in clips.iter().enumerate() {
+        let hits = clip
+            .shown
+            .iter()
+            .filter_map(|&j| project(&c, v3(&offsets[i]), clip.pose(16)[j]))
+            .filter(|&p| shot.near(p, 2, |px| close_to(px, clip.color, 40)))
+            .count();
+        assert!(hits * 10 >= clip.shown.len() * 8, "clip {i} after moving the camera: {hits} joints found");
+    }
+    // Play advances; the layout button toggles.
+    b.eval("phasewiseViewer.setFrame(0); phasewiseViewer.play()").unwrap();
+    let started = std::time::Instant::now();
+    while b.eval("phasewiseViewer.frame").unwrap() == json!(0) && started.elapsed().as_secs() < 5 {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let frame = b.eval("phasewiseViewer.pause(); phasewiseViewer.frame").unwrap().as_u64().unwrap();
+    assert!(frame > 0, "playing at 30 fps moves past frame 0 within 5 s");
+    let layout = b.eval("document.getElementById('layout').click(); phasewiseViewer.layout").unwrap();
+    assert_eq!(layout, json!("overlay"));
 }
 
 #[test]

@@ -53,6 +53,8 @@ fn view_refuses_every_mistake_and_writes_nothing() {
     std::fs::write(&a_file, b"not a folder").unwrap();
     let under_file = a_file.join("view.html").display().to_string();
 
+    let help = run(&["view", "--help"]);
+    assert!(help.status.success() && text(&help.stdout).contains("--target"), "view --help");
     mistake(&["view", "no-such-clip.bvh", "-o", &out], "cannot read", w, None);
     mistake(&["view", &walk, "-o", &out, "--target", &format!("{walk}:31")], "31 frames", w, None);
     mistake(&["view", &walk, "-o", &out, "--target", &walk], "FILE.bvh:FRAME", w, None);
