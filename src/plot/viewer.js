@@ -379,7 +379,7 @@
     pause,
     setLayout,
     project(c, f, j) { return viewport(toPx(add(pos(clips[c], f, j), offset(c)))); },
-    projectKeyframe(c, j) { return key ? viewport(toPx(add(pos(key, 0, j), layoutName === 'side' ? offset(c) : [0, 0, 0]))) : null; },
+    projectKeyframe(c, j) { return key ? viewport(toPx(add(pos(key, 0, j), offset(c)))) : null; },
     get camera() {
       const r = canvas.getBoundingClientRect();
       return { eye: eye(cam), target: cam.target.slice(), up: [0, 1, 0], yaw: cam.yaw, pitch: cam.pitch,

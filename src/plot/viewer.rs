@@ -455,7 +455,8 @@ impl Scene {
         Layout { offsets, corners, camera, ground, grid }
     }
 
-    /// The scene as the page's JSON: positions as whole millimetres (0.1 cm), parents as -1 for none.
+    /// The scene as the page's JSON: per clip its colour, the bones and joints drawn, and its positions as whole
+    /// millimetres (0.1 cm, flat, frame-major); the keyframe likewise; both layouts' offsets, corners and camera.
     pub fn to_json(&self) -> Value {
         let mm = |p: &[f64; 3]| p.map(|c| if c.is_finite() { (c * 10.0).round() as i64 } else { 0 });
         let clip_json = |c: &ViewClip, color: Option<Color>, distance: Option<f64>| {
