@@ -14,3 +14,4 @@ pub mod train_context_phase;
 pub mod train_moe;
 pub mod train_phase;
 pub mod train_sampler;
+pub mod view;
