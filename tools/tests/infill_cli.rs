@@ -174,6 +174,39 @@ fn infill_track_pulls_the_root_onto_the_line_to_the_target() {
     std::fs::remove_dir_all(&d).ok();
 }
 
+/// `infill` reads nothing of the context clip after its context frame: a copy of the walk whose frames after
+/// frame 100 are another clip's (the root moved 3 m) gives the same output file, byte for byte, with the
+/// defaults and with the online corrections on (the style is a third clip, so only the context could differ).
+#[test]
+fn infill_reads_nothing_after_the_context_frame() {
+    let d = temp_dir("online");
+    let walk = bvh::load(Path::new(&clip("dataset-2_walk_normal_013.bvh"))).unwrap();
+    let other = bvh::load(Path::new(&clip("dataset-2_wave-left-hand_normal_001.bvh"))).unwrap();
+    let mut changed = walk.clone();
+    let j = walk.joints();
+    for f in 101..walk.frames() {
+        for k in 0..j {
+            changed.rotations[f * j + k] = other.rotations[(f % other.frames()) * j + k];
+        }
+        changed.translations[f * j].x += 300.0;
+    }
+    let changed_path = d.join("walk-changed.bvh");
+    bvh::write(&changed, &changed_path).unwrap();
+    let style = clip("dataset-2_wave-right-hand_normal_001.bvh");
+    for extra in [&[][..], &["--track", "--foot-lock", "--steer"][..]] {
+        let (a, b) = (d.join("a.bvh"), d.join("b.bvh"));
+        let args = with(&infill(&a, extra), "--style", &style);
+        let o = run(&strs(&args));
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        let args =
+            with(&with(&infill(&b, extra), "--style", &style), "--from", &format!("{}:100", changed_path.display()));
+        let o = run(&strs(&args));
+        assert!(o.status.success(), "{}", text(&o.stderr));
+        assert_eq!(std::fs::read(&a).unwrap(), std::fs::read(&b).unwrap(), "infill {extra:?} read past the context");
+    }
+    std::fs::remove_dir_all(&d).ok();
+}
+
 #[test]
 fn infill_refuses_mistakes_in_one_line_and_writes_nothing() {
     let d = temp_dir("mistakes");

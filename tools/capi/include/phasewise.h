@@ -168,7 +168,8 @@ size_t pw_inbetweener_frames_left(const PwInbetweener *inbetweener);
 
 // The context of `character`: `frames` poses (rows of `pw_inbetweener_pose_len` values, oldest first) at the
 // model's frame rate; the last row is the last context frame, which the first generated frame follows. At
-// least `pw_model_context_frames` rows; up to 30 more before those make the context's phases more accurate.
+// least `pw_model_context_frames` rows (a row before those gives the first one its velocity). Nothing after
+// the last row is ever needed: the phases come from the context frames alone.
 //
 // Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_INVALID_ARGUMENT` (a non-finite value, too few frames, no such
 // character). The message: `pw_inbetweener_last_error`.

@@ -1,7 +1,8 @@
 //! `phasewise demo`: the main job on the shipped model and clips, in seconds, with no arguments.
 //!
 //! Ten context frames of a walk, then N generated frames (default 30) that end on a keyframe of a run, in the
-//! walk's style, by the shipped bundle `assets/models/phasewise-2part`. Writes, in `out/demo/`:
+//! style of another walk, by the shipped bundle `assets/models/phasewise-2part`, reading nothing of the walk
+//! after its last context frame. Writes, in `out/demo/`:
 //!
 //! - `inbetween.bvh`: the transition as the model makes it,
 //! - `edited.bvh`: the same transition with one body part edited ([`EDIT_PART`] amplitude x[`EDIT_AMP`]),
@@ -35,8 +36,11 @@ const CONTEXT: usize = 10;
 /// target is frame 60 of the run, its hips 2.8 m ahead of the walk's at frame 100. Over the 30 frames that is
 /// 9.3 cm a frame on average, what speeding up from the walk's 4.3 to the run's 13 cm a frame covers, so the
 /// target is consistent with its own running velocity (frame 48, 1.2 m ahead, asks for a run pose and speed
-/// at a walker's distance; the shipped model overshoots it by 1 m). The walk is also the style clip.
+/// at a walker's distance; the shipped model overshoots it by 1 m).
 const FROM: (&str, usize) = ("dataset-2_walk_normal_013.bvh", 100);
+/// The style clip: another take of a normal walk, so that nothing of the context's own take after its context
+/// frame is read, not even as style (the context clip is also cut at its context frame).
+const STYLE: &str = "dataset-1_walk_normal_001.bvh";
 const TO: (&str, usize) = ("dataset-2_run_normal_001.bvh", 60);
 /// The demo's edit: the arms' phase amplitude x2.5 (the paper's Flapping example, Fig. 4 (f)).
 pub const EDIT_PART: &str = "arms";
@@ -99,6 +103,7 @@ fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Wri
     let missing = "the shipped sample clips are missing; run from a complete clone of the repository";
     let from = bvh::load(&clips.join(FROM.0)).context(missing)?;
     let to = bvh::load(&clips.join(TO.0)).context(missing)?;
+    let style = bvh::load(&clips.join(STYLE)).context(missing)?;
     if FROM.1 + 1 < CONTEXT || FROM.1 >= from.frames() || TO.1 >= to.frames() {
         bail!("the shipped sample clips are shorter than the demo expects; restore assets/clips from the repository");
     }
@@ -112,7 +117,7 @@ fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Wri
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("cannot create the output folder {}", args.out.display()))?;
     let (written, mut text) = if have_model {
-        (with_model(args, &Model::load(model_dir)?, from, to)?, String::new())
+        (with_model(args, &Model::load(model_dir)?, from, to, style)?, String::new())
     } else {
         let note = format!(
             "note: the shipped model {} is missing, so these frames come from the interpolation baseline\n",
@@ -128,10 +133,11 @@ fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Wri
     Ok(written)
 }
 
-fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Result<Written> {
+fn with_model(args: &Args, model: &Model, from: Clip, to: Clip, style: Clip) -> anyhow::Result<Written> {
     let n = args.frames;
     let keyframe = to.clone();
-    let request = Request::new(from.clone(), FROM.1, to, TO.1, n, from);
+    // The context clip ends at its context frame: what a user in an engine has.
+    let request = Request::new(from.slice(0, FROM.1 + 1), FROM.1, to, TO.1, n, style);
     let mut edited_request = request.clone();
     edited_request.edits = Edits::none().amplitude(EDIT_PART, EDIT_AMP);
     let landed = generate(model, request.clone(), true)?;
@@ -139,7 +145,7 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip) -> anyhow::Resul
     let edited = generate(model, edited_request, false)?;
     let label = format!("{EDIT_PART} amp x{EDIT_AMP}");
 
-    let title = format!("walk -> run, {n} frames, style walk ({})", model.manifest().name);
+    let title = format!("walk -> run, {n} frames, style another walk ({})", model.manifest().name);
     let sheet = sheet_png(model, &[("unedited".into(), &plain.clip), (label.clone(), &edited.clip)], &title, n)?;
     let lm = Landmarks::from_profile(model.profile(), &plain.clip.skeleton).map_err(anyhow::Error::msg)?;
     let measure = |c: &Clip| Measures::of(&points(&kinematics::forward_all(c).1), c.joints(), &lm);
