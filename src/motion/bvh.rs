@@ -8,7 +8,7 @@
 //!    everything `bvh_anim` 0.4 does not: balanced braces, nesting depth <= [`MAX_DEPTH`], joint count <=
 //!    [`MAX_JOINTS`], exactly one OFFSET of 3 finite numbers per joint and End Site, `CHANNELS n` with n in
 //!    0..=6 followed by exactly n known, distinct names, a whole-number `Frames:` equal to the number of motion
-//!    rows the file actually holds, a finite frame time in (0, 10] s, and every row holding exactly the channel
+//!    rows the file actually holds, a frame time in [[`MIN_FRAME_TIME`], [`MAX_FRAME_TIME`]] s, and every row holding exactly the channel
 //!    total of finite numbers. Nothing is allocated from a declared count: storage grows with the rows read.
 //!    This parser is the one whose numbers we keep (f64, where `bvh_anim` stores f32).
 //! 3. **`bvh_anim` as a cross-check.** `bvh_anim` 0.4 panics on malformed hierarchies (`panic!("Unexpected
@@ -43,6 +43,11 @@ pub const MAX_BVH_BYTES: u64 = 512 << 20;
 pub const MAX_DEPTH: usize = 256;
 /// Most joints we accept (real rigs have < 300).
 pub const MAX_JOINTS: usize = 4096;
+/// The shortest frame time accepted, in seconds (10,000 fps): shorter ones are not a recording's, and a
+/// time such as 1e-300 would turn every rate and duration derived from it into nonsense.
+pub const MIN_FRAME_TIME: f64 = 1e-4;
+/// The longest frame time accepted, in seconds (0.1 fps).
+pub const MAX_FRAME_TIME: f64 = 10.0;
 /// Largest magnitude of a motion value or offset (a position of 1e9 cm is 10,000 km; anything larger is garbage).
 pub const MAX_ABS_VALUE: f64 = 1e9;
 
@@ -715,11 +720,14 @@ fn parse_strict(bytes: &[u8], file: &str) -> Result<Parsed, BvhError> {
     };
     let frame_time = match strip_keyword(l, &["Frame", "Time"]) {
         Some(v) => match parse_number(v) {
-            Ok(t) if t > 0.0 && t <= 10.0 => t,
+            Ok(t) if (MIN_FRAME_TIME..=MAX_FRAME_TIME).contains(&t) => t,
             Ok(t) => {
                 return Err(invalid(
                     Some(n),
-                    format!("frame time {t} s is not in (0, 10]"),
+                    format!(
+                        "frame time {} s is not in [{MIN_FRAME_TIME}, {MAX_FRAME_TIME}] (10000 to 0.1 fps)",
+                        if t != 0.0 && !(1e-3..1e6).contains(&t.abs()) { format!("{t:e}") } else { format!("{t}") }
+                    ),
                     "write the seconds per frame, e.g. `Frame Time: 0.0333333` for 30 fps",
                 ))
             }
