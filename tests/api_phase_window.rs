@@ -1,8 +1,9 @@
-//! Why the context phases read the frames after the context by default (`api::PhaseWindow`): with the
-//! shipped 2-part PAE on the shipped clips, the centred window reproduces the labels the trainers read (the
-//! PAE over the whole clip, `Pae::label_sequence`), while labelling online (windows reflected at the last
-//! context frame), or extrapolating the phase of a causal window's centre by the PAE's frequency, misses the
-//! last context frame's phase by a large fraction of its size.
+//! The context phases (`api::PhaseWindow`) on the shipped clips: the centred window (the reference protocol's)
+//! reproduces the labels the trainers read (the shipped 2-part PAE over the whole clip, `Pae::label_sequence`);
+//! the PAE run online (windows reflected at the last context frame), or extrapolating the phase of a causal
+//! window's centre by the PAE's frequency, misses the last context frame's phase by a large fraction of its
+//! size; the shipped bundle's context phase estimator, which reads the 10 context frames alone (the default),
+//! comes far nearer.
 
 use phasewise::api::{bridge, testing, Model, PhaseWindow};
 use phasewise::data::features;
@@ -12,12 +13,15 @@ use phasewise::motion::bvh;
 use std::path::Path;
 
 #[test]
-fn centred_phases_are_the_labels_and_online_ones_are_far_off() {
+fn centred_phases_are_the_labels_and_the_estimator_is_far_nearer_them_than_the_pae_online() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR"));
     let (pae, p) = pae::load(&root.join("assets/models/pae-2part/model.safetensors")).unwrap();
+    let shipped = Model::load(&root.join("assets/models/phasewise-2part")).unwrap();
+    assert!(shipped.has_context_phase_estimator());
     let (m, fps) = (pae.config.channels, pae.config.fps);
     let w = pae.parts.len() * m;
     let (mut online, mut extrapolated, mut norm, mut worst_centred, mut n) = (0.0f64, 0.0f64, 0.0f64, 0.0f32, 0);
+    let mut estimated = 0.0f64;
     let names = [
         "dataset-1_walk_normal_001.bvh",
         "dataset-2_walk_normal_013.bvh",
@@ -71,6 +75,9 @@ fn centred_phases_are_the_labels_and_online_ones_are_far_off() {
             }
             let on = bridge::context_phases(&model, &b.motion(), t, 10, PhaseWindow::Online);
             online += dist(&on[9 * 2 * w..], &truth);
+            let sb = bridge::bind(&shipped, clip.clone(), "context").unwrap();
+            let est = bridge::context_phases(&shipped, &sb.motion(), t, 10, PhaseWindow::Online);
+            estimated += dist(&est[9 * 2 * w..], &truth);
             // The causal window ending at t is centred on t - 30; the PAE's model of it, A sin(2π(F τ + S)),
             // puts frame t at τ = 1 s.
             let (a0, s0, f0) = at(t - 30);
@@ -80,14 +87,17 @@ fn centred_phases_are_the_labels_and_online_ones_are_far_off() {
             n += 1;
         }
     }
-    let (on, ex) = (online / norm, extrapolated / norm);
+    let (on, ex, es) = (online / norm, extrapolated / norm, estimated / norm);
     eprintln!(
         "{n} last context frames: centred phases within {worst_centred:.1e} of the labels; online error {on:.2}, \
-         extrapolated {ex:.2} of the phase vector's size"
+         extrapolated {ex:.2}, the estimator {es:.2} of the phase vector's size"
     );
     // The same windows through the same layers (only the batch composition differs).
     assert!(worst_centred < 1e-5, "centred phases differ from the labels by {worst_centred}");
     // docs/API.md and PhaseWindow's docs quote these as ~0.9 and ~0.7 (Bandai cache: 0.92, 0.67).
     assert!(on > 0.5, "online phases are only {on:.2} off: reconsider the default window");
     assert!(ex > 0.3, "extrapolated phases are only {ex:.2} off: an online estimate may be good enough");
+    // On the Bandai test split the estimator is 0.34 off (`phasewise train context-phase`); these clips are
+    // partly training data. The bound: at most half the PAE's online error, and under 0.5 of the size.
+    assert!(es < 0.5 && es < 0.5 * on, "the estimator is {es:.2} off, the PAE online {on:.2}");
 }
