@@ -8,8 +8,8 @@
 //! average at that moment. CPU seconds per frame are the work; wall is what a caller sees. The repeats of the
 //! two thread counts are interleaved so that a change in load hits both.
 
+use phasewise::bench::{self as rb, InferInputs, Model};
 use phasewise::models::sampler::PartEdits;
-use phasewise::runtime::bench::{self as rb, InferInputs, Model};
 use phasewise::runtime::{ExpertBlend, Precision, RuntimeOptions};
 use std::time::Instant;
 

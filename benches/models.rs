@@ -1,14 +1,14 @@
 //! Model benchmarks with their own harness (`cargo bench --bench models`): the runtime's frame at batch 1 (f32
 //! and bf16, 1 and 2 threads) and batch 64, and one training step of each stage at batch 32, for the `small`
 //! config (`-- --paper` adds `paper`). Each configuration is validated before it is timed
-//! (`phasewise::runtime::bench`); figures are printed with the FMA peak this binary measures. The full table
+//! (`phasewise::bench`); figures are printed with the FMA peak this binary measures. The full table
 //! with rooflines and JSON is `phasewise bench infer` / `phasewise bench train`; this harness is the minimal
 //! view of the same measurements.
 //!
 //! `-- --only infer|infer-batch|train` restricts it, `-- --batch N` sets the inference batch of the throughput row, and
 //! `-- --seconds S` times each row for S seconds (long runs are what `perf record` wants).
 
-use phasewise::runtime::bench::{self as rb, InferInputs, Model, MoeTrainStep, SamplerTrainStep};
+use phasewise::bench::{self as rb, InferInputs, Model, MoeTrainStep, SamplerTrainStep};
 use phasewise::runtime::{ExpertBlend, Precision, RuntimeOptions};
 
 fn arg_value(args: &[String], name: &str) -> Option<String> {

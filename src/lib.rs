@@ -15,6 +15,7 @@
 pub use phasewise_kernels as kernels;
 
 pub mod api;
+pub mod bench;
 pub mod check;
 pub mod data;
 pub mod eval;

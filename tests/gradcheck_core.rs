@@ -1,7 +1,7 @@
 //! One test per core gradient-check case (the cases live in `phasewise::check::cases_core`, shared with
 //! `phasewise gradcheck`). Each panics with the per-slot table when a gradient is wrong.
 
-use phasewise::check::run_case;
+use phasewise::models::gradcheck::run_case;
 
 #[test]
 fn linear() {
@@ -102,7 +102,7 @@ fn chain_linear_plu_linear_softmax() {
 /// Case names are unique (tests and `--filter` address cases by name).
 #[test]
 fn case_names_are_unique() {
-    let mut names: Vec<&str> = phasewise::check::all_cases().iter().map(|c| c.name).collect();
+    let mut names: Vec<&str> = phasewise::models::gradcheck::all_cases().iter().map(|c| c.name).collect();
     let n = names.len();
     names.sort();
     names.dedup();

@@ -1,8 +1,8 @@
 //! One test per gradient-check case of the model layers (`src/check/cases_layers.rs`), looked up by name
-//! through `phasewise::check::run_case` so the CLI (`phasewise gradcheck`) and these tests run the same code.
+//! through `phasewise::models::gradcheck::run_case` so the CLI (`phasewise gradcheck`) and these tests run the same code.
 //! Each panics with the per-slot table (worst relative error, index, analytic, numeric) when a gradient is wrong.
 
-use phasewise::check::run_case;
+use phasewise::models::gradcheck::run_case;
 
 #[test]
 fn conv1d_same() {

@@ -1,6 +1,6 @@
 //! One test per BPMoE gradient-check case (the cases live in `phasewise::models::moe::cases`).
 
-use phasewise::check::run_case;
+use phasewise::models::gradcheck::run_case;
 
 #[test]
 fn moe_fk() {

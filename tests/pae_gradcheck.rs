@@ -3,12 +3,12 @@
 
 #[test]
 fn pae_model() {
-    phasewise::check::run_case("pae_model");
+    phasewise::models::gradcheck::run_case("pae_model");
 }
 
 /// The context phase estimator that stands in for the PAE on the context frames (registered in
 /// `models::context_phase`).
 #[test]
 fn context_phase() {
-    phasewise::check::run_case("context_phase");
+    phasewise::models::gradcheck::run_case("context_phase");
 }

@@ -1,6 +1,6 @@
 //! One test per registered sampler gradient-check case (see `phasewise::models::sampler::cases`).
 
-use phasewise::check::run_case;
+use phasewise::models::gradcheck::run_case;
 
 #[test]
 fn sampler_style_encoder() {

@@ -600,7 +600,7 @@ impl LimbIk {
             facing.unpos(&Vector3::new(v(0), v(1), v(2)))
         };
         if let (Some(p), Some(sp)) = (&self.pelvis, self.spine) {
-            rots[self.root] = rots[sp] * crate::eval::pose::slerp(&p.from, &p.to, p.progress);
+            rots[self.root] = rots[sp] * crate::motion::rotation::slerp(&p.from, &p.to, p.progress);
         }
         let n = self.parents.len();
         let mut pos = vec![Vector3::zeros(); n];

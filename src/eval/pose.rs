@@ -8,7 +8,7 @@
 //! `Pose::root` and `G_rot = L`. IK of the rotations: `L[j] = G_rot[p]^-1 G_rot[j]`.
 
 use crate::data::features::{Rig, SeqFrames};
-use nalgebra::{Quaternion, Unit, UnitQuaternion, Vector3};
+use nalgebra::{UnitQuaternion, Vector3};
 
 /// One frame. World space (Y up, cm), as the dataset stores it, NOT in a window's facing frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -111,21 +111,4 @@ impl Body {
     }
 }
 
-/// Spherical interpolation along the shorter arc, a in [0, 1]. Never panics: the sign flip keeps the two
-/// quaternions within 90 degrees of each other on the 4-sphere, and nearly equal ones are lerped.
-pub fn slerp(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, t: f64) -> UnitQuaternion<f64> {
-    let (qa, mut qb) = (a.into_inner(), b.into_inner());
-    let mut dot = qa.coords.dot(&qb.coords);
-    if dot < 0.0 {
-        qb = -qb;
-        dot = -dot;
-    }
-    let q: Quaternion<f64> = if dot > 1.0 - 1e-9 {
-        qa * (1.0 - t) + qb * t
-    } else {
-        let theta = dot.min(1.0).acos();
-        let s = theta.sin();
-        qa * (((1.0 - t) * theta).sin() / s) + qb * ((t * theta).sin() / s)
-    };
-    Unit::new_normalize(q)
-}
+pub use crate::motion::rotation::slerp;

@@ -31,6 +31,11 @@ use std::collections::{BTreeMap, HashMap};
 use std::fmt;
 use std::path::{Path, PathBuf};
 
+/// A training run's resumable checkpoint (weights, optimizer state, cursor) in its output folder.
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+/// A finished run's weights and config only, in its output folder: the shipped artefact.
+pub const MODEL_FILE: &str = "model.safetensors";
+
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
 use crate::optim::OptimState;

@@ -274,7 +274,7 @@ fn case_context_phase() -> Report {
     gradcheck_fns("context_phase", &[], state, &mut p, Vec::new(), &Spec::default(), check_fwd, check_bwd)
 }
 
-/// Gradient-check cases of this model, included in `check::all_cases()` (and so in `phasewise gradcheck`).
+/// Gradient-check cases of this model, included in `models::gradcheck::all_cases()` (and so in `phasewise gradcheck`).
 pub fn gradcheck_cases() -> Vec<crate::check::Case> {
     vec![crate::check::Case {
         name: "context_phase",

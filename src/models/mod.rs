@@ -3,6 +3,7 @@
 //! sampler (`sampler`) with its style encoder (`style`).
 
 pub mod context_phase;
+pub mod gradcheck;
 pub mod moe;
 pub mod pae;
 pub mod sampler;

@@ -49,7 +49,7 @@ use crate::nn::{reuse, Mode};
 use crate::params::{Grads, Init, ParamId, Params};
 use crate::rng::Rng;
 
-/// Gradient-check cases of this model, included in `check::all_cases()` (and so in `phasewise gradcheck`).
+/// Gradient-check cases of this model, included in `models::gradcheck::all_cases()` (and so in `phasewise gradcheck`).
 pub fn gradcheck_cases() -> Vec<crate::check::Case> {
     cases::cases()
 }
@@ -824,7 +824,7 @@ pub fn checkpoint_file(dir: &Path) -> Result<std::path::PathBuf, LoadError> {
     if !dir.is_dir() {
         return Ok(dir.to_path_buf());
     }
-    for name in [crate::train::common::MODEL_FILE, crate::train::common::CHECKPOINT_FILE] {
+    for name in [crate::io::checkpoint::MODEL_FILE, crate::io::checkpoint::CHECKPOINT_FILE] {
         if dir.join(name).is_file() {
             return Ok(dir.join(name));
         }

@@ -426,7 +426,7 @@ fn case_pae_model() -> Report {
     gradcheck("pae_model", &mut prob, &mut p, &mut [], &spec)
 }
 
-/// Gradient-check cases of this model, included in `check::all_cases()` (and so in `phasewise gradcheck`).
+/// Gradient-check cases of this model, included in `models::gradcheck::all_cases()` (and so in `phasewise gradcheck`).
 pub fn gradcheck_cases() -> Vec<crate::check::Case> {
     vec![crate::check::Case {
         name: "pae_model",

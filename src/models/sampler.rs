@@ -1322,7 +1322,7 @@ pub fn macs(cfg: &SamplerConfig, style_frames: usize) -> (u64, u64) {
 
 pub mod cases;
 
-/// Gradient-check cases of this model, included in `check::all_cases()` (and so in `phasewise gradcheck`).
+/// Gradient-check cases of this model, included in `models::gradcheck::all_cases()` (and so in `phasewise gradcheck`).
 pub fn gradcheck_cases() -> Vec<crate::check::Case> {
     cases::cases()
 }

@@ -15,7 +15,7 @@
 //! first row, removes its component from the second (Gram-Schmidt), and takes the third row as their cross
 //! product (rows of a rotation matrix form a right-handed orthonormal basis).
 
-use nalgebra::{Matrix3, Rotation3, Unit, UnitQuaternion, Vector3};
+use nalgebra::{Matrix3, Quaternion, Rotation3, Unit, UnitQuaternion, Vector3};
 
 /// Order of the rotation channels as listed in the file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
@@ -132,4 +132,23 @@ pub fn angle_between(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
     let s = if a.coords.dot(&b.coords) < 0.0 { -1.0 } else { 1.0 };
     let d = (a.coords - b.coords * s).norm();
     4.0 * (d / 2.0).min(1.0).asin()
+}
+
+/// Spherical interpolation along the shorter arc, a in [0, 1]. Never panics: the sign flip keeps the two
+/// quaternions within 90 degrees of each other on the 4-sphere, and nearly equal ones are lerped.
+pub fn slerp(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>, t: f64) -> UnitQuaternion<f64> {
+    let (qa, mut qb) = (a.into_inner(), b.into_inner());
+    let mut dot = qa.coords.dot(&qb.coords);
+    if dot < 0.0 {
+        qb = -qb;
+        dot = -dot;
+    }
+    let q: Quaternion<f64> = if dot > 1.0 - 1e-9 {
+        qa * (1.0 - t) + qb * t
+    } else {
+        let theta = dot.min(1.0).acos();
+        let s = theta.sin();
+        qa * (((1.0 - t) * theta).sin() / s) + qb * ((t * theta).sin() / s)
+    };
+    Unit::new_normalize(q)
 }

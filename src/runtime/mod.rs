@@ -28,7 +28,6 @@
 //! Per transition ([`Runtime::start`]) the style CNN, the AdaIN MLPs, the attention keys/values and the target
 //! latent run through the models' own layers (`Sampler`'s modules), then the LSTM warm-up over the context.
 
-pub mod bench;
 mod dense;
 mod pair;
 mod state;
@@ -224,7 +223,7 @@ impl<'a> Runtime<'a> {
 
     /// [`frame_flops`](Self::frame_flops) by part: recurrent (encoders, style embedding, LSTM; what a warm-up
     /// step runs), phase decoder, BPMoE decoder.
-    pub fn frame_flops_parts(&self, batch: usize, tokens: usize) -> bench::FrameFlops {
+    pub fn frame_flops_parts(&self, batch: usize, tokens: usize) -> FrameFlops {
         let dense = |l: &Dense| (l.out * l.inp) as f64;
         let d = self.sampler.config.style_width;
         let atn = (2 * tokens * d) as f64;
@@ -246,7 +245,7 @@ impl<'a> Runtime<'a> {
             moe += (e.k * e.out * e.inp) as f64;
         }
         let f = 2.0 * batch as f64;
-        bench::FrameFlops { recurrent: f * recurrent, decoder: f * decoder, moe: f * moe }
+        FrameFlops { recurrent: f * recurrent, decoder: f * decoder, moe: f * moe }
     }
 
     /// Starts a transition (see [`InferState::restart`] for the arguments).
@@ -258,5 +257,19 @@ impl<'a> Runtime<'a> {
         let mut st = InferState::new(self);
         st.restart(context, context_phases, target, len, style, style_frames, noise, batch);
         st
+    }
+}
+
+/// FLOPs of the per-frame parts: recurrent (encoders, style embedding, LSTM), phase decoder, BPMoE decoder.
+#[derive(Clone, Copy, Debug)]
+pub struct FrameFlops {
+    pub recurrent: f64,
+    pub decoder: f64,
+    pub moe: f64,
+}
+
+impl FrameFlops {
+    pub fn total(&self) -> f64 {
+        self.recurrent + self.decoder + self.moe
     }
 }

@@ -182,8 +182,7 @@ impl RunOptions {
     }
 }
 
-pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
-pub const MODEL_FILE: &str = "model.safetensors";
+pub use crate::io::checkpoint::{CHECKPOINT_FILE, MODEL_FILE};
 pub const LOSS_CSV: &str = "loss.csv";
 
 /// One row of the loss log.

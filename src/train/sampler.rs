@@ -346,7 +346,7 @@ pub struct SamplerWorker {
 }
 
 /// Buffers of one chunk's transition (time-major, T = context + L frames, B windows): what one sampler step
-/// reads. The training loop gathers them from windows; `runtime::bench` draws them at random.
+/// reads. The training loop gathers them from windows; `bench` draws them at random.
 pub(crate) struct SamplerBatch {
     /// `(T, B, S)` GT states.
     pub states: Vec<f32>,

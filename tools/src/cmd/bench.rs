@@ -4,7 +4,7 @@
 //!
 //! `bench infer` and `bench train` first probe the machine (FMA peak of the best path and read bandwidth at
 //! the model's own working-set size, 1 and 2 threads), then validate each configuration before timing it
-//! (`phasewise::runtime::bench`), and give every figure as a fraction of its roofline: time = max(bytes read /
+//! (`phasewise::bench`), and give every figure as a fraction of its roofline: time = max(bytes read /
 //! bandwidth, FLOPs / FMA peak) for the same thread count, from the model's own weight bytes and FLOPs.
 //!
 //! `bench gemm` first measures the machine itself (FMA peak per ISA and read bandwidth, 1 and 2 threads), then
@@ -367,8 +367,8 @@ fn sweep(out: &Out, isa: Isa, secs: f64) -> Result<()> {
 
 // ------------------------------------------------------------------ bench infer / bench train
 
+use phasewise::bench::{self as rb, InferInputs, Model, MoeTrainStep, SamplerTrainStep};
 use phasewise::params::Params;
-use phasewise::runtime::bench::{self as rb, InferInputs, Model, MoeTrainStep, SamplerTrainStep};
 use phasewise::runtime::{ExpertBlend, Precision, RuntimeOptions};
 
 fn model_configs(a: &ModelArgs) -> Result<Vec<String>> {

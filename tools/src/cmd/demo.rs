@@ -26,7 +26,8 @@ use phasewise::motion::{bvh, kinematics, profile, Clip};
 use phasewise::plot::edits::{edit_chart, edit_figure, Curve, Landmarks, Measures, Quantity};
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
 
-use super::infill::{check_output, generate, sheet_png, write_all_or_nothing, DEFAULT_BUNDLE};
+use super::common::{assets, check_output, write_all_or_nothing, DEFAULT_BUNDLE};
+use super::infill::{generate, sheet_png};
 use super::inspect::print_out;
 use super::view::{gif_bytes, transition_scene};
 
@@ -60,19 +61,6 @@ pub struct Args {
     /// Also write an animated GIF of the transitions (a three-quarter view, as the page shows them).
     #[arg(long, value_name = "demo.gif")]
     gif: Option<PathBuf>,
-}
-
-/// The repository's `assets/` folder: beside this source tree when it is there (a build from a clone), else
-/// the first `assets/` above the running binary (a copied `target/release` tree).
-pub fn assets() -> PathBuf {
-    let built = Path::new(env!("CARGO_MANIFEST_DIR")).join("..").join("assets");
-    if built.is_dir() {
-        return built;
-    }
-    let exe = std::env::current_exe().ok();
-    exe.as_deref()
-        .and_then(|e| e.ancestors().skip(1).map(|d| d.join("assets")).find(|d| d.join("clips").is_dir()))
-        .unwrap_or(built)
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {

@@ -1,12 +1,13 @@
 //! `phasewise gradcheck [--json] [--filter NAME]`: run the finite-difference gradient checks of every
-//! registered case (`phasewise::check::all_cases()`: each layer, loss and chain, later each model) and print, per
+//! registered case (`phasewise::models::gradcheck::all_cases()`: each layer, loss and chain, later each model) and print, per
 //! case and slot, the worst relative error, its index and the tolerance. Exits non-zero if any case fails.
 
 use std::io::Write;
 use std::time::Instant;
 
 use anyhow::bail;
-use phasewise::check::{all_cases, gradcheck::SlotKind};
+use phasewise::check::gradcheck::SlotKind;
+use phasewise::models::gradcheck::all_cases;
 
 #[derive(clap::Args)]
 pub struct Args {

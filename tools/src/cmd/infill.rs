@@ -32,6 +32,7 @@ use phasewise::motion::{bvh, kinematics, Clip};
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
 use serde_json::json;
 
+use super::common::{assets, check_output, parse_clip_frame, write_all_or_nothing, DEFAULT_BUNDLE};
 use super::inspect::print_out;
 
 /// Largest amplitude or frequency scale accepted: the library's bound (`api::MAX_EDIT_SCALE`).
@@ -342,14 +343,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// Longest `--frames` (the model was trained on 20 to 40; its time-to-arrival code saturates at 45).
 pub const MAX_FRAMES: usize = 1000;
 
-/// The shipped bundle, found as the demo finds the shipped clips.
-pub const DEFAULT_BUNDLE: &str = "phasewise-2part";
-
 /// `--model DIR`, or the shipped bundle; one line saying what to do when it is missing.
 pub fn load_model(dir: Option<&Path>) -> anyhow::Result<Model> {
     let (dir, shipped) = match dir {
         Some(d) => (d.to_path_buf(), false),
-        None => (super::demo::assets().join("models").join(DEFAULT_BUNDLE), true),
+        None => (assets().join("models").join(DEFAULT_BUNDLE), true),
     };
     if shipped && !dir.join(phasewise::api::bundle::MANIFEST_FILE).is_file() {
         bail!(
@@ -437,29 +435,6 @@ pub fn sheet_png(model: &Model, rows: &[(String, &Clip)], title: &str, frames: u
         .map(|((label, _), p)| SheetRow::new(label.clone(), p).with_transition(ctx, ctx + frames - 1))
         .collect();
     Ok(contact_sheet(&sheet, &opts).to_png_bytes())
-}
-
-/// A clip and a frame of it, from `FILE:FRAME`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct ClipFrame {
-    pub path: PathBuf,
-    pub frame: usize,
-}
-
-/// Parses `FILE.bvh:FRAME` (the last `:` splits, so paths may hold colons).
-pub fn parse_clip_frame(flag: &str, s: &str) -> anyhow::Result<ClipFrame> {
-    let example = if flag == "--from" { "walk.bvh:100" } else { "run.bvh:40" };
-    let Some((file, frame)) = s.rsplit_once(':') else {
-        bail!("{flag} {s}: expected FILE.bvh:FRAME with a frame number, e.g. {flag} {example}");
-    };
-    if file.is_empty() {
-        bail!("{flag} {s}: the file name before `:` is missing; expected FILE.bvh:FRAME, e.g. {flag} {example}");
-    }
-    let frame = frame.trim();
-    let Ok(n) = frame.parse::<usize>() else {
-        bail!("{flag} {s}: `{frame}` is not a frame number (0, 1, 2, ... counted from the first frame); e.g. {flag} {example}");
-    };
-    Ok(ClipFrame { path: PathBuf::from(file), frame: n })
 }
 
 /// One body part's edit as given on the command line.
@@ -565,75 +540,9 @@ pub fn parse_seed(s: &str) -> anyhow::Result<u64> {
         .map_err(|_| anyhow::anyhow!("--seed {s}: not a whole number from 0 to 2^64-1; pass e.g. --seed 7"))
 }
 
-/// The path as the file system resolves it; for a file that does not exist yet, its folder resolved plus its name.
-fn resolved(p: &Path) -> Option<PathBuf> {
-    if let Ok(c) = p.canonicalize() {
-        return Some(c);
-    }
-    let parent = p.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    Some(parent.canonicalize().ok()?.join(p.file_name()?))
-}
-
-/// Refuses an output path that cannot be written before any work is done: a folder, a path whose folder is
-/// missing or is a file, an input file, or the other output.
-pub fn check_output(flag: &str, out: &Path, inputs: &[&Path]) -> anyhow::Result<()> {
-    if out.file_name().is_none() || out.as_os_str().is_empty() {
-        bail!("{flag} {}: not a file path; pass one such as out.bvh", out.display());
-    }
-    if out.is_dir() {
-        bail!(
-            "{flag} {}: this is a folder; pass a file path inside it such as {}",
-            out.display(),
-            out.join("out.bvh").display()
-        );
-    }
-    let dir = out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    if !dir.is_dir() {
-        bail!("{flag} {}: the folder {} does not exist (or is a file); create it first", out.display(), dir.display());
-    }
-    let me = resolved(out);
-    for i in inputs {
-        if me.is_some() && resolved(i) == me {
-            bail!(
-                "{flag} {}: this path is already used (an input file or the other output); pass a different path so nothing is overwritten",
-                out.display()
-            );
-        }
-    }
-    Ok(())
-}
-
-/// Writes every `(path, bytes)` atomically, or none: if a later write fails, the earlier files are put back as
-/// they were (restored, or removed when they did not exist).
-pub fn write_all_or_nothing(files: &[(&Path, &[u8])]) -> anyhow::Result<()> {
-    let mut done: Vec<(&Path, Option<Vec<u8>>)> = Vec::new();
-    for (path, bytes) in files {
-        let before = std::fs::read(path).ok();
-        if let Err(e) = phasewise::io::atomic::write(path, bytes) {
-            for (p, old) in done.iter().rev() {
-                match old {
-                    Some(b) => {
-                        let _ = phasewise::io::atomic::write(p, b);
-                    }
-                    None => {
-                        let _ = std::fs::remove_file(p);
-                    }
-                }
-            }
-            return Err(e).with_context(|| {
-                format!(
-                    "cannot write {}; check that the folder exists and is writable (nothing was written)",
-                    path.display()
-                )
-            });
-        }
-        done.push((path, before));
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
+    use super::super::common::ClipFrame;
     use super::*;
 
     fn ordered(flags: &[(Flag, &str)]) -> Vec<(usize, Flag, String)> {

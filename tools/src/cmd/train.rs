@@ -1,9 +1,8 @@
 //! `phasewise train {phase,moe,sampler}`: one subcommand per training stage, each in its own file; `train plot`
 //! redraws a run's loss PNG from its loss.csv.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use indicatif::{ProgressBar, ProgressStyle};
 use phasewise::train::common;
 
 use super::{train_context_phase, train_moe, train_phase, train_sampler};
@@ -61,33 +60,4 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Stage::ContextPhase(a) => train_context_phase::run(a),
         Stage::Plot(a) => plot(a),
     }
-}
-
-/// `--parts`: a body-part scheme, 1 (whole body), 2 or 5 parts (train phase, train moe).
-pub(super) fn parse_parts(s: &str) -> Result<usize, String> {
-    match s {
-        "1" | "2" | "5" => Ok(s.parse().expect("digit")),
-        _ => Err(format!("`{s}` is not a part scheme; use 1, 2 or 5")),
-    }
-}
-
-/// The progress bar of a training run of `steps` steps (train phase, train sampler).
-pub(super) fn progress_bar(steps: u64) -> ProgressBar {
-    let bar = ProgressBar::new(steps);
-    bar.set_style(
-        ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}, ETA {eta_precise}]")
-            .expect("static template"),
-    );
-    bar
-}
-
-/// The last line of a finished run: steps done, final train and validation losses, where it wrote.
-pub(super) fn print_outcome(outcome: &common::Outcome, out: &Path) {
-    eprintln!(
-        "trained {} steps; final train loss {:.5}, validation loss {}; wrote {}",
-        outcome.steps_done,
-        outcome.log.last().map_or(f64::NAN, |r| r.loss),
-        outcome.final_val.map_or("-".into(), |v| format!("{v:.5}")),
-        out.display()
-    );
 }

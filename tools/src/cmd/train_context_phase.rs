@@ -15,7 +15,7 @@ use phasewise::train::context_phase::{
     build_model, default_train_config, pae_online_estimate, phase_error, stretches, ContextPhaseWorker,
 };
 
-use super::train::{print_outcome, progress_bar};
+use super::common::{print_outcome, progress_bar};
 
 /// Context frames (the sampler's).
 const CONTEXT: usize = 10;

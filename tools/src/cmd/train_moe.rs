@@ -15,7 +15,7 @@ use phasewise::rng::Rng;
 use phasewise::train::common::{self, RunOptions, TrainConfig};
 use phasewise::train::moe::{MoeData, MoeTrainer, PhaseSource, ROLLOUT_FRAMES};
 
-use super::train::parse_parts;
+use super::common::parse_parts;
 
 #[derive(clap::Args)]
 pub struct Args {

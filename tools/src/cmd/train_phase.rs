@@ -10,7 +10,7 @@ use phasewise::models::pae::{self, default_channels};
 use phasewise::train::common::{self, RunOptions};
 use phasewise::train::pae::{build_model, config_for, dataset_inputs, default_train_config, label_dataset, PaeWorker};
 
-use super::train::{parse_parts, print_outcome, progress_bar};
+use super::common::{parse_parts, print_outcome, progress_bar};
 
 #[derive(clap::Args)]
 pub struct Args {

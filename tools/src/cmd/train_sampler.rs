@@ -17,7 +17,7 @@ use phasewise::train::sampler::{
     SamplerData, SamplerWorker, MAX_LEN, MAX_MAX_LEN, MIN_LEN,
 };
 
-use super::train::{print_outcome, progress_bar};
+use super::common::{print_outcome, progress_bar};
 
 #[derive(clap::Args)]
 pub struct Args {

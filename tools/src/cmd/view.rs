@@ -26,7 +26,7 @@ use anyhow::{bail, Context as _};
 use phasewise::motion::{bvh, kinematics, profile, Clip, Profile};
 use phasewise::plot::viewer::{GifOptions, Scene, ViewClip, WorldFrame};
 
-use super::infill::{check_output, parse_clip_frame, write_all_or_nothing};
+use super::common::{check_output, parse_clip_frame, write_all_or_nothing};
 use super::inspect::print_out;
 
 /// Most clips on one page (the palette has 8 colours).

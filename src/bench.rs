@@ -2,11 +2,11 @@
 //! random weights at their real shapes (RSMT's 23-joint skeleton, 10 phase channels in 2 parts, z 32, style
 //! clips of 119 frames), validate-then-time of a runtime frame, one training step of each stage with the
 //! training loop's batch split (per-thread gradients, reduced in thread order, then the optimizer), and the
-//! FLOP counts the rooflines are computed from. Nothing here asserts a time.
+//! FLOP counts the rooflines are computed from. Nothing here asserts a time. It sits above both `runtime` and
+//! `train`, which it measures, so the inference runtime carries no training code.
 
 use std::time::Instant;
 
-use super::{InferState, Precision, Runtime, RuntimeOptions};
 use crate::kernels::Par;
 use crate::models::moe::rollout::{contact_count, LossSettings, Rollout, RolloutData};
 use crate::models::moe::{Moe, MoeConfig, MoeDecoder, MoeStepCache, PoseLayout};
@@ -17,6 +17,7 @@ use crate::models::sampler::{
 use crate::optim::{Adam, AdamConfig};
 use crate::params::{Grads, Params};
 use crate::rng::Rng;
+use crate::runtime::{InferState, Precision, Runtime, RuntimeOptions};
 use crate::train::sampler::{scale_output_grads, SamplerBatch};
 
 /// Style clip length of the benchmarks (N = 111 tokens, as RSMT's).
@@ -539,19 +540,7 @@ pub fn process_cpu_seconds() -> Option<f64> {
     Some((u + s) / 100.0)
 }
 
-/// FLOPs of the per-frame parts: recurrent (encoders, style embedding, LSTM), phase decoder, BPMoE decoder.
-#[derive(Clone, Copy, Debug)]
-pub struct FrameFlops {
-    pub recurrent: f64,
-    pub decoder: f64,
-    pub moe: f64,
-}
-
-impl FrameFlops {
-    pub fn total(&self) -> f64 {
-        self.recurrent + self.decoder + self.moe
-    }
-}
+pub use crate::runtime::FrameFlops;
 
 /// `Par` for a thread count.
 pub fn par_of(threads: usize) -> Par {
