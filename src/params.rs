@@ -94,7 +94,7 @@ pub struct Params {
 /// A weight matrix `W (rows, cols)` (row-major, PyTorch's `(out, in)`) packed once as both B operands the
 /// layers multiply by: `Wᵀ` for `y = x Wᵀ` and `W` for `dx = dY W` (see `nn::matmul`). A training step
 /// runs each product once per rollout step and worker: packing once per update instead of on every call
-/// measured 1.2-1.35x on the sampler's 16-row products (session 7, `tune packed`).
+/// measured 1.2-1.35x on the sampler's 16-row products (`tune packed`).
 #[derive(Clone, Debug)]
 pub struct MatrixPacks {
     pub rows: usize,

@@ -94,7 +94,7 @@ fn bad_tracking_settings_are_refused_with_an_error() {
 
 /// The shipped model on a long transition cut from one walk (120 frames, so the ground truth is the clip's own
 /// frames): tracked, the root's ground position stays nearer the ground truth's over the transition than the
-/// network's own. Measured (session 15): 16.2 cm on average for the network alone, 3.1 tracked; the bound is
+/// network's own. Measured: 16.2 cm on average for the network alone, 3.1 tracked; the bound is
 /// half the network's, a margin for a retrained bundle.
 #[test]
 fn on_the_shipped_model_tracking_keeps_a_long_transition_nearer_the_ground_truths_path() {

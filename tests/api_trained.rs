@@ -94,7 +94,7 @@ fn transitions_start_at_the_context_and_end_on_the_target() {
     // and 1.2, and a frame-convention bug (a turned or shifted window frame) puts frames tens of cm off from
     // the first step on. The step-5000 checkpoint (limb IK on): worst first frame 7.4 cm, last frame 13.0 cm,
     // 0.078 of a walk's distance; the step-7000 one: 6.2 cm, 9.5 cm, 0.068; the step-16300 one: 5.6 cm,
-    // 3.8 cm, 0.046; the shipped fine-tune of it (session 9): 5.1 cm, 5.9 cm, 0.039. The bounds are about
+    // 3.8 cm, 0.046; the shipped fine-tune of it: 5.1 cm, 5.9 cm, 0.039. The bounds are about
     // 1.5-2.5x the measured worst of those (a retrained bundle that lands worse than this fails).
     assert!(worst_first < FIRST_MAX_CM, "a first frame jumps {worst_first:.2} cm from the context");
     assert!(worst_target < TARGET_MAX_CM, "a last frame misses the target by {worst_target:.2} cm");

@@ -1,4 +1,4 @@
-//! What the shipped model must show (issue 6 §5), measured on `assets/models/phasewise-2part` and the shipped
+//! What the shipped model must show, measured on `assets/models/phasewise-2part` and the shipped
 //! clips: the output starts at the context and ends at the target keyframe; scaling the legs' amplitude
 //! changes the leg lift monotonically while the arms change little; scaling a part's frequency changes its
 //! number of cycles; the written BVH reloads with the right frame count and frame time; the same seed gives
@@ -15,7 +15,7 @@
 //!
 //! Edits are isolated by default (the parts not edited keep their unedited motion exactly; docs/API.md,
 //! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. One
-//! behaviour does not hold on the shipped sampler (session 9: the step-16300 sampler fine-tuned on
+//! behaviour does not hold on the shipped sampler (the step-16300 sampler fine-tuned on
 //! transitions of 20-160 frames): the feet's steps following the legs' frequency scale (the knees' lift
 //! does, as in the paper's Fig. 5 (g), and the hands follow the arms'). Its test is `#[ignore]`d with the
 //! measured numbers as the reason and its assertions unchanged; `cargo test --release --test
@@ -256,7 +256,7 @@ fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() 
 
 /// The same on the paper's single chain (`Edits::coupled`): the edited phases reach the whole body through
 /// the sampler, so how little the arms move is the network's doing.
-// Ignored on every sampler shipped before session 9 (step 16300: the arm joints' rotation range changed
+// Ignored on every sampler shipped before the 20-160-frame fine-tune (step 16300: the arm joints' rotation range changed
 // 0.31 relative against the knees' 0.57; step 7000: 1.16 against 0.62). The shipped fine-tune: knee-height
 // range 7.73 < 8.82 < 11.91 cm, arms 0.17 against the knees' 0.47.
 #[test]
@@ -413,7 +413,7 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
             between two keyframes is held by the distance and the time between \
             them: the style clip's part phases swapped for the walk's own played x0.5 or x1.6 left the ankle at \
             3 crossings, and whole transitions of 20 or 80 frames (the walk retimed) missed the 40-frame target \
-            by 63 and 68 cm, i.e. the sampler keeps its data's walking pace (session 6). See docs/API.md, Edits"]
+            by 63 and 68 cm, i.e. the sampler keeps its data's walking pace. See docs/API.md, Edits"]
 fn leg_frequency_scale_changes_the_number_of_foot_cycles() {
     let Some(model) = model() else { return };
     let lm = landmarks(model, &clip(WALK));

@@ -1,4 +1,4 @@
-//! The runtime's steady-state frame does not touch the heap (issue 8): a counting global allocator wraps the
+//! The runtime's steady-state frame does not touch the heap: a counting global allocator wraps the
 //! system one for this test binary. It counts allocations on every thread while armed (the runtime's helper
 //! thread included, which is why the test runs the frames itself and arms the counter only around them); the
 //! harness's own threads are idle then (a single test in this binary).

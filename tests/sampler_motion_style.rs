@@ -169,7 +169,7 @@ fn the_motion_style_path_trains() {
     }
     // Adam on one fixed batch: the loss must fall by over 10% in 20 steps (measured: about 1-4% per step from a
     // random init, 142.6 -> 99.4 over 19 steps; the loss is large because the random BPMoE drifts far from the
-    // data), and no step may raise it by more than 1%. Until session 10 this asked for a fall at EVERY step;
+    // data), and no step may raise it by more than 1%. An earlier version asked for a fall at EVERY step;
     // the balanced GEMM depth blocks of that session changed the products' rounding and the 20th step then
     // rose by 0.55% (99.44 -> 99.99): Adam at a fixed rate of 1e-2 overshooting where the loss bends, not a
     // gradient error. A wrong gradient (sign, scale, a missing path) raises the loss or stalls it at every

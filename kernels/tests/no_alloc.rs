@@ -1,4 +1,4 @@
-//! Steady-state kernel calls do not touch the heap (issue 8: per-frame inference must not allocate).
+//! Steady-state kernel calls do not touch the heap (per-frame inference must not allocate).
 //! A counting global allocator wraps the system one for this test binary only. It counts only allocations made
 //! by the thread under test (a `Par::Seq` call runs entirely on it): the test harness's own threads allocate
 //! at times of their own, which made a process-wide count flaky on a loaded machine.

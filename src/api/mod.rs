@@ -1,4 +1,4 @@
-//! The in-betweening library API (issue 6 §1): load a trained model bundle, start a transition from a user's
+//! The in-betweening library API: load a trained model bundle, start a transition from a user's
 //! clips, and get world poses of the source skeleton back, one frame at a time, with per-body-part edits.
 //!
 //! ```text

@@ -62,7 +62,7 @@ fn valid_gain_and_clamp(gain: f32, max_cm_per_frame: f32) -> bool {
 fn clamp_length(c: [f32; 2], max: f32) -> [f32; 2] {
     let len = (c[0] * c[0] + c[1] * c[1]).sqrt();
     if len > max {
-        // One factor for both coordinates, as the reports of sessions 12-15 were computed.
+        // One factor for both coordinates, as the committed reports were computed.
         let k = max / len;
         [c[0] * k, c[1] * k]
     } else {

@@ -1173,7 +1173,7 @@ pub fn rollout_loss<C>(
     lp
 }
 
-/// The online sampler for the in-betweening API (issue 6): one frame per [`step`](SamplerState::step), with
+/// The online sampler for the in-betweening API: one frame per [`step`](SamplerState::step), with
 /// edits that may change between steps, for a batch of characters. A clone continues independently from the
 /// same point (the API's part-isolated edits run an unedited copy beside the edited one).
 #[derive(Clone)]

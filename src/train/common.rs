@@ -389,7 +389,7 @@ pub fn epoch_permutation(seed: u64, epoch: u64, n: usize) -> Vec<usize> {
 /// thread). Workers never share state, so the results do not depend on scheduling.
 ///
 /// Every worker flushes subnormals to zero (`fpenv`): a trained network's gradients hold enough of them that
-/// a sampler step on the shipped model took 0.95 s without and 0.53 s with the flush (session 7, the same
+/// a sampler step on the shipped model took 0.95 s without and 0.53 s with the flush (the same
 /// checkpoint, 100 steps each, machine otherwise idle); random weights (the benchmarks) hardly have any.
 fn par_map<T: Send, R: Send>(items: Vec<T>, f: impl Fn(T) -> R + Sync) -> Vec<R> {
     let _flush = FlushDenormals::new();
@@ -648,7 +648,7 @@ pub fn train<M: Model>(
 
     // The reduction, clipping and optimizer run on this thread: the moments of AMSGrad fill with subnormals
     // (v = β₂ v + (1 - β₂) g² of tiny gradients), and the update of the shipped sampler's 3 M parameters took
-    // 46 ms of a 0.4 s step without the flush (session 7). The workers set their own (`par_map`).
+    // 46 ms of a 0.4 s step without the flush. The workers set their own (`par_map`).
     let _flush = FlushDenormals::new();
     let mut workers: Vec<M> = (0..cfg.threads).map(|_| model.clone()).collect();
     let mut grads: Vec<Grads> = (0..cfg.threads).map(|_| params.new_grads()).collect();

@@ -1,5 +1,5 @@
 //! `phasewise bench infer` end to end on the `small` config (`--quick`): every JSON line parses and each
-//! measurement carries the fields issue 8 asks for, with a positive, finite figure and roofline fraction. The
+//! measurement carries the fields the benchmarks report, with a positive, finite figure and roofline fraction. The
 //! fraction is a ratio of two timings taken moments apart (the frame and the bandwidth/FMA probes), so it has
 //! no upper bound here: on a loaded machine the probe can read a fifth of the idle bandwidth and the fraction
 //! exceed 4 (measured in a CI run beside a training), and no test asserts a timing.

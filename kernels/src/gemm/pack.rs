@@ -86,7 +86,7 @@ pub(crate) unsafe fn pack_b(
             if w == nr && nr.is_multiple_of(16) {
                 // Full panels in runs of a constant 16 floats, which compile to vector moves in the caller's
                 // ISA. A `copy_nonoverlapping` of run-time length `w` compiled to a `memmove` call per row: 16%
-                // of the LSTM `dx` product's time on Zen 5 (perf, session 11).
+                // of the LSTM `dx` product's time on Zen 5 (perf).
                 for p in 0..kc {
                     let src = b.at(p0 + p, j0 + jb);
                     for q in (0..nr).step_by(16) {

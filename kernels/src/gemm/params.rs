@@ -3,7 +3,7 @@
 //! The machine they are derived for (`lscpu`, Xeon "Emerald Rapids" class, KVM): per core L1d 48 KiB,
 //! L2 2 MiB; L3 300 MiB shared; 2 cores; 2 FMA units of 512 bits per core. The two L2 budgets below
 //! ([`b_block_l2_bytes`], [`prepacked_a_block_bytes`]) follow the L2 of the CPU the code runs on
-//! ([`caches`]). Checked on a second machine (session 11, AMD EPYC Zen 5, KVM: L1d 48 KiB, L2 1 MiB, L3 32
+//! ([`caches`]). Checked on a second machine (AMD EPYC Zen 5, KVM: L1d 48 KiB, L2 1 MiB, L3 32
 //! MiB; `tune`, alternating): MC = 420 against 840 on 1024^3, 2048^3 and `TN 4096 x 1024 x 64` measured
 //! within noise either way, so MC, KC and NC stay as derived here.
 //!
@@ -151,7 +151,7 @@ pub fn b_block_l2_bytes() -> usize {
 /// Bytes of packed A the prepacked product ([`super::prepacked`]) keeps resident over its depth loop: half of
 /// this core's L2, like [`b_block_l2_bytes`]. It was a constant 1 MiB, half the Xeon's L2 but all of Zen 5's,
 /// where the LSTM `dx` at batch 256 (`NN 256 x 1024 x 4096`, B prepacked) then ran at 60% of the FMA peak
-/// against 72% unpacked (kernels/BENCHMARKS.md, session 11).
+/// against 72% unpacked (kernels/BENCHMARKS.md).
 pub fn prepacked_a_block_bytes() -> usize {
     caches().l2 / 2
 }
@@ -170,7 +170,7 @@ pub fn balanced_block(len: usize, blk_len: usize, unit: usize) -> usize {
 /// Why balanced: with KC = 192 the models' ragged depths leave thin last blocks (k = 263: 192 + 71; k = 222:
 /// 192 + 30; k = 1024: 5 x 192 + 64). A thin block pays a whole C tile's load and store, the prefetches and the
 /// loop entry for few FMAs. Balanced, 263 is 132 + 131, 222 is 112 + 110, 1024 is 5 x 172 + 164, 4096 is
-/// 21 x 188 + 148 (was 21 x 192 + 64). Measured (session 10, `tune` before and after alternating, thread CPU
+/// 21 x 188 + 148 (was 21 x 192 + 64). Measured (`tune` before and after alternating, thread CPU
 /// time, two rounds, background training stopped; kernels/BENCHMARKS.md): `NN 64x1024x4096` (the LSTM's `dx`
 /// at paper size) 74.7 / 72.6 -> 83.1 / 81.4 GFLOP/s; the other training shapes moved within this VM's noise
 /// (about 10%), either way.

@@ -20,12 +20,12 @@
 //! `prefetcht0` per iteration) measured within noise on the GEMM shapes and was left out.
 //!
 //! **Which form runs depends on the core** ([`broadcast_form`]). The figures above are from the Intel Xeon
-//! (Emerald Rapids class) the kernel was written on. On AMD Zen 5 (EPYC, family 26, KVM; session 11, machine
+//! (Emerald Rapids class) the kernel was written on. On AMD Zen 5 (EPYC, family 26, KVM; machine
 //! otherwise idle, `tune ukernel 192 V` and `tune ukernel-ab 192 10`) it is the other way round: the folded
 //! form ran at 79-80% of the FMA probe, the separate broadcasts (variant 0) at 98%, and the generic body at
 //! 94-95%; in 10 alternating rounds the folded form was 0.74-0.93x the generic body. Through whole products
 //! the separate form lifted the training shapes by 7-13% and the 1024^3 and 2048^3 squares by 10-15% on
-//! that machine (kernels/BENCHMARKS.md, session 11). So AMD gets `Separate` and every other vendor `Folded`;
+//! that machine (kernels/BENCHMARKS.md). So AMD gets `Separate` and every other vendor `Folded`;
 //! `PHASEWISE_AVX512_BROADCAST=folded|separate` overrides the choice, and the two forms give bit-identical
 //! results (test `avx512_broadcast_forms_agree_on_every_edge`), so the choice is never a numerical one.
 //!

@@ -1,4 +1,4 @@
-//! The C ABI of phasewise (issue 9 §1): load a model bundle, in-between one or many characters, edit body
+//! The C ABI of phasewise: load a model bundle, in-between one or many characters, edit body
 //! parts, and read poses back as rows of BVH channel values, from C, C++ or any language with a C FFI.
 //!
 //! The header `include/phasewise.h` is generated from this crate by cbindgen (`header/`, run by

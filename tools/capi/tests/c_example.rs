@@ -180,7 +180,7 @@ fn the_example_run_with_no_arguments_matches_the_rust_api() {
 fn the_example_on_the_shipped_model_matches_the_rust_api() {
     let bundle = repo().join("assets/models/phasewise-2part");
     if !bundle.join("model.toml").is_file() {
-        // The trained bundle is shipped separately (issue 6); the C path itself is covered above.
+        // The trained bundle is shipped separately; the C path itself is covered above.
         println!("note: {} is not in this checkout; the shipped-model run is not possible here", bundle.display());
         return;
     }

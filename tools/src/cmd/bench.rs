@@ -1,5 +1,5 @@
 //! `phasewise bench <what>`: measurements on this machine, never assertions: `gemm`, `infer` and `train`
-//! (issue 8), sharing the output conventions here: an aligned table for people, or with `--json` one JSON
+//! sharing the output conventions here: an aligned table for people, or with `--json` one JSON
 //! object per line with a `what` field.
 //!
 //! `bench infer` and `bench train` first probe the machine (FMA peak of the best path and read bandwidth at
