@@ -30,7 +30,7 @@ fn bvh_files(dir: &Path, out: &mut Vec<PathBuf>) {
 /// Which built-in profile the shared data's README says each folder is.
 fn expected_profile(path: &Path) -> Option<&'static str> {
     let s = path.to_string_lossy();
-    if s.contains("/bandai_namco/") {
+    if s.contains("/bandai_namco/") || s.contains("/bandai_namco_more/") {
         Some("bandai")
     } else if s.contains("/100style/") || s.contains("/100style_derived/") {
         Some("100style")
