@@ -697,7 +697,7 @@ impl Model {
         }
         if let Some(est) = &context_phase {
             let c = &est.config;
-            let want = super::super::models::context_phase::joints_of(&pc.part_joints);
+            let want = crate::models::context_phase::joints_of(&pc.part_joints);
             if c.profile != man.profile || c.parts != man.parts || c.channels != man.channels {
                 return Err(mismatch(format!(
                     "the context phase estimator is for {} parts x {} channels of `{}`, the PAE {} x {} of `{}`",
