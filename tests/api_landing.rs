@@ -1,11 +1,11 @@
 //! Landing (`api::landing`): the warp that puts a transition's last frame on the target keyframe. The warp
 //! itself on hand-made poses (exact landing, the smoothstep's small start, the shorter way round, nothing to
-//! do when already landed), then `Transition::run_landed` on a tiny random-weight bundle (whose frames miss
-//! the target by a lot, so the warp has work to do) and the evaluation's `_landed` method.
+//! do when already landed), then the `land` correction in `Transition::run` on a tiny random-weight bundle
+//! (whose frames miss the target by a lot, so the warp has work to do), which `step` leaves unwarped.
 
 use nalgebra::{UnitQuaternion, Vector3};
 use phasewise::api::landing::{land, landing_weight};
-use phasewise::api::{testing, Model, Request, Transition};
+use phasewise::api::{testing, Corrections, Model, Request, Transition};
 use phasewise::motion::{bvh, Clip};
 
 type WorldPose = (Vector3<f64>, Vec<UnitQuaternion<f64>>);
@@ -102,15 +102,20 @@ fn a_transition_already_on_the_target_is_unchanged() {
 }
 
 #[test]
-fn run_landed_ends_on_the_target_and_starts_where_run_does() {
+fn run_with_land_ends_on_the_target_and_starts_where_run_does() {
     let walk = clip("dataset-2_walk_normal_013.bvh");
     let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
     // Context and target from one clip, so both have the same bones and the target error can reach 0.
     let req = || Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone());
     let mut plain = Transition::start(&model, req()).unwrap();
     let frames = plain.run();
-    let mut landed_t = Transition::start(&model, req()).unwrap();
-    let landed = landed_t.run_landed();
+    let landing = || {
+        let mut r = req();
+        r.corrections.land = true;
+        r
+    };
+    let mut landed_t = Transition::start(&model, landing()).unwrap();
+    let landed = landed_t.run();
     assert_eq!(landed.len(), 30);
     assert!(landed_t.done());
     let miss = plain.target_error_cm(&frames[29]).unwrap();
@@ -128,15 +133,19 @@ fn run_landed_ends_on_the_target_and_starts_where_run_does() {
     assert!(root_shift(0) <= 3.0 / 900.0 * last_shift + 1e-9, "frame 1 moved {} of {last_shift}", root_shift(0));
     // With the foot lock on, the lock runs after the warp and keeps the last frame: still on the target.
     let mut locked_req = req();
-    locked_req.foot_lock = true;
+    locked_req.corrections = Corrections::parse("land+foot-lock").unwrap();
     let mut locked = Transition::start(&model, locked_req).unwrap();
-    let lf = locked.run_landed();
+    let lf = locked.run();
     assert!(locked.target_error_cm(&lf[29]).unwrap() < 1e-6 * miss.max(1.0), "the lock moved the landed last frame");
     // Frames taken online are left alone; the warp spreads over the rest.
-    let mut half = Transition::start(&model, req()).unwrap();
+    let mut half = Transition::start(&model, landing()).unwrap();
     let first: Vec<_> = (0..10).map(|_| half.step().unwrap()).collect();
-    let rest = half.run_landed();
+    let rest = half.run();
     assert_eq!(rest.len(), 20);
     assert_eq!(first[..], frames[..10]);
     assert!(half.target_error_cm(&rest[19]).unwrap() < 1e-6 * miss.max(1.0));
+    // Landing is not online: stepped to the end, a landed request gives the network's frames.
+    let mut stepped = Transition::start(&model, landing()).unwrap();
+    let all: Vec<_> = std::iter::from_fn(|| stepped.step()).collect();
+    assert_eq!(all, frames);
 }

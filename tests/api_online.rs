@@ -49,9 +49,9 @@ fn check(model: &Model, len: usize) {
     // The online corrections too.
     let full = |context: Clip| {
         let mut r = req(context);
-        r.foot_lock = true;
-        r.steering = Some(Default::default());
-        r.tracking = Some(Default::default());
+        r.corrections.foot_lock = true;
+        r.corrections.steering = Some(Default::default());
+        r.corrections.tracking = Some(Default::default());
         r
     };
     assert_eq!(frames(model, full(walk.clone())), frames(model, full(changed)), "a correction read past the context");

@@ -34,7 +34,7 @@ fn an_unbounded_steer_lands_the_root_and_gain_zero_changes_nothing() {
 
     // Gain 1 and a clamp that never binds: the last frame's correction is the whole miss left.
     let mut steered_req = req();
-    steered_req.steering = Some(Steering { gain: 1.0, max_cm_per_frame: 1e6 });
+    steered_req.corrections.steering = Some(Steering { gain: 1.0, max_cm_per_frame: 1e6 });
     let steered = run(&model, steered_req);
     let hit = ground_distance(&steered[n - 1], &target);
     // f32 states of positions of a few hundred cm: a few ulps of 3e-5.
@@ -42,13 +42,13 @@ fn an_unbounded_steer_lands_the_root_and_gain_zero_changes_nothing() {
     assert!(steered.iter().zip(&plain).any(|(a, b)| a != b), "steering changed nothing");
 
     let mut zero = req();
-    zero.steering = Some(Steering { gain: 0.0, max_cm_per_frame: 1.0 });
+    zero.corrections.steering = Some(Steering { gain: 0.0, max_cm_per_frame: 1.0 });
     assert_eq!(run(&model, zero), plain, "gain 0 must give the network's frames exactly");
 
     // A bounded steer moves the last frame's root by at most its clamp per frame beyond what the network does;
     // it lands nearer than the network alone, but (with 1 cm per frame over 30 frames) not necessarily on it.
     let mut bounded = req();
-    bounded.steering = Some(Steering::default());
+    bounded.corrections.steering = Some(Steering::default());
     let b = run(&model, bounded);
     let near = ground_distance(&b[n - 1], &target);
     assert!(near < miss, "the default steer ended {near} from the target, the network alone {miss}");
@@ -60,7 +60,7 @@ fn bad_steering_settings_are_refused_with_an_error() {
     let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
     for (gain, max) in [(1.5, 1.0), (-0.1, 1.0), (f32::NAN, 1.0), (1.0, 0.0), (1.0, -1.0), (1.0, f32::INFINITY)] {
         let mut req = Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone());
-        req.steering = Some(Steering { gain, max_cm_per_frame: max });
+        req.corrections.steering = Some(Steering { gain, max_cm_per_frame: max });
         match Transition::start(&model, req) {
             Err(e @ ApiError::BadSteering { .. }) => assert!(e.to_string().contains("gain"), "{e}"),
             Err(e) => panic!("gain {gain}, max {max}: another error: {e}"),
@@ -83,7 +83,7 @@ fn on_the_shipped_model_steering_brings_a_long_transition_nearer_its_target() {
     let target = Frame::of_clip(&walk, tf);
     let plain = run(&model, req());
     let mut s = req();
-    s.steering = Some(Steering::default());
+    s.corrections.steering = Some(Steering::default());
     let steered = run(&model, s);
     let (miss, near) = (ground_distance(&plain[n - 1], &target), ground_distance(&steered[n - 1], &target));
     eprintln!("root ground miss at frame {n}: network {miss:.2}, steered {near:.2} (file units)");

@@ -41,7 +41,7 @@ fn tracking_puts_the_root_on_the_line_and_moves_the_height_by_the_window_means()
 
     // Gain 1 and a clamp that never binds: every frame's root is on the line's point on the ground plane.
     let mut on = req();
-    on.tracking = Some(Tracking { gain: 1.0, max_cm_per_frame: 1e6, height: false });
+    on.corrections.tracking = Some(Tracking { gain: 1.0, max_cm_per_frame: 1e6, height: false });
     let tracked = run(&model, on);
     for k in 1..=n {
         let d = (root(&tracked[k - 1]) - line(k)).xz().norm();
@@ -51,14 +51,14 @@ fn tracking_puts_the_root_on_the_line_and_moves_the_height_by_the_window_means()
 
     // Gain 0 without height: the network's frames exactly.
     let mut zero = req();
-    zero.tracking = Some(Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: false });
+    zero.corrections.tracking = Some(Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: false });
     assert_eq!(run(&model, zero), plain, "gain 0 without height must give the network's frames exactly");
 
     // Height only: the ground path and the network's own state are untouched, so each frame's root height is
     // the plain one's plus the line's mean height over the last 30 frames less the network's (the 10 context
     // frames' heights fill both windows at first).
     let mut height = req();
-    height.tracking = Some(Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: true });
+    height.corrections.tracking = Some(Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: true });
     let lifted = run(&model, height);
     let mut own: Vec<f64> = (last - 9..=last).map(|f| root(&Frame::of_clip(&walk, f)).y).collect();
     let mut straight = own.clone();
@@ -83,7 +83,7 @@ fn bad_tracking_settings_are_refused_with_an_error() {
     let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
     for (gain, max) in [(1.5, 1.0), (-0.1, 1.0), (f32::NAN, 1.0), (1.0, 0.0), (1.0, -1.0), (1.0, f32::INFINITY)] {
         let mut req = Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone());
-        req.tracking = Some(Tracking { gain, max_cm_per_frame: max, height: true });
+        req.corrections.tracking = Some(Tracking { gain, max_cm_per_frame: max, height: true });
         match Transition::start(&model, req) {
             Err(e @ ApiError::BadTracking { .. }) => assert!(e.to_string().contains("gain"), "{e}"),
             Err(e) => panic!("gain {gain}, max {max}: another error: {e}"),
@@ -106,7 +106,7 @@ fn on_the_shipped_model_tracking_keeps_a_long_transition_nearer_the_ground_truth
     let req = || Request::new(walk.clone(), last, walk.clone(), last + n, n, walk.clone());
     let plain = run(&model, req());
     let mut t = req();
-    t.tracking = Some(Tracking::default());
+    t.corrections.tracking = Some(Tracking::default());
     let tracked = run(&model, t);
     let off = |frames: &[Frame]| {
         (1..=n)

@@ -140,7 +140,7 @@ fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
         for n in [20usize, 40] {
             let mut req = Request::new(c.clone(), last, c.clone(), last + n, n, style.clone());
             let plain = Transition::start(&model, req.clone()).unwrap().run();
-            req.foot_lock = true;
+            req.corrections.foot_lock = true;
             let locked = Transition::start(&model, req).unwrap().run();
             let (p, q) = (low_foot_slide(&b, last, &plain), low_foot_slide(&b, last, &locked));
             eprintln!(
@@ -164,7 +164,7 @@ fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
     assert!(locked_sum < 0.95 * plain_sum, "the foot lock left {locked_sum:.1} of {plain_sum:.1} cm of sliding");
 }
 
-/// The pelvis option (`Request::pelvis_from_spine`, `api::bridge::LimbIk`, "The pelvis") on the shipped
+/// The pelvis option (`Corrections::pelvis_from_spine`, `api::bridge::LimbIk`, "The pelvis") on the shipped
 /// model: the first generated frame of transitions cut from one clip lies nearer the clip's own next frame
 /// than the network's, whose hip rotation is about 30 degrees off there (docs/EVAL.md, "The hip rotation"),
 /// and the last frame still ends near the target (the relation is blended to the target's).
@@ -184,7 +184,7 @@ fn rebuilding_the_pelvis_from_the_spine_brings_the_first_frame_nearer_the_ground
             let req = Request::new(c.clone(), last, c.clone(), last + n, n, style.clone());
             let plain = Transition::start(&model, req.clone()).unwrap().run();
             let mut with = req;
-            with.pelvis_from_spine = true;
+            with.corrections.pelvis_from_spine = true;
             let mut t = Transition::start(&model, with).unwrap();
             let frames = t.run();
             net += dist(&b, &plain[0], &gt_next);

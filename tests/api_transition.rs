@@ -498,7 +498,7 @@ fn the_foot_lock_leaves_the_last_frame_and_the_skeleton_alone() {
     let f = fx();
     let plain = run(request(12));
     let mut r = request(12);
-    r.foot_lock = true;
+    r.corrections.foot_lock = true;
     let locked = run(r);
     assert_eq!(locked.len(), plain.len());
     assert!(locked.iter().all(|fr| fr.rotations.len() == f.walk.joints()

@@ -2,7 +2,7 @@
 //!
 //! The network is asked to land on the target, and gets near it: 2-6 cm (mean over the joints) on transitions
 //! cut from one clip, 22 cm on the demo's walk-to-run, and its root drifts more the longer the transition
-//! (docs/EVAL.md). An engine that must hit its keyframe can warp the frames after generating them, the
+//! (docs/EVALUATION.md). An engine that must hit its keyframe can warp the frames after generating them, the
 //! classic motion-warping post-process (Witkin and Popović 1995): measure the last frame's miss and spread its
 //! correction over the transition, zero at the context and whole at the end.
 //!
@@ -17,11 +17,12 @@
 //!
 //! Each joint's world rotation is corrected on its own, so a child's correction does not inherit its
 //! parent's; the local rotations the caller derives from the warped world rotations change smoothly too.
-//! It needs the last frame, so it runs on a whole transition, not online: `BatchTransition::run_landed` in
-//! the API, `infill --land` in the CLI, the `_landed` methods of the evaluation. What it costs: the warp
-//! moves a planted foot with the root (by `|d|` spread over the transition), so it adds foot skating where
-//! the miss is large; the evaluation reports the skating of the landed rows for that reason. With the foot
-//! lock on, `run_landed` runs the lock after the warp, on the warped frames.
+//! It needs the last frame, so it runs on a whole transition, not online: the `land` correction
+//! ([`Corrections`](super::Corrections)) applies in `Transition::run` / `BatchTransition::run` (`step` returns
+//! the unwarped frames), `--corrections land` in `phasewise infill` and `phasewise eval`. What it costs: the
+//! warp moves a planted foot with the root (by `|d|` spread over the transition), so it adds foot skating
+//! where the miss is large; the evaluation reports the skating of the landed rows for that reason. With the
+//! foot lock on, `run` runs the lock after the warp, on the warped frames.
 
 use nalgebra::{UnitQuaternion, Vector3};
 

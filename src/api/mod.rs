@@ -4,7 +4,8 @@
 //! ```text
 //! Model::load(dir)                                   the bundle: PAE + BPMoE + sampler + profile + model.toml
 //! Transition::start(&model, Request { context clip + last context frame, target clip + frame, length N,
-//!                                      style clip, seed, style swaps, edits, context phase window })
+//!                                      style clip, seed, style swaps, edits, context phase window,
+//!                                      corrections })
 //!   .step() -> Option<Frame>                         one generated frame (online); edits may change between steps
 //!   .run()  -> Vec<Frame>                            the rest of the N frames; the last one lands on the target
 //! BatchTransition::start(&model, Vec<Request>)       B characters advanced together, one `step` for all
@@ -24,6 +25,7 @@
 
 pub mod bridge;
 pub mod bundle;
+pub mod corrections;
 mod engine;
 pub mod footlock;
 pub mod landing;
@@ -33,6 +35,7 @@ pub mod transition;
 
 pub use bridge::{Frame, PhaseWindow};
 pub use bundle::{Bundle, Manifest, Model};
+pub use corrections::Corrections;
 pub use steering::{Steering, Tracking};
 pub use transition::{BatchTransition, Edits, PartEdit, Request, StyleSwap, Transition};
 
@@ -93,6 +96,8 @@ pub enum ApiError {
     BadSteering { gain: f32, max_cm_per_frame: f32 },
     #[error("bad line tracking (gain {gain}, max {max_cm_per_frame} cm per frame): the gain must be from 0 to 1 and the largest correction per frame a positive finite number of cm")]
     BadTracking { gain: f32, max_cm_per_frame: f32 },
+    #[error("bad corrections `{list}`: {what}; the corrections are none, no-ik, pelvis, steer, track, land, foot-lock, joined with + (e.g. track+land)")]
+    BadCorrections { list: String, what: String },
     #[error("{what}")]
     Batch { what: String },
     #[error("character {index}: {source}")]

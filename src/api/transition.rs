@@ -24,6 +24,8 @@
 //!   edited parts they hang from. The root (position and rotation) follows the part that holds it. It costs
 //!   a second sampler step per frame while any character of the batch is edited. `coupled()` gives the
 //!   paper's behaviour (one chain, the whole body responds).
+//! * **Corrections** ([`Corrections`]): what runs on the network's frames (limb IK, pelvis, steering, line
+//!   tracking, landing, foot lock), one value with one documented default; `land` applies in `run()`.
 //!
 //! [`BatchTransition`] advances B requests of one length together (one sampler step for all B); frame k of
 //! character b is the same as a [`Transition`] of that request alone gives, to float rounding (the batched
@@ -33,6 +35,7 @@ use nalgebra::{UnitQuaternion, Vector3};
 
 use super::bridge::{self, BoundClip, Frame, PhaseWindow};
 use super::bundle::Model;
+use super::corrections::Corrections;
 use super::engine::{Engine, EngineInputs};
 use super::footlock::FootLock;
 use super::landing;
@@ -173,21 +176,9 @@ pub struct Request {
     pub edits: Edits,
     /// Which frames the context phases read (default [`PhaseWindow::Online`]: none after the context).
     pub phase_window: PhaseWindow,
-    /// Turn the limbs toward the model's predicted joint positions ([`LimbIk`](bridge::LimbIk), default
-    /// true); false gives FK of the predicted rotations alone.
-    pub limb_ik: bool,
-    /// Pin feet where they touch the ground ([`FootLock`](super::footlock::FootLock), a post-process after
-    /// the limb IK; the last frame stays the network's, on the target).
-    pub foot_lock: bool,
-    /// Steer the root toward the target online ([`steering`](super::steering); default None: the network's
-    /// own path, the paper's method).
-    pub steering: Option<Steering>,
-    /// Keep the root on interpolation's straight line to the target, the body the network's
-    /// ([`Tracking`]; default None). With steering too, steering corrects first.
-    pub tracking: Option<Tracking>,
-    /// Rebuild the pelvis' rotation from the spine's ([`LimbIk`](bridge::LimbIk), "The pelvis"; default
-    /// false: the network's hip rotation, which is 30 degrees off at the first frame on our models).
-    pub pelvis_from_spine: bool,
+    /// What runs on the network's frames: limb IK, pelvis, steering, tracking, landing, foot lock
+    /// ([`Corrections`]; default [`Corrections::default`]).
+    pub corrections: Corrections,
 }
 
 impl Request {
@@ -206,17 +197,10 @@ impl Request {
             swaps: Vec::new(),
             edits: Edits::none(),
             phase_window: PhaseWindow::default(),
-            limb_ik: true,
-            foot_lock: FOOT_LOCK_DEFAULT,
-            steering: None,
-            tracking: None,
-            pelvis_from_spine: false,
+            corrections: Corrections::default(),
         }
     }
 }
-
-/// Whether a [`Request`] locks the feet unless told otherwise.
-pub const FOOT_LOCK_DEFAULT: bool = false;
 
 /// One character's state-space inputs, ready for the engine.
 pub(crate) struct Prepared {
@@ -295,20 +279,18 @@ struct Character {
     last: usize,
     target_positions: Vec<Vector3<f64>>,
     /// The target keyframe as a world pose (root position cm, feature joints' world rotations): what
-    /// [`BatchTransition::run_landed`] warps the last frame onto.
+    /// [`BatchTransition::run`] warps the last frame onto when `land` is set.
     target_world: WorldPose,
+    /// [`Corrections::land`].
+    land: bool,
 }
 
 fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiError> {
     if req.length == 0 || req.length > MAX_LENGTH {
         return Err(ApiError::Length { length: req.length, max: MAX_LENGTH });
     }
-    if let Some(st) = req.steering.filter(|st| !st.is_valid()) {
-        return Err(ApiError::BadSteering { gain: st.gain, max_cm_per_frame: st.max_cm_per_frame });
-    }
-    if let Some(t) = req.tracking.filter(|t| !t.is_valid()) {
-        return Err(ApiError::BadTracking { gain: t.gain, max_cm_per_frame: t.max_cm_per_frame });
-    }
+    let corr = req.corrections;
+    corr.check()?;
     let (amp, freq) = req.edits.resolve(model)?;
     let ctx_n = model.context_frames();
     let context = bridge::bind(model, req.context, "context")?;
@@ -347,20 +329,8 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         .map(|o| Vector3::new(o[0] as f64, o[1] as f64, o[2] as f64))
         .collect();
     let world_rots = |m: &bridge::Motion, t: usize| (0..m.seq.joints).map(|j| m.seq.rot(t, j)).collect::<Vec<_>>();
-    let ik = (req.limb_ik || req.pelvis_from_spine).then(|| {
-        let ik = bridge::LimbIk::new(pose, offsets.clone());
-        let ik = if req.pelvis_from_spine {
-            ik.with_pelvis(&world_rots(&cm, last), &world_rots(&tm, req.target_frame))
-        } else {
-            ik
-        };
-        if req.limb_ik {
-            ik
-        } else {
-            ik.without_limbs()
-        }
-    });
-    let foot_lock = if req.foot_lock {
+    let ik = limb_ik(&corr, pose, &offsets, || (world_rots(&cm, last), world_rots(&tm, req.target_frame)));
+    let foot_lock = if corr.foot_lock {
         let ctx_pos: Vec<Vector3<f64>> = (last + 1 - ctx_n..=last)
             .flat_map(|t| (0..cm.seq.joints).map(move |j| (t, j)))
             .map(|(t, j)| cm.seq.pos(t, j))
@@ -381,12 +351,35 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         isolate: req.edits.isolate,
         ik,
         foot_lock,
-        steering: req.steering,
-        tracking: req.tracking,
+        steering: corr.steering,
+        tracking: corr.tracking,
     };
     let target_world: WorldPose =
         (tm.hip(req.target_frame), (0..tm.seq.joints).map(|j| tm.seq.rot(req.target_frame, j)).collect());
-    Ok((prep, Character { context, last, target_positions, target_world }))
+    Ok((prep, Character { context, last, target_positions, target_world, land: corr.land }))
+}
+
+/// The limb IK the corrections ask for (None: FK of the predicted rotations): limbs turned toward the
+/// predicted positions with `limb_ik`, the pelvis rebuilt from the spine with `pelvis_from_spine`, between
+/// the world rotations `pelvis_ends()` gives (the last context frame's, the target's).
+pub(crate) fn limb_ik(
+    corr: &Corrections, pose: &crate::models::moe::PoseLayout, offsets: &[Vector3<f64>],
+    pelvis_ends: impl FnOnce() -> (Vec<UnitQuaternion<f64>>, Vec<UnitQuaternion<f64>>),
+) -> Option<bridge::LimbIk> {
+    (corr.limb_ik || corr.pelvis_from_spine).then(|| {
+        let ik = bridge::LimbIk::new(pose, offsets.to_vec());
+        let ik = if corr.pelvis_from_spine {
+            let (from, to) = pelvis_ends();
+            ik.with_pelvis(&from, &to)
+        } else {
+            ik
+        };
+        if corr.limb_ik {
+            ik
+        } else {
+            ik.without_limbs()
+        }
+    })
 }
 
 /// One generated frame in the world: the profile root's position (cm) and every feature joint's rotation.
@@ -514,6 +507,37 @@ impl<'m> WorldBatch<'m> {
         let mut world = self.step_unlocked()?;
         self.lock_feet(&mut world);
         Some(world)
+    }
+
+    /// Every remaining frame of every character, `[character][frame]`: those with a target in `land_on`
+    /// warped onto it ([`landing::land`]; the frames before this call are not changed, the warp spreads over
+    /// the ones returned), then every character's foot lock run over its frames in order (on the warped
+    /// frames, so the warp does not drag a planted foot; the lock keeps the last frame on the target).
+    /// Without landing this gives what [`step`](Self::step) gives frame by frame: the lock reads only the
+    /// frames it is given, in order.
+    pub fn run(&mut self, land_on: &[Option<&WorldPose>]) -> Vec<Vec<WorldPose>> {
+        let mut worlds: Vec<Vec<WorldPose>> = vec![Vec::new(); self.facings.len()];
+        while let Some(poses) = self.step_unlocked() {
+            for (w, p) in worlds.iter_mut().zip(poses) {
+                w.push(p);
+            }
+        }
+        for (poses, target) in worlds.iter_mut().zip(land_on) {
+            if let Some(target) = target {
+                landing::land(poses, target);
+            }
+        }
+        // The locks, frame by frame across the characters (each lock is stateful and must see its frames in
+        // order).
+        let frames = worlds.first().map_or(0, Vec::len);
+        for f in 0..frames {
+            let mut frame: Vec<WorldPose> = worlds.iter().map(|w| w[f].clone()).collect();
+            self.lock_feet(&mut frame);
+            for (w, p) in worlds.iter_mut().zip(frame) {
+                w[f] = p;
+            }
+        }
+        worlds
     }
 
     /// Applies each character's foot lock (if it has one) to its pose of the next frame, in order: what
@@ -699,7 +723,19 @@ impl<'m> BatchTransition<'m> {
         Ok(())
     }
 
-    /// The next frame of every character (`None` once all N frames are out).
+    /// Sets character `character`'s [`Corrections::land`] after the start: the warp is read in
+    /// [`run`](Self::run) only, so it may change until then (the other corrections run from the first step).
+    pub fn set_land(&mut self, character: usize, land: bool) -> Result<(), ApiError> {
+        let n = self.chars.len();
+        let c = self.chars.get_mut(character).ok_or_else(|| ApiError::Batch {
+            what: format!("character {character} does not exist; the batch has {n}"),
+        })?;
+        c.land = land;
+        Ok(())
+    }
+
+    /// The next frame of every character (`None` once all N frames are out): the network's frame with the
+    /// online corrections; [`Corrections::land`] applies in [`run`](Self::run) only (it needs the last frame).
     pub fn step(&mut self) -> Option<Vec<Frame>> {
         let world = self.world.step()?;
         Some(
@@ -711,43 +747,16 @@ impl<'m> BatchTransition<'m> {
         )
     }
 
-    /// The remaining frames: `[character][frame]`.
+    /// The remaining frames: `[character][frame]`. A character whose corrections `land` gets its frames warped
+    /// so that its last frame is its target keyframe exactly ([`landing`]: the root's and every joint's miss at
+    /// the last frame, spread over the frames by a smoothstep, none at the context). Landing is not online: it
+    /// runs every remaining step before returning, and frames already taken with [`step`](Self::step) (which
+    /// does not warp) are not changed; the warp spreads over the remaining ones. With the foot lock on too,
+    /// the lock runs on the warped frames (so the warp does not drag a planted foot; the lock keeps the last
+    /// frame on the target).
     pub fn run(&mut self) -> Vec<Vec<Frame>> {
-        let mut out: Vec<Vec<Frame>> = vec![Vec::new(); self.chars.len()];
-        while let Some(frames) = self.step() {
-            for (o, f) in out.iter_mut().zip(frames) {
-                o.push(f);
-            }
-        }
-        out
-    }
-
-    /// The remaining frames, `[character][frame]`, warped so that each character's last frame is its target
-    /// keyframe exactly ([`landing`]: the root's and every joint's miss at the last frame,
-    /// spread over the frames by a smoothstep, none at the context). Not online: it runs every remaining step
-    /// before returning. Frames already taken with [`step`](Self::step) are not changed; the warp spreads over
-    /// the remaining ones. With the foot lock on, the lock runs on the warped frames (so the warp does not drag
-    /// a planted foot; the lock keeps the last frame on the target).
-    pub fn run_landed(&mut self) -> Vec<Vec<Frame>> {
-        let mut worlds: Vec<Vec<WorldPose>> = vec![Vec::new(); self.chars.len()];
-        while let Some(poses) = self.world.step_unlocked() {
-            for (w, p) in worlds.iter_mut().zip(poses) {
-                w.push(p);
-            }
-        }
-        for (poses, c) in worlds.iter_mut().zip(&self.chars) {
-            landing::land(poses, &c.target_world);
-        }
-        // The locks, frame by frame across the characters (each lock is stateful and must see its frames in
-        // order).
-        let frames = worlds.first().map_or(0, Vec::len);
-        for f in 0..frames {
-            let mut frame: Vec<WorldPose> = worlds.iter().map(|w| w[f].clone()).collect();
-            self.world.lock_feet(&mut frame);
-            for (w, p) in worlds.iter_mut().zip(frame) {
-                w[f] = p;
-            }
-        }
+        let land_on: Vec<Option<&WorldPose>> = self.chars.iter().map(|c| c.land.then_some(&c.target_world)).collect();
+        let worlds = self.world.run(&land_on);
         worlds
             .into_iter()
             .zip(&self.chars)
@@ -836,20 +845,16 @@ impl<'m> Transition<'m> {
         })
     }
 
-    /// The next generated frame (`None` once all N are out).
+    /// The next generated frame (`None` once all N are out), with the online corrections; `land` applies in
+    /// [`run`](Self::run) only ([`BatchTransition::step`]).
     pub fn step(&mut self) -> Option<Frame> {
         self.inner.step().map(|mut v| v.remove(0))
     }
 
-    /// The remaining generated frames.
+    /// The remaining generated frames, warped onto the target keyframe when the corrections `land`
+    /// ([`BatchTransition::run`]).
     pub fn run(&mut self) -> Vec<Frame> {
         self.inner.run().remove(0)
-    }
-
-    /// The remaining generated frames, warped so that the last is the target keyframe exactly
-    /// ([`BatchTransition::run_landed`]).
-    pub fn run_landed(&mut self) -> Vec<Frame> {
-        self.inner.run_landed().remove(0)
     }
 
     /// Mean distance (cm) over the feature joints between `frame` and the target keyframe.

@@ -123,8 +123,9 @@ fn infill_writes_context_then_generated_frames_and_a_summary() {
     std::fs::remove_dir_all(&d).ok();
 }
 
-/// `--land` warps the frames onto the target (`api::landing`): the written BVH's last frame is the run's
-/// keyframe, the summary says how far the network's own last frame was, and the context frames are untouched.
+/// `--corrections land` warps the frames onto the target (`api::landing`): the written BVH's last frame is the
+/// run's keyframe, the summary says how far the network's own last frame was, and the context frames are
+/// untouched; the hidden alias `--land` does the same.
 #[test]
 fn infill_land_ends_on_the_target_keyframe() {
     let d = temp_dir("land");
@@ -132,12 +133,12 @@ fn infill_land_ends_on_the_target_keyframe() {
     let o = run(&strs(&infill(&plain_out, &["--json"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let plain: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(plain["landed"], false);
+    assert_eq!(plain["corrections"], serde_json::json!([]), "the default is the network alone: {plain}");
     assert!(plain["network_target_error_cm"].is_null());
-    let o = run(&strs(&infill(&landed_out, &["--json", "--land"])));
+    let o = run(&strs(&infill(&landed_out, &["--json", "--corrections", "land"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let landed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(landed["landed"], true);
+    assert_eq!(landed["corrections"], serde_json::json!(["land"]));
     let miss = plain["target_error_cm"].as_f64().unwrap();
     // The random-weight bundle misses by far; --land reports that miss and lands.
     assert!(miss > 5.0, "the tiny bundle was expected to miss (by {miss} cm)");
@@ -154,7 +155,7 @@ fn infill_land_ends_on_the_target_keyframe() {
     std::fs::remove_dir_all(&d).ok();
 }
 
-/// `--track` keeps the root on the straight line to the target (`api::steering::Tracking`): the summary says
+/// `--corrections track` keeps the root on the straight line to the target (`api::steering::Tracking`): the summary says
 /// so, and the last frame ends nearer the target than the network's own (the tiny bundle strays by far).
 #[test]
 fn infill_track_pulls_the_root_onto_the_line_to_the_target() {
@@ -163,11 +164,11 @@ fn infill_track_pulls_the_root_onto_the_line_to_the_target() {
     let o = run(&strs(&infill(&plain_out, &["--json"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let plain: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(plain["tracked"], false);
-    let o = run(&strs(&infill(&tracked_out, &["--json", "--track"])));
+    assert_eq!(plain["corrections"], serde_json::json!([]));
+    let o = run(&strs(&infill(&tracked_out, &["--json", "--corrections", "track"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let tracked: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(tracked["tracked"], true);
+    assert_eq!(tracked["corrections"], serde_json::json!(["track"]));
     let (miss, near) = (plain["target_error_cm"].as_f64().unwrap(), tracked["target_error_cm"].as_f64().unwrap());
     assert!(miss > 5.0, "the tiny bundle was expected to miss (by {miss} cm)");
     assert!(near < miss, "tracked {near} cm from the target, the network alone {miss}");
@@ -193,7 +194,7 @@ fn infill_reads_nothing_after_the_context_frame() {
     let changed_path = d.join("walk-changed.bvh");
     bvh::write(&changed, &changed_path).unwrap();
     let style = clip("dataset-2_wave-right-hand_normal_001.bvh");
-    for extra in [&[][..], &["--track", "--foot-lock", "--steer"][..]] {
+    for extra in [&[][..], &["--corrections", "track+foot-lock+steer"][..]] {
         let (a, b) = (d.join("a.bvh"), d.join("b.bvh"));
         let args = with(&infill(&a, extra), "--style", &style);
         let o = run(&strs(&args));

@@ -293,15 +293,32 @@ PwStatus pw_inbetweener_clear_edits(PwInbetweener *inbetweener, size_t character
 // `inbetweener` a live handle.
 PwStatus pw_inbetweener_set_seed(PwInbetweener *inbetweener, size_t character, uint64_t seed);
 
+// What runs on `character`'s frames, in the library's list form (`phasewise::api::Corrections::parse`):
+// `"none"` (the network alone) or names joined by `+`, from `no-ik`, `pelvis`, `steer`, `track`, `land`,
+// `foot-lock` (e.g. `"track+land"`; steering and tracking at their default settings). It replaces every
+// correction of the character, including what the single setters below set, and takes effect at the next
+// `pw_inbetweener_start`. Until it is called a character has the library's default corrections. `land`
+// applies in `pw_inbetweener_run` (the warp needs the whole transition); `pw_inbetweener_step` returns the
+// frames unwarped.
+//
+// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_INVALID_ARGUMENT` (an unknown or repeated name; the message
+// lists the valid ones; nothing is changed).
+//
+// # Safety
+// `inbetweener` a live handle; `list` NULL or a NUL-terminated UTF-8 string.
+PwStatus pw_inbetweener_set_corrections(PwInbetweener *inbetweener, size_t character, const char *list);
+
 // Whether `character`'s feet are pinned where they touch the ground (`enabled` non-zero; 0, the default,
-// gives the network's frames). A post-process by two-bone leg IK, faded out over the last 5 frames so the
-// last frame still lands on the target; it takes effect at the next `pw_inbetweener_start`.
+// gives the network's frames): the `foot-lock` correction alone (`pw_inbetweener_set_corrections`). A
+// post-process by two-bone leg IK, faded out over the last 5 frames so the last frame still lands on the
+// target; it takes effect at the next `pw_inbetweener_start`.
 //
 // # Safety
 // `inbetweener` a live handle.
 PwStatus pw_inbetweener_set_foot_lock(PwInbetweener *inbetweener, size_t character, int32_t enabled);
 
-// Steer `character`'s root toward its target while the transition runs (`phasewise::api::steering`): after
+// Steer `character`'s root toward its target while the transition runs (the `steer` correction with its
+// clamp set; `phasewise::api::steering`): after
 // each frame the root's predicted miss at the last frame is spread over the frames left, at most
 // `max_cm_per_frame` cm per frame (1 is the evaluated setting). 0, the default, turns steering off: the
 // root's path is the network's. A negative or non-finite value is an invalid argument. It takes effect at
@@ -312,17 +329,19 @@ PwStatus pw_inbetweener_set_foot_lock(PwInbetweener *inbetweener, size_t charact
 PwStatus pw_inbetweener_set_steering(PwInbetweener *inbetweener, size_t character, float max_cm_per_frame);
 
 // Whether `character`'s root is kept on the straight line from its last context frame to its target
-// (`enabled` non-zero; `phasewise::api::steering::Tracking` at its default setting): each frame the root is
+// (`enabled` non-zero: the `track` correction, `phasewise::api::steering::Tracking` at its default
+// setting): each frame the root is
 // pulled a quarter of the way onto the line, at most 3 cm, and its mean height over the last 30 frames
 // follows the line's, while the body stays the network's. For long transitions, where the network's own
-// path strays (`docs/EVAL.md`, Line tracking). 0, the default, turns it off. It takes effect at the next
+// path strays (`docs/EVALUATION.md`). 0, the default, turns it off. It takes effect at the next
 // `pw_inbetweener_start`.
 //
 // # Safety
 // `inbetweener` a live handle.
 PwStatus pw_inbetweener_set_tracking(PwInbetweener *inbetweener, size_t character, int32_t enabled);
 
-// Whether `character`'s pelvis rotation is rebuilt from the spine's (`enabled` non-zero; 0, the default,
+// Whether `character`'s pelvis rotation is rebuilt from the spine's (`enabled` non-zero: the `pelvis`
+// correction; 0, the default,
 // gives the network's hip rotation, which is about 30 degrees off at the first frame on the shipped model).
 // It damps a leg frequency edit's effect on the knees, so it is off by default (`docs/API.md`, The pelvis).
 // It takes effect at the next `pw_inbetweener_start`.
@@ -370,6 +389,24 @@ PwStatus pw_inbetweener_start(PwInbetweener *inbetweener);
 // `inbetweener` a live handle; `out` valid for `out_len` writable doubles.
 PwStatus pw_inbetweener_step(PwInbetweener *inbetweener, double *out, size_t out_len);
 
+// Generates every remaining frame of every character at once, each with its corrections: a character whose
+// corrections include `land` is warped so that its last frame is its target keyframe exactly (the network's
+// miss at the last frame spread over the frames by a smoothstep, none at the context), the others are as
+// `pw_inbetweener_step` would give them. Writes `pw_inbetweener_frames_left` x `pw_inbetweener_characters` x
+// `pw_inbetweener_pose_len` doubles into `out`, frame-major (frame 0 of characters 0, 1, ..., then frame
+// 1, ...); the transition is then done. Frames already taken with `pw_inbetweener_step` are not changed: the
+// warp spreads over the remaining ones. Returns `PW_STATUS_OK`, or `PW_STATUS_DONE` (writing nothing) when no
+// frame is left.
+//
+// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_STATE` (no transition started), `PW_STATUS_BUFFER_TOO_SMALL`
+// (`out_len` is less than the frames left need; nothing is written and the transition does not advance).
+//
+// # Safety
+// `inbetweener` a live handle; `out` valid for `out_len` writable doubles.
+PwStatus pw_inbetweener_run(PwInbetweener *inbetweener, double *out, size_t out_len);
+
+// `pw_inbetweener_run` with every character landed, whatever its corrections say (kept for callers written
+// before `pw_inbetweener_set_corrections`; the one way is the `land` correction and `pw_inbetweener_run`).
 // Generates every remaining frame of every character at once, warped so that each character's last frame is
 // its target keyframe exactly (the network's miss at the last frame, root and every joint, spread over the
 // frames by a smoothstep, none at the context: a post-process that needs the whole transition). Writes

@@ -15,7 +15,9 @@ use std::ffi::{c_char, CString};
 use std::path::Path;
 use std::sync::Arc;
 
-use phasewise::api::{bridge, BatchTransition, Edits, Model, Request, Steering, StyleSwap, Tracking, MAX_LENGTH};
+use phasewise::api::{
+    bridge, BatchTransition, Corrections, Edits, Model, Request, Steering, StyleSwap, Tracking, MAX_LENGTH,
+};
 use phasewise::motion::{bvh, Clip, Skeleton};
 
 use crate::channels::{rows_to_clip, RowWriter};
@@ -52,10 +54,8 @@ struct Setup {
     swaps: Vec<StyleSwap>,
     edits: Edits,
     seed: u64,
-    foot_lock: bool,
-    steering: Option<Steering>,
-    tracking: Option<Tracking>,
-    pelvis_from_spine: bool,
+    /// `Corrections::default()` until set (`pw_inbetweener_set_corrections` or one of the single setters).
+    corrections: Corrections,
 }
 
 /// A started transition. It borrows the model in `Inbetweener::model` (see there).
@@ -308,10 +308,7 @@ impl Inbetweener {
             let mut r = Request::new(ctx.clone(), *last, target.clone(), *tf, length, style.clone());
             r.style_start = *ss;
             r.seed = s.seed;
-            r.foot_lock = s.foot_lock;
-            r.steering = s.steering;
-            r.tracking = s.tracking;
-            r.pelvis_from_spine = s.pelvis_from_spine;
+            r.corrections = s.corrections;
             r.swaps = s.swaps.clone();
             r.edits = s.edits.clone();
             requests.push(r);
@@ -364,9 +361,10 @@ impl Inbetweener {
         Ok(PwStatus::Ok)
     }
 
-    /// Every remaining frame of every character, warped onto the targets ([`BatchTransition::run_landed`]),
-    /// frame-major: frame 0's poses of characters 0, 1, ..., then frame 1's.
-    fn run_landed(&mut self, out: &mut [f64]) -> Result<PwStatus, Failure> {
+    /// Every remaining frame of every character with its corrections ([`BatchTransition::run`]; with
+    /// `land_all`, every character warped onto its target whatever its corrections say), frame-major: frame
+    /// 0's poses of characters 0, 1, ..., then frame 1's.
+    fn run(&mut self, out: &mut [f64], land_all: bool) -> Result<PwStatus, Failure> {
         let nc = self.channels;
         let chars = self.chars.len();
         let Some(r) = &mut self.running else {
@@ -389,7 +387,12 @@ impl Inbetweener {
             ));
         }
         let first = r.batch.generated();
-        let frames = r.batch.run_landed();
+        if land_all {
+            for c in 0..chars {
+                r.batch.set_land(c, true)?;
+            }
+        }
+        let frames = r.batch.run();
         for (c, (seq, writer)) in frames.iter().zip(&mut r.writers).enumerate() {
             for (f, frame) in seq.iter().enumerate() {
                 let at = (f * chars + c) * nc;
@@ -917,9 +920,38 @@ pub unsafe extern "C" fn pw_inbetweener_set_seed(
     }
 }
 
+/// What runs on `character`'s frames, in the library's list form (`phasewise::api::Corrections::parse`):
+/// `"none"` (the network alone) or names joined by `+`, from `no-ik`, `pelvis`, `steer`, `track`, `land`,
+/// `foot-lock` (e.g. `"track+land"`; steering and tracking at their default settings). It replaces every
+/// correction of the character, including what the single setters below set, and takes effect at the next
+/// `pw_inbetweener_start`. Until it is called a character has the library's default corrections. `land`
+/// applies in `pw_inbetweener_run` (the warp needs the whole transition); `pw_inbetweener_step` returns the
+/// frames unwarped.
+///
+/// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_INVALID_ARGUMENT` (an unknown or repeated name; the message
+/// lists the valid ones; nothing is changed).
+///
+/// # Safety
+/// `inbetweener` a live handle; `list` NULL or a NUL-terminated UTF-8 string.
+#[no_mangle]
+pub unsafe extern "C" fn pw_inbetweener_set_corrections(
+    inbetweener: *mut PwInbetweener, character: usize, list: *const c_char,
+) -> PwStatus {
+    // SAFETY: forwarded; `list` is checked for NULL and UTF-8 before it is read.
+    unsafe {
+        call(inbetweener, |ib| {
+            let list = ffi::text(list, "list")?;
+            let corrections = Corrections::parse(list)?;
+            ib.setup(character)?.corrections = corrections;
+            Ok(PwStatus::Ok)
+        })
+    }
+}
+
 /// Whether `character`'s feet are pinned where they touch the ground (`enabled` non-zero; 0, the default,
-/// gives the network's frames). A post-process by two-bone leg IK, faded out over the last 5 frames so the
-/// last frame still lands on the target; it takes effect at the next `pw_inbetweener_start`.
+/// gives the network's frames): the `foot-lock` correction alone (`pw_inbetweener_set_corrections`). A
+/// post-process by two-bone leg IK, faded out over the last 5 frames so the last frame still lands on the
+/// target; it takes effect at the next `pw_inbetweener_start`.
 ///
 /// # Safety
 /// `inbetweener` a live handle.
@@ -930,13 +962,14 @@ pub unsafe extern "C" fn pw_inbetweener_set_foot_lock(
     // SAFETY: forwarded.
     unsafe {
         call(inbetweener, |ib| {
-            ib.setup(character)?.foot_lock = enabled != 0;
+            ib.setup(character)?.corrections.foot_lock = enabled != 0;
             Ok(PwStatus::Ok)
         })
     }
 }
 
-/// Steer `character`'s root toward its target while the transition runs (`phasewise::api::steering`): after
+/// Steer `character`'s root toward its target while the transition runs (the `steer` correction with its
+/// clamp set; `phasewise::api::steering`): after
 /// each frame the root's predicted miss at the last frame is spread over the frames left, at most
 /// `max_cm_per_frame` cm per frame (1 is the evaluated setting). 0, the default, turns steering off: the
 /// root's path is the network's. A negative or non-finite value is an invalid argument. It takes effect at
@@ -962,17 +995,18 @@ pub unsafe extern "C" fn pw_inbetweener_set_steering(
                 }
                 Some(st)
             };
-            ib.setup(character)?.steering = steering;
+            ib.setup(character)?.corrections.steering = steering;
             Ok(PwStatus::Ok)
         })
     }
 }
 
 /// Whether `character`'s root is kept on the straight line from its last context frame to its target
-/// (`enabled` non-zero; `phasewise::api::steering::Tracking` at its default setting): each frame the root is
+/// (`enabled` non-zero: the `track` correction, `phasewise::api::steering::Tracking` at its default
+/// setting): each frame the root is
 /// pulled a quarter of the way onto the line, at most 3 cm, and its mean height over the last 30 frames
 /// follows the line's, while the body stays the network's. For long transitions, where the network's own
-/// path strays (`docs/EVAL.md`, Line tracking). 0, the default, turns it off. It takes effect at the next
+/// path strays (`docs/EVALUATION.md`). 0, the default, turns it off. It takes effect at the next
 /// `pw_inbetweener_start`.
 ///
 /// # Safety
@@ -984,13 +1018,14 @@ pub unsafe extern "C" fn pw_inbetweener_set_tracking(
     // SAFETY: forwarded.
     unsafe {
         call(inbetweener, |ib| {
-            ib.setup(character)?.tracking = (enabled != 0).then(Tracking::default);
+            ib.setup(character)?.corrections.tracking = (enabled != 0).then(Tracking::default);
             Ok(PwStatus::Ok)
         })
     }
 }
 
-/// Whether `character`'s pelvis rotation is rebuilt from the spine's (`enabled` non-zero; 0, the default,
+/// Whether `character`'s pelvis rotation is rebuilt from the spine's (`enabled` non-zero: the `pelvis`
+/// correction; 0, the default,
 /// gives the network's hip rotation, which is about 30 degrees off at the first frame on the shipped model).
 /// It damps a leg frequency edit's effect on the knees, so it is off by default (`docs/API.md`, The pelvis).
 /// It takes effect at the next `pw_inbetweener_start`.
@@ -1004,7 +1039,7 @@ pub unsafe extern "C" fn pw_inbetweener_set_pelvis_from_spine(
     // SAFETY: forwarded.
     unsafe {
         call(inbetweener, |ib| {
-            ib.setup(character)?.pelvis_from_spine = enabled != 0;
+            ib.setup(character)?.corrections.pelvis_from_spine = enabled != 0;
             Ok(PwStatus::Ok)
         })
     }
@@ -1087,6 +1122,35 @@ pub unsafe extern "C" fn pw_inbetweener_step(
     }
 }
 
+/// Generates every remaining frame of every character at once, each with its corrections: a character whose
+/// corrections include `land` is warped so that its last frame is its target keyframe exactly (the network's
+/// miss at the last frame spread over the frames by a smoothstep, none at the context), the others are as
+/// `pw_inbetweener_step` would give them. Writes `pw_inbetweener_frames_left` x `pw_inbetweener_characters` x
+/// `pw_inbetweener_pose_len` doubles into `out`, frame-major (frame 0 of characters 0, 1, ..., then frame
+/// 1, ...); the transition is then done. Frames already taken with `pw_inbetweener_step` are not changed: the
+/// warp spreads over the remaining ones. Returns `PW_STATUS_OK`, or `PW_STATUS_DONE` (writing nothing) when no
+/// frame is left.
+///
+/// Errors: `PW_STATUS_NULL_ARGUMENT`, `PW_STATUS_STATE` (no transition started), `PW_STATUS_BUFFER_TOO_SMALL`
+/// (`out_len` is less than the frames left need; nothing is written and the transition does not advance).
+///
+/// # Safety
+/// `inbetweener` a live handle; `out` valid for `out_len` writable doubles.
+#[no_mangle]
+pub unsafe extern "C" fn pw_inbetweener_run(
+    inbetweener: *mut PwInbetweener, out: *mut f64, out_len: usize,
+) -> PwStatus {
+    // SAFETY: forwarded; `out` is checked for NULL and length before it is written.
+    unsafe {
+        call(inbetweener, |ib| {
+            let out = ffi::slice_mut(out, out_len, "out")?;
+            ib.run(out, false)
+        })
+    }
+}
+
+/// `pw_inbetweener_run` with every character landed, whatever its corrections say (kept for callers written
+/// before `pw_inbetweener_set_corrections`; the one way is the `land` correction and `pw_inbetweener_run`).
 /// Generates every remaining frame of every character at once, warped so that each character's last frame is
 /// its target keyframe exactly (the network's miss at the last frame, root and every joint, spread over the
 /// frames by a smoothstep, none at the context: a post-process that needs the whole transition). Writes
@@ -1108,7 +1172,7 @@ pub unsafe extern "C" fn pw_inbetweener_run_landed(
     unsafe {
         call(inbetweener, |ib| {
             let out = ffi::slice_mut(out, out_len, "out")?;
-            ib.run_landed(out)
+            ib.run(out, true)
         })
     }
 }

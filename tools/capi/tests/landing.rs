@@ -1,13 +1,16 @@
-//! `pw_inbetweener_run_landed` through the C entry points: the remaining frames of two characters at once,
-//! frame-major, equal to the Rust API's `BatchTransition::run_landed` on the same requests (after three
-//! frames taken with `pw_inbetweener_step`, which it leaves alone), a too-small buffer refused without
-//! advancing, and `PW_STATUS_DONE` once nothing is left.
+//! Landing through the C entry points: `pw_inbetweener_set_corrections` with `land` then
+//! `pw_inbetweener_run`, and the older `pw_inbetweener_run_landed` (every character landed). The remaining
+//! frames of two characters at once, frame-major, equal the Rust API's `BatchTransition::run` on the same
+//! requests and corrections (after three frames taken with `pw_inbetweener_step`, which it leaves alone); a
+//! too-small buffer is refused without advancing, `PW_STATUS_DONE` comes once nothing is left, and a wrong
+//! corrections list is refused with the valid names.
 
-use std::ffi::{c_char, CStr};
+use std::ffi::{c_char, CStr, CString};
+use std::path::Path;
 use std::ptr;
 
 use nalgebra::UnitQuaternion;
-use phasewise::api::{testing, BatchTransition, Model, Request};
+use phasewise::api::{testing, BatchTransition, Corrections, Model, Request};
 use phasewise::motion::bvh;
 use phasewise_capi::channels::rows_to_clip;
 use phasewise_capi::inbetweener::*;
@@ -21,14 +24,29 @@ fn angle(a: &UnitQuaternion<f64>, b: &UnitQuaternion<f64>) -> f64 {
     a.angle_to(b)
 }
 
+/// How the C side runs the frames left after the steps.
+#[derive(Clone, Copy, Debug)]
+enum Finish {
+    /// `pw_inbetweener_run_landed`: both characters landed.
+    RunLanded,
+    /// `pw_inbetweener_set_corrections` per character, then `pw_inbetweener_run`.
+    Run([&'static str; 2]),
+}
+
 #[test]
-fn run_landed_writes_the_remaining_frames_of_every_character_as_the_rust_api_does() {
+fn run_writes_the_remaining_frames_of_every_character_as_the_rust_api_does() {
+    for finish in [Finish::RunLanded, Finish::Run(["land", "none"]), Finish::Run(["none", "land"])] {
+        check(finish);
+    }
+}
+
+fn check(finish: Finish) {
     let walk_path = clips().join("dataset-2_walk_normal_013.bvh");
     let run_path = clips().join("dataset-2_run_normal_001.bvh");
     let walk = bvh::load(&walk_path).unwrap();
     let run = bvh::load(&run_path).unwrap();
     let bundle = testing::tiny_bundle("bandai", &walk, 2, 3).unwrap();
-    let dir = std::env::temp_dir().join(format!("phasewise-capi-landing-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("phasewise-capi-landing-{}-{finish:?}", std::process::id()));
     bundle.save(&dir).unwrap();
     let rust_model = Model::load(&dir).unwrap();
     let mut model = ptr::null_mut();
@@ -50,8 +68,30 @@ fn run_landed_writes_the_remaining_frames_of_every_character_as_the_rust_api_doe
         ok(ib, pw_inbetweener_set_target_bvh_file(ib, 1, r.as_ptr(), 30));
         ok(ib, pw_inbetweener_set_style_bvh_file(ib, 1, w.as_ptr(), 0));
         ok(ib, pw_inbetweener_set_length(ib, len));
-        ok(ib, pw_inbetweener_start(ib));
     }
+    let lists = match finish {
+        Finish::RunLanded => ["land", "land"],
+        Finish::Run(lists) => {
+            for bad in ["lnad", "track+track", ""] {
+                let c = CString::new(bad).unwrap();
+                assert_eq!(unsafe { pw_inbetweener_set_corrections(ib, 0, c.as_ptr()) }, PwStatus::InvalidArgument);
+                assert!(last_error(ib).contains("foot-lock"), "{bad:?}: {}", last_error(ib));
+            }
+            let none = CString::new("none").unwrap();
+            assert_ne!(unsafe { pw_inbetweener_set_corrections(ib, 2, none.as_ptr()) }, PwStatus::Ok, "no character 2");
+            assert_eq!(unsafe { pw_inbetweener_set_corrections(ib, 0, ptr::null()) }, PwStatus::NullArgument);
+            for (c, list) in lists.iter().enumerate() {
+                let l = CString::new(*list).unwrap();
+                ok(ib, unsafe { pw_inbetweener_set_corrections(ib, c, l.as_ptr()) });
+            }
+            lists
+        }
+    };
+    let finish_c = |ib: *mut PwInbetweener, out: &mut [f64], n: usize| match finish {
+        Finish::RunLanded => unsafe { pw_inbetweener_run_landed(ib, out.as_mut_ptr(), n) },
+        Finish::Run(_) => unsafe { pw_inbetweener_run(ib, out.as_mut_ptr(), n) },
+    };
+    ok(ib, unsafe { pw_inbetweener_start(ib) });
     let nc = unsafe { pw_inbetweener_pose_len(ib) };
     let mut stepped = vec![0.0; taken * 2 * nc];
     for f in 0..taken {
@@ -61,25 +101,27 @@ fn run_landed_writes_the_remaining_frames_of_every_character_as_the_rust_api_doe
     assert_eq!(left, len - taken);
     // One value short: refused, nothing written, the transition where it was.
     let mut out = vec![7.0; left * 2 * nc];
-    let s = unsafe { pw_inbetweener_run_landed(ib, out.as_mut_ptr(), out.len() - 1) };
-    assert_eq!(s, PwStatus::BufferTooSmall);
+    let n = out.len();
+    assert_eq!(finish_c(ib, &mut out, n - 1), PwStatus::BufferTooSmall);
     assert!(last_error(ib).contains("frames left"), "{}", last_error(ib));
     assert!(out.iter().all(|&v| v == 7.0));
     assert_eq!(unsafe { pw_inbetweener_frames_left(ib) }, left);
-    ok(ib, unsafe { pw_inbetweener_run_landed(ib, out.as_mut_ptr(), out.len()) });
+    ok(ib, finish_c(ib, &mut out, n));
     assert_eq!(unsafe { pw_inbetweener_frames_left(ib) }, 0);
-    assert_eq!(unsafe { pw_inbetweener_run_landed(ib, out.as_mut_ptr(), out.len()) }, PwStatus::Done);
+    assert_eq!(finish_c(ib, &mut out, n), PwStatus::Done);
     assert_eq!(unsafe { pw_inbetweener_step(ib, out.as_mut_ptr(), 2 * nc) }, PwStatus::Done);
     unsafe { pw_inbetweener_free(ib) };
     unsafe { pw_model_free(model) };
 
-    // The Rust API on the same requests: three steps, then run_landed.
-    let req = |target: &phasewise::motion::Clip, tf: usize| {
-        Request::new(walk.clone(), 60, target.clone(), tf, len, walk.clone())
+    // The Rust API on the same requests and corrections: three steps, then run.
+    let req = |target: &phasewise::motion::Clip, tf: usize, list: &str| {
+        let mut q = Request::new(walk.clone(), 60, target.clone(), tf, len, walk.clone());
+        q.corrections = Corrections::parse(list).unwrap();
+        q
     };
-    let mut bt = BatchTransition::start(&rust_model, vec![req(&walk, 90), req(&run, 30)]).unwrap();
+    let mut bt = BatchTransition::start(&rust_model, vec![req(&walk, 90, lists[0]), req(&run, 30, lists[1])]).unwrap();
     let first: Vec<_> = (0..taken).map(|_| bt.step().unwrap()).collect();
-    let rest = bt.run_landed();
+    let rest = bt.run();
     let (mut rot, mut pos) = (0.0f64, 0.0f64);
     for c in 0..2 {
         // Character c's rows, frame-major in both buffers.
@@ -99,15 +141,18 @@ fn run_landed_writes_the_remaining_frames_of_every_character_as_the_rust_api_doe
                 }
             }
         }
-        // And the landed last frame is on the target (character 0: same clip, same bones, so exactly).
-        if c == 0 {
-            let miss = bt.target_error_cm(0, rest[0].last().unwrap()).unwrap();
+        // A landed last frame is on the target (character 0: same clip, same bones, so exactly); an unlanded
+        // one is not (the tiny bundle misses by metres).
+        let miss = bt.target_error_cm(c, rest[c].last().unwrap()).unwrap();
+        if lists[c] == "land" && c == 0 {
             // 1e-4 cm: the frame's conversion from world rotations to the file's local ones rounds (3.7e-6
-            // measured); the unlanded tiny bundle misses by metres.
-            assert!(miss < 1e-4, "character 0 landed {miss} cm from its target");
+            // measured).
+            assert!(miss < 1e-4, "{finish:?}: character 0 landed {miss} cm from its target");
+        } else if lists[c] == "none" {
+            assert!(miss > 1.0, "{finish:?}: character {c} was not to land, but is {miss} cm from its target");
         }
     }
     // BVH rows carry Euler angles in degrees with the file's precision: agreement to 1e-6 is the round trip.
-    assert!(rot < 1e-6 && pos < 1e-6, "C and Rust differ: {rot} rad, {pos} units");
-    let _ = std::fs::remove_dir_all(&dir);
+    assert!(rot < 1e-6 && pos < 1e-6, "{finish:?}: C and Rust differ: {rot} rad, {pos} units");
+    let _ = std::fs::remove_dir_all(Path::new(&dir));
 }

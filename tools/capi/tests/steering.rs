@@ -1,7 +1,9 @@
-//! `pw_inbetweener_set_steering`, `pw_inbetweener_set_tracking` and `pw_inbetweener_set_pelvis_from_spine`
-//! through the C entry points (the tracking and pelvis options' frames equal the Rust API's too): a steered character's frames equal the Rust
-//! API's with `Request::steering` on the same request, 0 turns steering off again (the network's frames), and
-//! a negative or non-finite clamp is refused with `PW_STATUS_INVALID_ARGUMENT` and a message.
+//! `pw_inbetweener_set_steering`, `pw_inbetweener_set_tracking`, `pw_inbetweener_set_pelvis_from_spine` and
+//! `pw_inbetweener_set_corrections` through the C entry points (the tracking and pelvis options' frames equal
+//! the Rust API's too): a steered character's frames equal the Rust API's with `Corrections::steering` on the
+//! same request, 0 turns steering off again (the network's frames), the list form `track` gives what the
+//! tracking switch gives, and a negative or non-finite clamp is refused with `PW_STATUS_INVALID_ARGUMENT` and
+//! a message.
 
 use std::ffi::{c_char, CStr};
 use std::ptr;
@@ -62,19 +64,22 @@ fn steering_and_tracking_through_c_match_the_rust_api_and_bad_clamps_are_refused
     let tracked_c = run_c(ib);
     ok(ib, unsafe { pw_inbetweener_set_tracking(ib, 0, 0) });
     let untracked_c = run_c(ib);
+    let track = std::ffi::CString::new("track").unwrap();
+    ok(ib, unsafe { pw_inbetweener_set_corrections(ib, 0, track.as_ptr()) });
+    let listed_c = run_c(ib);
     assert_ne!(unsafe { pw_inbetweener_set_tracking(ib, 1, 1) }, PwStatus::Ok, "character 1 does not exist");
     unsafe { pw_inbetweener_free(ib) };
     unsafe { pw_model_free(model) };
 
     let rust_tracked = {
         let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
-        r.tracking = Some(Tracking::default());
+        r.corrections.tracking = Some(Tracking::default());
         Transition::start(&rust_model, r).unwrap().run()
     };
     let rust = |steering: Option<Steering>, pelvis: bool| {
         let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
-        r.steering = steering;
-        r.pelvis_from_spine = pelvis;
+        r.corrections.steering = steering;
+        r.corrections.pelvis_from_spine = pelvis;
         Transition::start(&rust_model, r).unwrap().run()
     };
     let diff = |c_rows: &[f64], want: &[phasewise::api::Frame]| {
@@ -104,6 +109,7 @@ fn steering_and_tracking_through_c_match_the_rust_api_and_bad_clamps_are_refused
         "tracked: C and Rust differ by {}",
         diff(&tracked_c, &rust_tracked)
     );
+    assert!(diff(&listed_c, &rust_tracked) < 1e-6, "`track`: C and Rust differ by {}", diff(&listed_c, &rust_tracked));
     assert!(diff(&untracked_c, &plain) < 1e-6, "tracking 0: C and Rust differ by {}", diff(&untracked_c, &plain));
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -128,9 +128,11 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip, style: Clip) -> 
     let request = Request::new(from.slice(0, FROM.1 + 1), FROM.1, to, TO.1, n, style);
     let mut edited_request = request.clone();
     edited_request.edits = Edits::none().amplitude(EDIT_PART, EDIT_AMP);
-    let landed = generate(model, request.clone(), true)?;
-    let plain = generate(model, request, false)?;
-    let edited = generate(model, edited_request, false)?;
+    let mut landed_request = request.clone();
+    landed_request.corrections.land = true;
+    let landed = generate(model, landed_request)?;
+    let plain = generate(model, request)?;
+    let edited = generate(model, edited_request)?;
     let label = format!("{EDIT_PART} amp x{EDIT_AMP}");
 
     let title = format!("walk -> run, {n} frames, style another walk ({})", model.manifest().name);

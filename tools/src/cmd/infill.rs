@@ -3,7 +3,8 @@
 //! ```text
 //! phasewise infill --from A.bvh:FRAME --to B.bvh:FRAME --frames N --style S.bvh
 //!                  [--part NAME [--amp X] [--freq Y]]... [--swap PART=T.bvh]... [--seed K]
-//!                  -o out.bvh [--png sheet.png] [--html view.html] [--gif view.gif] [--json] [--model DIR]
+//!                  [--corrections LIST] -o out.bvh [--png sheet.png] [--html view.html] [--gif view.gif]
+//!                  [--json] [--model DIR]
 //! ```
 //!
 //! - Context: the 10 frames of A up to and including FRAME (so FRAME >= 9). Target: frame FRAME of B, as it
@@ -14,6 +15,10 @@
 //!   scale) after it apply to that part, 1 = unchanged. `--swap PART=T.bvh` takes that part's phases from
 //!   another clip (paper §4.3). Part names are the model's (`phasewise parts` lists a profile's).
 //! - `--seed K` draws the latent noise (the same seed gives the same frames); 0, the default, is no noise.
+//! - `--corrections LIST`: what runs on the network's frames, `none` or names joined by `+` (`track+land`;
+//!   `api::Corrections`, the library's list form); default `api::Corrections::default()`. The switches
+//!   `--land`, `--track`, `--steer`, `--foot-lock` and `--pelvis-from-spine` are hidden aliases that add one
+//!   name each.
 //! - `--png` writes a contact sheet; with edits it shows the unedited transition next to the edited one.
 //!   `--html` writes the same clips as a 3D viewer page, the target as a ghost, and `--gif` as an animated GIF
 //!   (`phasewise view`).
@@ -27,7 +32,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _};
 use clap::{ArgMatches, FromArgMatches};
-use phasewise::api::{Edits, Model, Request, Steering, StyleSwap, Tracking, Transition};
+use phasewise::api::{Corrections, Edits, Model, Request, Steering, StyleSwap, Tracking, Transition};
 use phasewise::motion::{bvh, kinematics, Clip};
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
 use serde_json::json;
@@ -87,39 +92,37 @@ pub struct RawArgs {
     /// Model bundle directory; default: the shipped assets/models/phasewise-2part.
     #[arg(long, value_name = "DIR")]
     pub model: Option<PathBuf>,
-    /// Pin the feet where they touch the ground (a post-process: two-bone leg IK toward each planted foot's
-    /// lock; the last frame stays the network's, on the target). Off by default: the frames are the network's.
-    #[arg(long)]
-    pub foot_lock: bool,
     /// Edits on the paper's single chain: the edited phases drive the whole body, so other parts may respond
     /// too. Default: isolated edits (the parts not edited keep exactly their unedited motion; twice the work
     /// per frame).
     #[arg(long)]
     pub coupled: bool,
-    /// Warp the generated frames so that the last one is the target keyframe exactly (a post-process over the
-    /// whole transition: the network's miss at the last frame, root and every joint, spread over the frames by
-    /// a smoothstep, none at the context; `api::landing`). Off by default: the frames are the network's.
-    #[arg(long)]
-    pub land: bool,
-    /// Steer the root toward the target while generating (online: after each frame, the predicted miss at the
-    /// last frame is spread over the frames left, at most --steer-max-cm per frame; `api::steering`). Off by
-    /// default: the root's path is the network's.
-    #[arg(long)]
-    pub steer: bool,
-    /// Rebuild the pelvis' rotation from the spine's (the network's hip rotation is about 30 degrees off at the
-    /// first frame on the shipped model; `api::bridge::LimbIk`, "The pelvis"). Off by default: it also damps a
-    /// leg frequency edit's effect on the knees.
-    #[arg(long)]
-    pub pelvis_from_spine: bool,
-    /// With --steer: the largest root correction of one frame, in cm (default 1).
-    #[arg(long, value_name = "CM", requires = "steer", allow_hyphen_values = true)]
+    /// What runs on the network's frames: `none` (the network alone) or names joined by + (no-ik, pelvis,
+    /// steer, track, land, foot-lock), e.g. track+land. land: the last frame onto the keyframe exactly (a warp
+    /// over the whole transition); track: the root held near the straight line to the target; steer: the
+    /// root steered toward the target; foot-lock: planted feet pinned; pelvis: the pelvis rebuilt from the
+    /// spine; no-ik: FK of the predicted rotations alone. Default: the library's default corrections (today
+    /// the network alone).
+    #[arg(long, value_name = "LIST")]
+    pub corrections: Option<String>,
+    /// With steer in --corrections: the largest root correction of one frame, in cm (default 1).
+    #[arg(long, value_name = "CM", allow_hyphen_values = true)]
     pub steer_max_cm: Option<f32>,
-    /// Keep the root on the straight line from the last context frame to the target, the body the network's
-    /// (online: each frame's root is pulled a quarter of the way onto the line, at most 3 cm, and its mean
-    /// height over the last 30 frames follows the line's; `api::steering::Tracking`). For long transitions,
-    /// where the network's own path strays (docs/EVAL.md, "Line tracking"). Off by default.
-    #[arg(long)]
+    /// Alias: adds `land` to --corrections.
+    #[arg(long, hide = true)]
+    pub land: bool,
+    /// Alias: adds `track` to --corrections.
+    #[arg(long, hide = true)]
     pub track: bool,
+    /// Alias: adds `steer` to --corrections.
+    #[arg(long, hide = true)]
+    pub steer: bool,
+    /// Alias: adds `foot-lock` to --corrections.
+    #[arg(long, hide = true)]
+    pub foot_lock: bool,
+    /// Alias: adds `pelvis` to --corrections.
+    #[arg(long, hide = true)]
+    pub pelvis_from_spine: bool,
 }
 
 /// `phasewise infill`'s arguments: clap's parse plus the flags in command-line order, so each `--amp` and
@@ -186,6 +189,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let edits = group_edits(&args.ordered)?;
     let swaps = r.swap.iter().map(|s| parse_swap(s)).collect::<anyhow::Result<Vec<_>>>()?;
     let seed = parse_seed(&r.seed)?;
+    let corrections = parse_corrections(r)?;
     let (style_path, style_start) = parse_style(&r.style);
     let mut inputs: Vec<&Path> = vec![&from.path, &to.path, &style_path];
     inputs.extend(swaps.iter().map(|s| s.path.as_path()));
@@ -211,18 +215,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut request = Request::new(context, from.frame, target, to.frame, frames, style);
     request.style_start = style_start;
     request.seed = seed;
-    request.foot_lock = r.foot_lock;
-    request.pelvis_from_spine = r.pelvis_from_spine;
-    if r.steer {
-        let mut st = Steering::default();
-        if let Some(cm) = r.steer_max_cm {
-            st.max_cm_per_frame = cm;
-        }
-        request.steering = Some(st);
-    }
-    if r.track {
-        request.tracking = Some(Tracking::default());
-    }
+    request.corrections = corrections;
     request.edits = to_edits(&edits).isolated(!r.coupled);
     for sw in &swaps {
         let clip = load(&sw.path)?;
@@ -237,11 +230,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         q.swaps.clear();
         q
     });
-    // With --land, the network's own miss is reported next to the landed one.
+    // With land, the network's own miss is reported next to the landed one.
     let keyframe = (r.html.is_some() || r.gif.is_some()).then(|| request.target.slice(to.frame, to.frame + 1));
-    let network_miss = r.land.then(|| generate(&model, request.clone(), false)).transpose()?.map(|g| g.target_error_cm);
-    let done = generate(&model, request, r.land)?;
-    let plain = plain_request.map(|q| generate(&model, q, r.land)).transpose()?;
+    let network_miss = corrections
+        .land
+        .then(|| {
+            let mut q = request.clone();
+            q.corrections.land = false;
+            generate(&model, q)
+        })
+        .transpose()?
+        .map(|g| g.target_error_cm);
+    let done = generate(&model, request)?;
+    let plain = plain_request.map(|q| generate(&model, q)).transpose()?;
 
     let bvh_text = bvh::to_string(&done.clip);
     let png_bytes = match &r.png {
@@ -301,11 +302,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             "fps": done.clip.fps(),
             "target_error_cm": done.target_error_cm,
             "seed": seed,
-            "foot_lock": r.foot_lock,
-            "landed": r.land,
-            "steered": r.steer,
-            "tracked": r.track,
-            "pelvis_from_spine": r.pelvis_from_spine,
+            "corrections": corrections.names(),
             "network_target_error_cm": network_miss,
             "edit_mode": if r.coupled { "coupled" } else { "isolated" },
             "model": model.manifest().name,
@@ -406,10 +403,10 @@ pub struct Generated {
     pub target_error_cm: f64,
 }
 
-/// `land`: warp the frames onto the target keyframe ([`Transition::run_landed`]).
-pub fn generate(model: &Model, request: Request, land: bool) -> anyhow::Result<Generated> {
+/// The whole transition of `request`, with its corrections (landing included: [`Transition::run`]).
+pub fn generate(model: &Model, request: Request) -> anyhow::Result<Generated> {
     let mut t = Transition::start(model, request)?;
-    let frames = if land { t.run_landed() } else { t.run() };
+    let frames = t.run();
     let last = frames.last().context("the transition produced no frame")?;
     let target_error_cm = t.target_error_cm(last)?;
     Ok(Generated { clip: t.to_clip(&frames, true)?, target_error_cm })
@@ -521,6 +518,31 @@ pub fn parse_swap(s: &str) -> anyhow::Result<SwapSpec> {
     }
     let (path, start) = parse_style(file);
     Ok(SwapSpec { part: part.to_string(), path, start })
+}
+
+/// `--corrections LIST` (default `Corrections::default()`), plus one name per alias switch, and
+/// `--steer-max-cm`, which needs steering.
+pub fn parse_corrections(r: &RawArgs) -> anyhow::Result<Corrections> {
+    let mut c = match &r.corrections {
+        Some(list) => Corrections::parse(list).map_err(|e| anyhow::anyhow!("--corrections: {e}"))?,
+        None => Corrections::default(),
+    };
+    c.land |= r.land;
+    c.foot_lock |= r.foot_lock;
+    c.pelvis_from_spine |= r.pelvis_from_spine;
+    if r.track && c.tracking.is_none() {
+        c.tracking = Some(Tracking::default());
+    }
+    if r.steer && c.steering.is_none() {
+        c.steering = Some(Steering::default());
+    }
+    if let Some(cm) = r.steer_max_cm {
+        let Some(st) = &mut c.steering else {
+            bail!("--steer-max-cm {cm} needs steering; add steer to --corrections (e.g. --corrections steer)");
+        };
+        st.max_cm_per_frame = cm;
+    }
+    Ok(c)
 }
 
 /// `--frames N`: a whole number from 1 to `max`.
