@@ -1,13 +1,15 @@
-//! The phasewise methods in the evaluation's registry: bundle lookup under --model, availability, and the
+//! The phasewise methods as the evaluation names them (`MethodSpec`: kind, parts, corrections): the command
+//! line's cross product and its refusals, bundle lookup under --model, availability, and the
 //! Inbetweener contract (exactly L poses of the query's body; a batch equals its single queries; another
 //! skeleton is refused), on a tiny random-weight bundle.
 
 use nalgebra::Vector3;
 use phasewise::api::testing;
+use phasewise::api::Corrections;
 use phasewise::data::build::clip_frames;
 use phasewise::data::features::{foot_floors, SeqFrames};
 use phasewise::data::{PartInfo, Settings};
-use phasewise::eval::method::{self, Inbetweener, MethodError, Query, StyleClip};
+use phasewise::eval::method::{self, Inbetweener, Kind, MethodError, MethodSpec, Query, StyleClip};
 use phasewise::eval::pose::{Body, Pose};
 use phasewise::motion::{bvh, profile, Clip};
 use std::collections::BTreeMap;
@@ -49,6 +51,11 @@ fn walk_query<'a>(
     Query { body, parts, context: &poses[40..50], target: &poses[50 + l], length: l, style, seed: 0, lead: None }
 }
 
+/// The phasewise bundle of `parts` parts with the corrections `list` (`track+land`).
+fn pw(parts: usize, list: &str) -> MethodSpec {
+    MethodSpec::phasewise(parts, Corrections::parse(list).unwrap())
+}
+
 /// The walk clip, and a fresh models folder holding a tiny 2-part bundle trained on it (5 steps per stage).
 fn walk_and_tiny_bundle(tag: &str) -> (Clip, PathBuf) {
     let walk = clip("dataset-2_walk_normal_013.bvh");
@@ -69,52 +76,28 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     let dir = models_dir("registry");
     // Nothing there yet: the phasewise methods are not available, and say which directory they need.
     assert_eq!(method::available(Some(&dir)), vec!["zero_velocity", "interpolation"]);
-    match method::create("phasewise_2part", Some(&dir)) {
+    match method::create(&pw(2, "none"), Some(&dir)) {
         Err(e @ MethodError::NotAvailable { .. }) => {
             assert!(e.to_string().contains(&*dir.join("phasewise-2part").to_string_lossy()), "{e}")
         }
-        _ => panic!("phasewise_2part must not be available without its bundle"),
+        _ => panic!("phasewise 2-part must not be available without its bundle"),
     }
     testing::tiny_bundle("bandai", &walk, 2, 5).unwrap().save(&dir.join("phasewise-2part")).unwrap();
-    // The bundle serves its method, the same method with the foot lock (`api::footlock`) after it, and
-    // with the landing warp (`api::landing`), with the root steered or kept on the line (`api::steering`),
-    // and with the pelvis rebuilt from the spine (`api::bridge::LimbIk`).
-    assert_eq!(
-        method::available(Some(&dir)),
-        vec![
-            "zero_velocity",
-            "interpolation",
-            "phasewise_2part",
-            "phasewise_2part_footlock",
-            "phasewise_2part_landed",
-            "phasewise_2part_landed_footlock",
-            "phasewise_2part_steered",
-            "phasewise_2part_steered_footlock",
-            "phasewise_2part_pelvis",
-            "phasewise_2part_pelvis_landed",
-            "phasewise_2part_pelvis_steered",
-            "phasewise_2part_steered_landed",
-            "phasewise_2part_pelvis_steered_landed",
-            "phasewise_2part_tracked",
-            "phasewise_2part_pelvis_tracked",
-            "phasewise_2part_tracked_landed",
-            "phasewise_2part_pelvis_tracked_landed"
-        ]
-    );
-    assert_eq!(
-        method::bundle_dir("phasewise_2part_footlock", Some(&dir)),
-        method::bundle_dir("phasewise_2part", Some(&dir))
-    );
+    // The bundle serves its method with any corrections (`api::Corrections`): one bundle directory whatever
+    // the corrections.
+    assert_eq!(method::available(Some(&dir)), vec!["zero_velocity", "interpolation", "phasewise 2-part"]);
+    assert_eq!(method::bundle_dir(&pw(2, "track+land+foot-lock"), Some(&dir)), Some(dir.join("phasewise-2part")));
+    assert_eq!(method::bundle_dir(&MethodSpec::baseline(Kind::Interpolation), Some(&dir)), None);
     // --model may also be the bundle directory itself.
-    assert!(method::is_available("phasewise_2part", Some(&dir.join("phasewise-2part"))));
-    assert!(!method::is_available("phasewise_5part", Some(&dir.join("phasewise-2part"))));
+    assert!(method::is_available(&pw(2, "land"), Some(&dir.join("phasewise-2part"))));
+    assert!(!method::is_available(&pw(5, "none"), Some(&dir.join("phasewise-2part"))));
     // A directory that is not a bundle is refused with the bundle's own error.
     std::fs::create_dir_all(dir.join("phasewise-1part")).unwrap();
     std::fs::write(dir.join("phasewise-1part/model.toml"), "format = \"other\"").unwrap();
-    assert!(matches!(method::create("phasewise_1part", Some(&dir)), Err(MethodError::Load { .. })));
+    assert!(matches!(method::create(&pw(1, "none"), Some(&dir)), Err(MethodError::Load { .. })));
 
-    let mut m = method::create("phasewise_2part", Some(&dir)).unwrap();
-    assert_eq!(m.name(), "phasewise_2part");
+    let mut m = method::create(&pw(2, "none"), Some(&dir)).unwrap();
+    assert_eq!(m.name(), "phasewise 2-part");
     let (body, poses, parts) = eval_view(&walk);
     assert!(m.check(&body, &parts).is_ok());
     let style = walk_style(&walk, &body, &poses);
@@ -150,8 +133,8 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     }
     // The foot-lock variant reads the same bundle: same length, same root path (the lock turns rotations
     // only), and its batch equals its single queries too (each character's lock is its own).
-    let mut locked = method::create("phasewise_2part_footlock", Some(&dir)).unwrap();
-    assert_eq!(locked.name(), "phasewise_2part_footlock");
+    let mut locked = method::create(&pw(2, "foot-lock"), Some(&dir)).unwrap();
+    assert_eq!(locked.name(), "phasewise 2-part + foot-lock");
     let l1 = locked.infill(&query(40, 12));
     assert_eq!(l1.len(), 12);
     for (a, b) in l1.iter().zip(&one) {
@@ -166,15 +149,14 @@ fn phasewise_methods_resolve_their_bundles_and_fill_in() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `phasewise_2part_landed` (`api::landing`): the same bundle as `phasewise_2part`, its L frames warped so that
+/// `phasewise 2-part + land` (`api::landing`): the same bundle as `phasewise 2-part`, its L frames warped so that
 /// the network's landing frame L + 1 is the target.
 #[test]
 fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
     let (walk, dir) = walk_and_tiny_bundle("landed");
-    assert!(method::available(Some(&dir)).contains(&"phasewise_2part_landed"));
-    let mut plain = method::create("phasewise_2part", Some(&dir)).unwrap();
-    let mut landed = method::create("phasewise_2part_landed", Some(&dir)).unwrap();
-    assert_eq!(landed.name(), "phasewise_2part_landed");
+    let mut plain = method::create(&pw(2, "none"), Some(&dir)).unwrap();
+    let mut landed = method::create(&pw(2, "land"), Some(&dir)).unwrap();
+    assert_eq!(landed.name(), "phasewise 2-part + land");
     let (body, poses, parts) = eval_view(&walk);
     let style = walk_style(&walk, &body, &poses);
     let l = 20;
@@ -191,8 +173,8 @@ fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
     assert!(gap(&own) > 1e-3, "a random-weight network landed exactly");
     assert!(gap(&warped) < 1e-6, "the landing warp's last frame is {} cm from the keyframe", gap(&warped));
     // Landed and locked: the same bundle; the lock turns rotations only, so the root path is the landed one.
-    let mut both = method::create("phasewise_2part_landed_footlock", Some(&dir)).unwrap();
-    assert_eq!(both.name(), "phasewise_2part_landed_footlock");
+    let mut both = method::create(&pw(2, "land+foot-lock"), Some(&dir)).unwrap();
+    assert_eq!(both.name(), "phasewise 2-part + land+foot-lock");
     let c = both.infill(&q);
     assert_eq!(c.len(), l);
     assert!(c.iter().zip(&b).all(|(x, y)| (x.root - y.root).norm() < 1e-9), "the lock moved the landed root");
@@ -202,14 +184,14 @@ fn the_landed_method_reads_the_same_bundle_and_pulls_frame_l_to_the_target() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `phasewise_2part_steered` (`api::steering`): the same bundle as `phasewise_2part`, its root steered toward
+/// `phasewise 2-part + steer` (`api::steering`): the same bundle as `phasewise 2-part`, its root steered toward
 /// the target while it generates, so the network's own frames change (not only a warp of them afterwards).
 #[test]
 fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_target() {
     let (walk, dir) = walk_and_tiny_bundle("steered");
-    let mut plain = method::create("phasewise_2part", Some(&dir)).unwrap();
-    let mut steered = method::create("phasewise_2part_steered", Some(&dir)).unwrap();
-    assert_eq!(steered.name(), "phasewise_2part_steered");
+    let mut plain = method::create(&pw(2, "none"), Some(&dir)).unwrap();
+    let mut steered = method::create(&pw(2, "steer"), Some(&dir)).unwrap();
+    assert_eq!(steered.name(), "phasewise 2-part + steer");
     let (body, poses, parts) = eval_view(&walk);
     let style = walk_style(&walk, &body, &poses);
     let l = 30;
@@ -223,13 +205,13 @@ fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_targe
     // network does differently from the corrected state it has not yet seen (nothing: frame 1 is its first).
     let first = (b[0].root.x - a[0].root.x).hypot(b[0].root.z - a[0].root.z);
     assert!(first <= 1.0 + 1e-4, "frame 1 moved {first} cm on the ground plane");
-    let mut both = method::create("phasewise_2part_steered_footlock", Some(&dir)).unwrap();
+    let mut both = method::create(&pw(2, "steer+foot-lock"), Some(&dir)).unwrap();
     let c = both.infill(&q);
     assert!(c.iter().zip(&b).all(|(x, y)| (x.root - y.root).norm() < 1e-9), "the lock moved the steered root");
     // Steered then landed: the steered frames warped onto the target. Frame 1 moves by the smoothstep's share
     // w_1 of the landing frame's miss, which is at most frame L's miss plus one frame's step (under 10 cm
     // here); frame L ends nearer the target than the steered frame L.
-    let mut sl = method::create("phasewise_2part_steered_landed", Some(&dir)).unwrap();
+    let mut sl = method::create(&pw(2, "steer+land"), Some(&dir)).unwrap();
     let e = sl.infill(&q);
     let miss = |p: &Pose| (p.root - q.target.root).norm();
     assert!(miss(&e[l - 1]) < miss(&b[l - 1]), "landing did not bring the steered frame L nearer the target");
@@ -242,7 +224,7 @@ fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_targe
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// `phasewise_2part_tracked` (`api::steering::Tracking`): the same bundle as `phasewise_2part`, its root pulled
+/// `phasewise 2-part + track` (`api::steering::Tracking`): the same bundle as `phasewise 2-part`, its root pulled
 /// onto interpolation's straight line while it generates: on the ground plane every frame is nearer the line
 /// than the network's own, by at least the default gain's share of the network's distance at frame 1 (the
 /// first correction, before the network has reacted to any), and the tracked, landed method ends nearer the
@@ -250,9 +232,9 @@ fn the_steered_method_reads_the_same_bundle_and_steers_the_root_toward_the_targe
 #[test]
 fn the_tracked_method_keeps_the_root_on_the_straight_line() {
     let (walk, dir) = walk_and_tiny_bundle("tracked");
-    let mut plain = method::create("phasewise_2part", Some(&dir)).unwrap();
-    let mut tracked = method::create("phasewise_2part_tracked", Some(&dir)).unwrap();
-    let mut line = method::create("interpolation", None).unwrap();
+    let mut plain = method::create(&pw(2, "none"), Some(&dir)).unwrap();
+    let mut tracked = method::create(&pw(2, "track"), Some(&dir)).unwrap();
+    let mut line = method::create(&MethodSpec::baseline(Kind::Interpolation), None).unwrap();
     let (body, poses, parts) = eval_view(&walk);
     let style = walk_style(&walk, &body, &poses);
     let l = 30;
@@ -265,7 +247,7 @@ fn the_tracked_method_keeps_the_root_on_the_straight_line() {
     assert!((off(&a[0], 0) - off(&b[0], 0) - first).abs() < 1e-3, "frame 1: {} -> {}", off(&a[0], 0), off(&b[0], 0));
     let mean = |x: &[Pose]| (0..l).map(|k| off(&x[k], k)).sum::<f64>() / l as f64;
     assert!(mean(&b) < 0.5 * mean(&a), "tracked {} cm from the line on average, the network {}", mean(&b), mean(&a));
-    let mut tl = method::create("phasewise_2part_pelvis_tracked_landed", Some(&dir)).unwrap();
+    let mut tl = method::create(&pw(2, "pelvis+track+land"), Some(&dir)).unwrap();
     let c = tl.infill(&q);
     let miss = |p: &Pose| (p.root - q.target.root).norm();
     assert!(miss(&c[l - 1]) < miss(&b[l - 1]), "landing did not bring the tracked frame L nearer the target");
@@ -278,7 +260,7 @@ fn the_tracked_method_keeps_the_root_on_the_straight_line() {
 #[test]
 fn the_lead_frames_feed_the_context_phases_through_the_centred_window_only() {
     let (walk, dir) = walk_and_tiny_bundle("lead");
-    let mut m = method::create("phasewise_2part", Some(&dir)).unwrap();
+    let mut m = method::create(&pw(2, "none"), Some(&dir)).unwrap();
     let (body, poses, parts) = eval_view(&walk);
     assert!(poses.len() >= 100, "the walk is too short for this test");
     let style = walk_style(&walk, &body, &poses);
@@ -302,4 +284,47 @@ fn the_lead_frames_feed_the_context_phases_through_the_centred_window_only() {
     moved[39 + 25] = poses[40].clone();
     assert_ne!(with(&moved, 39, &mut m), centred, "a frame inside the centred windows was not read");
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The command line's methods (`--methods`, `--parts`, `--corrections`): phasewise crossed with every part
+/// count and corrections list in order, the baselines once, the defaults 2 parts and `none`; an unknown
+/// method or correction, a method twice, and --parts or --corrections without a model are refused, each
+/// naming what is valid.
+#[test]
+fn the_command_line_names_methods_by_kind_parts_and_corrections() {
+    let strs = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    let labels = |v: Vec<MethodSpec>| v.iter().map(MethodSpec::label).collect::<Vec<_>>();
+    let got = method::specs(
+        &strs(&["interpolation", "phasewise"]),
+        Some(&[1, 2]),
+        Some(&strs(&["none", "land", "land+track"])),
+    )
+    .unwrap();
+    assert_eq!(
+        labels(got),
+        vec![
+            "interpolation",
+            "phasewise 1-part",
+            "phasewise 1-part + land",
+            "phasewise 1-part + track+land",
+            "phasewise 2-part",
+            "phasewise 2-part + land",
+            "phasewise 2-part + track+land",
+        ]
+    );
+    let d = method::specs(&strs(&["zero_velocity", "phasewise"]), None, None).unwrap();
+    assert_eq!(d[1], MethodSpec::phasewise(method::DEFAULT_PARTS, Corrections::none()));
+    assert_eq!(d[0].correction_names(), Vec::<&str>::new());
+    let err = |m: &[&str], p: Option<&[usize]>, c: Option<&[&str]>| {
+        method::specs(&strs(m), p, c.map(strs).as_deref()).unwrap_err().to_string()
+    };
+    let e = err(&["phasewise_2part"], None, None);
+    assert!(e.contains("unknown method `phasewise_2part`") && e.contains(&method::KINDS.join(", ")), "{e}");
+    let e = err(&["phasewise"], None, Some(&["lnad"]));
+    assert!(e.contains("--corrections") && e.contains("`lnad` is not a correction") && e.contains("foot-lock"), "{e}");
+    let e = err(&["phasewise"], None, Some(&["track+land", "land+track"]));
+    assert!(e.contains("`phasewise 2-part + track+land` is asked for twice"), "{e}");
+    assert!(err(&["interpolation"], Some(&[2]), None).contains("--parts"));
+    assert!(err(&["interpolation"], None, Some(&["land"])).contains("baselines take no corrections"));
+    assert!(err(&["phasewise"], Some(&[0]), None).contains("at least 1 part"));
 }

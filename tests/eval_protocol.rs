@@ -2,9 +2,10 @@
 //! (always runs): FK of the poses, windows and style clips, part-modified clips, baseline behaviour, the
 //! ground truth scoring 0, and the report.
 
+use phasewise::api::Corrections;
 use phasewise::data::window::{WindowKind, EVAL_CONTEXT};
 use phasewise::data::{Dataset, Split};
-use phasewise::eval::method::{self, Inbetweener, MethodError, Query};
+use phasewise::eval::method::{self, Inbetweener, Kind, MethodError, MethodSpec, Query};
 use phasewise::eval::pose::slerp;
 use phasewise::eval::protocol::{self, ContextPhases, L2pNorm, StylePool, TestSet};
 use phasewise::eval::report::{self, ReportMeta};
@@ -181,8 +182,8 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
         assert_eq!(r.metrics.land_cm, None, "{r:?}");
         assert!(r.metrics.windows > 0);
     }
-    let mut zv = method::create("zero_velocity", None).unwrap();
-    let mut ip = method::create("interpolation", None).unwrap();
+    let mut zv = method::create(&MethodSpec::baseline(Kind::ZeroVelocity), None).unwrap();
+    let mut ip = method::create(&MethodSpec::baseline(Kind::Interpolation), None).unwrap();
     let zv = run::evaluate(Some(zv.as_mut()), &sets, parts, &n, 1, &|| {});
     let ip = run::evaluate(Some(ip.as_mut()), &sets, parts, &n, 1, &|| {});
     for (z, i) in zv.iter().zip(&ip) {
@@ -222,7 +223,22 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
     assert!(bytes.len() > 1000 && bytes.starts_with(b"\x89PNG\r\n\x1a\n"), "{} bytes", bytes.len());
     let json = report::json_lines(&rows);
     let first: serde_json::Value = serde_json::from_str(json.lines().next().unwrap()).unwrap();
-    for key in ["method", "length", "set", "windows", "l2p", "mpjpe_cm", "npss", "skating"] {
+    for key in [
+        "method",
+        "parts",
+        "corrections",
+        "context_phases",
+        "length",
+        "set",
+        "windows",
+        "l2p",
+        "mpjpe_cm",
+        "npss",
+        "skating",
+        "first_frame_cm",
+        "first_root_deg",
+        "land_cm",
+    ] {
         assert!(first.get(key).is_some(), "JSON has `{key}`: {first}");
     }
     // Each row says which context phases its set gave the methods (the default: a user's, online).
@@ -234,17 +250,21 @@ fn unknown_and_unbuilt_methods_are_refused_with_the_list() {
     // A --model folder without bundles: only the baselines are available (without --model the shipped
     // bundles would count).
     let no_models = Some(Path::new("/nonexistent/models"));
-    match method::create("nope", no_models) {
+    match method::specs(&["nope".to_string()], None, None) {
         Err(e @ MethodError::Unknown { .. }) => {
-            assert!(e.to_string().contains("available: zero_velocity, interpolation"), "{e}")
+            assert!(e.to_string().contains("the methods are zero_velocity, interpolation, phasewise"), "{e}")
         }
         _ => panic!("`nope` must be unknown"),
     }
-    match method::create("phasewise_2part", no_models) {
+    match method::create(&MethodSpec::phasewise(2, Corrections::none()), no_models) {
         Err(e @ MethodError::NotAvailable { .. }) => {
-            assert!(e.to_string().contains("phasewise-2part"), "{e}")
+            assert!(
+                e.to_string().contains("phasewise-2part")
+                    && e.to_string().contains("available: zero_velocity, interpolation"),
+                "{e}"
+            )
         }
-        _ => panic!("phasewise_2part has no bundle there"),
+        _ => panic!("phasewise 2-part has no bundle there"),
     }
     assert!(protocol::load_data(Path::new("/nonexistent/eval-data"), "bandai", &|_, _| {}).is_err());
 }

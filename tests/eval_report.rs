@@ -1,11 +1,13 @@
-//! The report with model rows, made with fake in-betweeners named like the phasewise models (each the
+//! The report with model rows, made with fake in-betweeners named as the phasewise models are (`MethodSpec`;
+//! each the
 //! interpolation baseline with its root pushed sideways by its own known offset, so the ranking is known):
 //! parallel scoring over windows gives the same rows for any worker count, and the markdown has the paper's
 //! Tables 1-3 with the model rows on the seen, unseen and part-modified sets.
 
+use phasewise::api::Corrections;
 use phasewise::data::window::WindowKind;
 use phasewise::data::{Dataset, Split};
-use phasewise::eval::method::{Inbetweener, Interpolation, Query};
+use phasewise::eval::method::{Inbetweener, Interpolation, Kind, MethodSpec, Query};
 use phasewise::eval::pose::Pose;
 use phasewise::eval::protocol::{self, L2pNorm, StylePool, TestSet};
 use phasewise::eval::report::{self, ReportMeta};
@@ -52,14 +54,14 @@ fn norm() -> L2pNorm {
 /// Interpolation with the root moved `offset_cm` (+ a per-sample part from the seed, so a wrong seed would
 /// show) along X: the larger the offset, the larger the position errors. Counts its calls.
 struct Fake {
-    name: &'static str,
+    spec: MethodSpec,
     offset_cm: f64,
     calls: Arc<AtomicUsize>,
 }
 
 impl Inbetweener for Fake {
-    fn name(&self) -> &str {
-        self.name
+    fn spec(&self) -> MethodSpec {
+        self.spec.clone()
     }
 
     fn infill(&mut self, q: &Query) -> Vec<Pose> {
@@ -76,16 +78,36 @@ impl Inbetweener for Fake {
     }
 }
 
-const FAKES: [(&str, f64); 4] =
-    [("phasewise_1part", 3.0), ("phasewise_2part", 1.0), ("phasewise_5part", 2.0), ("phasewise_motion_style", 4.0)];
+/// The fakes' labels (`MethodSpec::label`) and offsets: the 2-part model is the best, its landed and
+/// tracked variant the worst.
+const FAKES: [(&str, f64); 5] = [
+    ("phasewise 1-part", 3.0),
+    ("phasewise 2-part", 1.0),
+    ("phasewise 5-part", 2.0),
+    ("motion_style", 4.0),
+    ("phasewise 2-part + track+land", 5.0),
+];
 
-fn fake(name: &'static str, offset_cm: f64) -> (Fake, Arc<AtomicUsize>) {
-    let calls = Arc::new(AtomicUsize::new(0));
-    (Fake { name, offset_cm, calls: Arc::clone(&calls) }, calls)
+/// The spec labelled `label` (one of [`FAKES`]).
+fn spec_of(label: &str) -> MethodSpec {
+    let (kind, rest) = label.split_once(' ').unwrap_or((label, ""));
+    let (parts, list) = rest.split_once(" + ").unwrap_or((rest, "none"));
+    let corrections = Corrections::parse(list).unwrap();
+    let spec = match kind {
+        "motion_style" => MethodSpec { kind: Kind::MotionStyle, parts: None, corrections },
+        _ => MethodSpec::phasewise(parts.trim_end_matches("-part").parse().unwrap(), corrections),
+    };
+    assert_eq!(spec.label(), label);
+    spec
 }
 
-fn score(name: &'static str, offset: f64, workers: usize, sets: &[TestSet]) -> (Vec<Row>, Vec<usize>) {
-    let (mut fakes, counters): (Vec<Fake>, Vec<_>) = (0..workers).map(|_| fake(name, offset)).unzip();
+fn fake(label: &str, offset_cm: f64) -> (Fake, Arc<AtomicUsize>) {
+    let calls = Arc::new(AtomicUsize::new(0));
+    (Fake { spec: spec_of(label), offset_cm, calls: Arc::clone(&calls) }, calls)
+}
+
+fn score(label: &str, offset: f64, workers: usize, sets: &[TestSet]) -> (Vec<Row>, Vec<usize>) {
+    let (mut fakes, counters): (Vec<Fake>, Vec<_>) = (0..workers).map(|_| fake(label, offset)).unzip();
     let mut refs: Vec<&mut (dyn Inbetweener + Send)> =
         fakes.iter_mut().map(|f| f as &mut (dyn Inbetweener + Send)).collect();
     let rows = run::evaluate_workers(&mut refs, sets, &data().parts, &norm(), 11, &|| {});
@@ -97,16 +119,17 @@ fn scoring_over_windows_in_parallel_gives_the_same_rows_for_any_worker_count() {
     let sets = sets(&[10, 20]);
     let total: usize = sets.iter().flat_map(|s| s.samples.values()).map(Vec::len).sum();
     assert!(total > 10, "{total} windows");
-    let (one, calls1) = score("phasewise_2part", 1.0, 1, &sets);
-    let (three, calls3) = score("phasewise_2part", 1.0, 3, &sets);
+    let (one, calls1) = score("phasewise 2-part", 1.0, 1, &sets);
+    let (three, calls3) = score("phasewise 2-part", 1.0, 3, &sets);
     assert_eq!(one, three, "rows depend on the worker count");
     assert_eq!(calls1, vec![total]);
     // Every window infilled exactly once, spread over all three instances.
     assert_eq!(calls3.iter().sum::<usize>(), total);
     assert!(calls3.iter().all(|&c| c > 0), "an instance got no window: {calls3:?}");
-    assert!(one.iter().all(|r| r.method == "phasewise_2part" && r.metrics.mpjpe_cm.unwrap() > 0.0));
+    assert!(one.iter().all(|r| (r.method.as_str(), r.parts, r.corrections.is_empty()) == ("phasewise", Some(2), true)
+        && r.metrics.mpjpe_cm.unwrap() > 0.0));
     // The single-instance entry point is the same computation.
-    let (mut f, _) = fake("phasewise_2part", 1.0);
+    let (mut f, _) = fake("phasewise 2-part", 1.0);
     assert_eq!(run::evaluate(Some(&mut f), &sets, &data().parts, &norm(), 11, &|| {}), one);
 }
 
@@ -155,15 +178,15 @@ fn the_report_has_tables_1_to_3_with_the_model_rows() {
         assert_eq!(rows_of(&t1, "GT"), 3);
         // The position split: the root's error and the root-relative MPJPE of each length.
         assert!(t1.iter().any(|l| l.starts_with("| Method | root-cm 10 | root-cm 20 | local-MPJPE-cm 10 |")), "{t1:?}");
-        let r2 = rows.iter().find(|r| r.method == "phasewise_2part" && r.set == set && r.length == 20).unwrap();
-        let split_line = t1.iter().filter(|l| l.starts_with("| phasewise_2part |")).nth(2).unwrap();
+        let r2 = rows.iter().find(|r| r.label() == "phasewise 2-part" && r.set == set && r.length == 20).unwrap();
+        let split_line = t1.iter().filter(|l| l.starts_with("| phasewise 2-part |")).nth(2).unwrap();
         let root_cell = format!("{:.3}", r2.metrics.root_cm.unwrap());
         assert!(split_line.contains(&root_cell), "{split_line} lacks {root_cell}");
-        let best = rows.iter().find(|r| r.method == "phasewise_2part" && r.set == set && r.length == 10).unwrap();
+        let best = rows.iter().find(|r| r.label() == "phasewise 2-part" && r.set == set && r.length == 10).unwrap();
         let cell = format!("**{:.3}**", best.metrics.mpjpe_cm.unwrap());
-        let line = t1.iter().find(|l| l.starts_with("| phasewise_2part |")).unwrap();
+        let line = t1.iter().find(|l| l.starts_with("| phasewise 2-part |")).unwrap();
         assert!(line.contains(&cell), "{line} lacks {cell}");
-        let other = t1.iter().find(|l| l.starts_with("| phasewise_1part |")).unwrap();
+        let other = t1.iter().find(|l| l.starts_with("| phasewise 1-part |")).unwrap();
         assert!(!other.contains(&cell), "{other}");
     }
     // Table 2: one block per metric and length group, each with every model on the three modified sets.
@@ -181,17 +204,33 @@ fn the_report_has_tables_1_to_3_with_the_model_rows() {
     for set in ["seen", "unseen", "mod_arms", "mod_left_arm", "mod_right_leg"] {
         assert!(t3.contains(&format!("Set `{set}`:").as_str()), "Table 3 lacks set {set}");
     }
-    assert_eq!(rows_of(&t3, "phasewise_motion_style"), 5);
-    assert_eq!(rows_of(&t3, "phasewise_2part"), 5);
-    assert_eq!(rows_of(&t3, "phasewise_5part"), 5);
-    assert_eq!(rows_of(&t3, "phasewise_1part") + rows_of(&t3, "GT"), 0);
-    let motion_first = t3.iter().position(|l| l.starts_with("| phasewise_motion_style |")).unwrap();
-    let two_first = t3.iter().position(|l| l.starts_with("| phasewise_2part |")).unwrap();
+    assert_eq!(rows_of(&t3, "motion_style"), 5);
+    assert_eq!(rows_of(&t3, "phasewise 2-part"), 5);
+    assert_eq!(rows_of(&t3, "phasewise 5-part"), 5);
+    assert_eq!(
+        rows_of(&t3, "phasewise 1-part") + rows_of(&t3, "GT") + rows_of(&t3, "phasewise 2-part + track+land"),
+        0
+    );
+    let motion_first = t3.iter().position(|l| l.starts_with("| motion_style |")).unwrap();
+    let two_first = t3.iter().position(|l| l.starts_with("| phasewise 2-part |")).unwrap();
     assert!(motion_first < two_first, "the ablation row comes first, as in the paper");
 
     // Without the ablation method there is no Table 3.
-    let no_motion: Vec<String> = names.iter().filter(|n| *n != "phasewise_motion_style").cloned().collect();
+    let no_motion: Vec<String> = names.iter().filter(|n| *n != "motion_style").cloned().collect();
     let md = report::markdown(&meta, &rows, &no_motion, &lengths);
     assert!(!md.contains("## Table 3 layout"));
     assert!(md.contains("## Table 1 layout: set `unseen`"));
+
+    // A JSON row names its method by kind, parts and the corrections' list, in the order they run.
+    let json = report::json_lines(&rows);
+    let tl: serde_json::Value = json
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap())
+        .find(|v| v["corrections"].as_array().is_some_and(|c| !c.is_empty()))
+        .expect("the track+land row");
+    assert_eq!((tl["method"].as_str(), tl["parts"].as_u64()), (Some("phasewise"), Some(2)), "{tl}");
+    assert_eq!(tl["corrections"], serde_json::json!(["track", "land"]), "{tl}");
+    let gt: serde_json::Value = serde_json::from_str(json.lines().next().unwrap()).unwrap();
+    assert_eq!((gt["method"].as_str(), gt["parts"].is_null()), (Some(GROUND_TRUTH), true), "{gt}");
+    assert_eq!(gt["corrections"], serde_json::json!([]), "{gt}");
 }

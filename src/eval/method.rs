@@ -1,22 +1,25 @@
-//! In-betweeners as the evaluation sees them, the two classical baselines (Harvey et al. 2020), and the
-//! registry of method names the CLI accepts.
+//! In-betweeners as the evaluation sees them, the two classical baselines (Harvey et al. 2020), and how a
+//! method is named: a [`MethodSpec`], a kind (`zero_velocity`, `interpolation`, `phasewise`,
+//! `motion_style`), a phasewise bundle's parts, and the corrections on a model's frames (`api::Corrections`,
+//! the library API's own value and list form).
 //!
 //! A method gets the 10 context frames, the target frame, the transition length L, a style clip and a seed,
 //! and returns exactly L poses: the frames strictly between the last context frame and the target
 //! (window frames 10 .. 10 + L - 1; the target is frame 10 + L). Poses are in world space and FK'd with
 //! [`Query::body`] for scoring.
 //!
-//! The phasewise methods ([`Phasewise`]) run a model bundle (`api::Model`) through the same state-space
-//! batch the library API uses. `phasewise_1part`, `phasewise_2part`, `phasewise_5part` and
-//! `phasewise_motion_style` read the bundle `<model>/phasewise-1part/` (`-2part`, `-5part`,
-//! `-motion-style`) under `--model`, or `--model` itself when it is that directory; without `--model`, the
-//! shipped bundles under `assets/models/` ([`bundle_dir`]). A method is available when its bundle exists.
+//! The model methods ([`Phasewise`]) run a bundle (`api::Model`) through the same state-space batch the
+//! library API uses, with the same corrections. `phasewise` with N parts reads the bundle
+//! `<model>/phasewise-Npart/` under `--model`, `motion_style` reads `<model>/phasewise-motion-style/`, or
+//! `--model` itself when it is that directory; without `--model`, the shipped bundles under
+//! `assets/models/` ([`bundle_dir`]). A method is available when its bundle exists. On the command line:
+//! `--methods interpolation,phasewise --parts 1,2,5 --corrections none,land,track+land` ([`specs`]).
 
 use super::pose::{slerp, Body, Pose};
 use crate::api::bridge::{self, Motion, PhaseWindow};
 use crate::api::footlock::FootLock;
-use crate::api::transition::{noise_of, Prepared, WorldBatch, WorldPose};
-use crate::api::Model;
+use crate::api::transition::{limb_ik, noise_of, Prepared, WorldBatch, WorldPose};
+use crate::api::{Corrections, Model};
 use crate::data::PartInfo;
 use nalgebra::Vector3;
 use std::collections::BTreeMap;
@@ -65,8 +68,13 @@ pub struct Query<'a> {
 }
 
 pub trait Inbetweener {
-    /// The method's name in reports (`zero_velocity`, `phasewise_2part`, ...).
-    fn name(&self) -> &str;
+    /// What the method is: its rows' `method`, `parts` and `corrections`.
+    fn spec(&self) -> MethodSpec;
+    /// The method's name in reports and messages ([`MethodSpec::label`]: `interpolation`,
+    /// `phasewise 2-part + track+land`, ...).
+    fn name(&self) -> String {
+        self.spec().label()
+    }
     /// Whether the method can run on samples of this skeleton (call once before scoring): a trained model
     /// refuses another rig with a message saying what differs.
     fn check(&self, body: &Body, parts: &BTreeMap<String, Vec<PartInfo>>) -> Result<(), String> {
@@ -90,8 +98,8 @@ pub trait Inbetweener {
 pub struct ZeroVelocity;
 
 impl Inbetweener for ZeroVelocity {
-    fn name(&self) -> &str {
-        "zero_velocity"
+    fn spec(&self) -> MethodSpec {
+        MethodSpec::baseline(Kind::ZeroVelocity)
     }
 
     fn infill(&mut self, q: &Query) -> Vec<Pose> {
@@ -105,8 +113,8 @@ impl Inbetweener for ZeroVelocity {
 pub struct Interpolation;
 
 impl Inbetweener for Interpolation {
-    fn name(&self) -> &str {
-        "interpolation"
+    fn spec(&self) -> MethodSpec {
+        MethodSpec::baseline(Kind::Interpolation)
     }
 
     fn infill(&mut self, q: &Query) -> Vec<Pose> {
@@ -123,99 +131,180 @@ impl Inbetweener for Interpolation {
     }
 }
 
-/// Every method name the evaluation knows, in report order. A `_footlock` method is its bundle's with the
-/// API's foot lock after the limb IK (`api::footlock`, a post-process; the plain name is the network's output,
-/// what the paper's tables score). A `_landed` method is its bundle's output warped so that the frame the
-/// network puts on the target is the target exactly (`api::landing`, a post-process that needs the whole
-/// transition: not the paper's method, and not online); `_landed_footlock` is both, the lock after the warp.
-/// A `_steered` method steers the root toward the target online (`api::steering` at its default setting;
-/// not the paper's method either), and `_steered_footlock` locks the feet of the steered frames. A `_pelvis`
-/// method rebuilds the pelvis' rotation from the spine's (`api::bridge::LimbIk`, "The pelvis"), alone or
-/// before the landing warp or with steering. A `_steered_landed` method steers while it generates and then
-/// warps the result onto the target. A `_tracked` method keeps the root on interpolation's straight line to
-/// the target, the body the network's (`api::steering::Tracking` at its default setting; not the paper's
-/// method), alone, with the pelvis rebuilt, or before the landing warp. The suffixes come in this order:
-/// `[_pelvis][_steered|_tracked][_landed][_footlock]`.
-pub const METHODS: [&str; 48] = [
-    "zero_velocity",
-    "interpolation",
-    "phasewise_1part",
-    "phasewise_2part",
-    "phasewise_5part",
-    "phasewise_motion_style",
-    "phasewise_1part_footlock",
-    "phasewise_2part_footlock",
-    "phasewise_5part_footlock",
-    "phasewise_1part_landed",
-    "phasewise_2part_landed",
-    "phasewise_5part_landed",
-    "phasewise_1part_landed_footlock",
-    "phasewise_2part_landed_footlock",
-    "phasewise_5part_landed_footlock",
-    "phasewise_1part_steered",
-    "phasewise_2part_steered",
-    "phasewise_5part_steered",
-    "phasewise_1part_steered_footlock",
-    "phasewise_2part_steered_footlock",
-    "phasewise_5part_steered_footlock",
-    "phasewise_1part_pelvis",
-    "phasewise_2part_pelvis",
-    "phasewise_5part_pelvis",
-    "phasewise_1part_pelvis_landed",
-    "phasewise_2part_pelvis_landed",
-    "phasewise_5part_pelvis_landed",
-    "phasewise_1part_pelvis_steered",
-    "phasewise_2part_pelvis_steered",
-    "phasewise_5part_pelvis_steered",
-    "phasewise_1part_steered_landed",
-    "phasewise_2part_steered_landed",
-    "phasewise_5part_steered_landed",
-    "phasewise_1part_pelvis_steered_landed",
-    "phasewise_2part_pelvis_steered_landed",
-    "phasewise_5part_pelvis_steered_landed",
-    "phasewise_1part_tracked",
-    "phasewise_2part_tracked",
-    "phasewise_5part_tracked",
-    "phasewise_1part_pelvis_tracked",
-    "phasewise_2part_pelvis_tracked",
-    "phasewise_5part_pelvis_tracked",
-    "phasewise_1part_tracked_landed",
-    "phasewise_2part_tracked_landed",
-    "phasewise_5part_tracked_landed",
-    "phasewise_1part_pelvis_tracked_landed",
-    "phasewise_2part_pelvis_tracked_landed",
-    "phasewise_5part_pelvis_tracked_landed",
-];
+/// What a method is, before its parts and corrections: a baseline or a model bundle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Kind {
+    /// Holds the last context frame ([`ZeroVelocity`]).
+    ZeroVelocity,
+    /// Interpolates from the last context frame to the target ([`Interpolation`]).
+    Interpolation,
+    /// A phasewise bundle with phase-based style input, `phasewise-<parts>part` ([`Phasewise`]).
+    Phasewise,
+    /// The paper's ablation: the bundle `phasewise-motion-style`, whose style encoder reads the style clip's
+    /// motion instead of its phases (its parts are the bundle's).
+    MotionStyle,
+}
 
-/// The suffix of a method whose feet are locked.
-const FOOT_LOCK_SUFFIX: &str = "_footlock";
-/// The suffix of a method whose transition is warped onto the target.
-const LANDED_SUFFIX: &str = "_landed";
-/// The suffix of a method whose root is steered toward the target.
-const STEERED_SUFFIX: &str = "_steered";
-/// The suffix of a method whose root tracks the straight line to the target.
-const TRACKED_SUFFIX: &str = "_tracked";
-/// The suffix of a method whose pelvis is rebuilt from the spine (before `_landed` or `_steered`).
-const PELVIS_SUFFIX: &str = "_pelvis";
+/// The method names `--methods` accepts, in [`Kind`] order.
+pub const KINDS: [&str; 4] = ["zero_velocity", "interpolation", "phasewise", "motion_style"];
+
+impl Kind {
+    pub fn name(self) -> &'static str {
+        match self {
+            Kind::ZeroVelocity => KINDS[0],
+            Kind::Interpolation => KINDS[1],
+            Kind::Phasewise => KINDS[2],
+            Kind::MotionStyle => KINDS[3],
+        }
+    }
+
+    /// The kind called `name` (one of [`KINDS`]).
+    pub fn parse(name: &str) -> Option<Kind> {
+        [Kind::ZeroVelocity, Kind::Interpolation, Kind::Phasewise, Kind::MotionStyle]
+            .into_iter()
+            .find(|k| k.name() == name)
+    }
+
+    /// Whether it runs a model bundle (and so takes corrections).
+    pub fn is_model(self) -> bool {
+        matches!(self, Kind::Phasewise | Kind::MotionStyle)
+    }
+}
+
+/// One method: its kind, its parts (a phasewise bundle's; None for the others) and the corrections on its
+/// frames ([`Corrections`]; the network alone, [`Corrections::none`], for the baselines, which take none).
+#[derive(Clone, Debug, PartialEq)]
+pub struct MethodSpec {
+    pub kind: Kind,
+    pub parts: Option<usize>,
+    pub corrections: Corrections,
+}
+
+/// How a report names a row: `interpolation`, `phasewise 2-part`, `phasewise 2-part + track+land`,
+/// `motion_style + land`.
+pub fn label(method: &str, parts: Option<usize>, corrections: &[&str]) -> String {
+    let mut s = method.to_string();
+    if let Some(p) = parts {
+        s += &format!(" {p}-part");
+    }
+    if !corrections.is_empty() {
+        s += " + ";
+        s += &corrections.join("+");
+    }
+    s
+}
+
+impl MethodSpec {
+    /// A baseline (or any kind without parts or corrections).
+    pub fn baseline(kind: Kind) -> Self {
+        MethodSpec { kind, parts: None, corrections: Corrections::none() }
+    }
+
+    /// The bundle `phasewise-<parts>part` with `corrections`.
+    pub fn phasewise(parts: usize, corrections: Corrections) -> Self {
+        MethodSpec { kind: Kind::Phasewise, parts: Some(parts), corrections }
+    }
+
+    /// The corrections' names for a row (empty: the network alone, and every baseline).
+    pub fn correction_names(&self) -> Vec<&'static str> {
+        if self.kind.is_model() {
+            self.corrections.names()
+        } else {
+            Vec::new()
+        }
+    }
+
+    /// The row's name in reports ([`label`]).
+    pub fn label(&self) -> String {
+        label(self.kind.name(), self.parts, &self.correction_names())
+    }
+
+    /// The bundle directory's name (`phasewise-2part`, `phasewise-motion-style`); None for the baselines.
+    pub fn bundle_name(&self) -> Option<String> {
+        match self.kind {
+            Kind::Phasewise => Some(format!("phasewise-{}part", self.parts.unwrap_or(DEFAULT_PARTS))),
+            Kind::MotionStyle => Some("phasewise-motion-style".into()),
+            _ => None,
+        }
+    }
+}
+
+/// `--parts` when not given: the shipped bundle's.
+pub const DEFAULT_PARTS: usize = 2;
+/// `--corrections` when not given: the network alone, the paper's method.
+pub const DEFAULT_CORRECTIONS: &str = "none";
+
+/// The methods of a command line, in report order: each name of `methods` ([`KINDS`]); each `phasewise`
+/// crossed with every `parts` and then every `corrections` list (`none`, `land`, `track+land`, ...), each
+/// `motion_style` with every `corrections`. `parts` and `corrections` default to [`DEFAULT_PARTS`] and
+/// [`DEFAULT_CORRECTIONS`]; given (Some) with no method that takes them, they are refused rather than
+/// ignored. A method twice (two lists of the same corrections in another order too) is refused.
+pub fn specs(
+    methods: &[String], parts: Option<&[usize]>, corrections: Option<&[String]>,
+) -> Result<Vec<MethodSpec>, MethodError> {
+    let kinds: Vec<Kind> = methods
+        .iter()
+        .map(|m| {
+            Kind::parse(m.trim()).ok_or_else(|| MethodError::Unknown { name: m.clone(), available: KINDS.join(", ") })
+        })
+        .collect::<Result<_, _>>()?;
+    let has = |k: Kind| kinds.contains(&k);
+    if parts.is_some() && !has(Kind::Phasewise) {
+        return Err(MethodError::NotApplicable {
+            what: "--parts chooses phasewise bundles, but --methods lists no `phasewise`".into(),
+        });
+    }
+    if corrections.is_some() && !kinds.iter().any(|k| k.is_model()) {
+        return Err(MethodError::NotApplicable {
+            what: "--corrections applies to the models (`phasewise`, `motion_style`), but --methods lists none; the baselines take no corrections".into(),
+        });
+    }
+    let parts = parts.map_or_else(|| vec![DEFAULT_PARTS], <[usize]>::to_vec);
+    if let Some(p) = parts.iter().find(|&&p| p == 0) {
+        return Err(MethodError::NotApplicable { what: format!("--parts {p}: a bundle has at least 1 part") });
+    }
+    let corrections: Vec<Corrections> = match corrections {
+        None => vec![Corrections::none()],
+        Some(list) => list
+            .iter()
+            .map(|c| Corrections::parse(c).map_err(|error| MethodError::Corrections { error }))
+            .collect::<Result<_, _>>()?,
+    };
+    let mut out: Vec<MethodSpec> = Vec::new();
+    for kind in kinds {
+        let mut add = |spec: MethodSpec| {
+            if out.contains(&spec) {
+                return Err(MethodError::Twice { label: spec.label() });
+            }
+            out.push(spec);
+            Ok(())
+        };
+        match kind {
+            Kind::Phasewise => {
+                for &p in &parts {
+                    for &c in &corrections {
+                        add(MethodSpec::phasewise(p, c))?;
+                    }
+                }
+            }
+            Kind::MotionStyle => {
+                for &c in &corrections {
+                    add(MethodSpec { kind, parts: None, corrections: c })?;
+                }
+            }
+            _ => add(MethodSpec::baseline(kind))?,
+        }
+    }
+    Ok(out)
+}
 
 /// The shipped bundles, resolved against this source tree at compile time.
 const SHIPPED_MODELS: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/assets/models");
 
-/// The bundle directory name of a phasewise method (`phasewise_2part` and `phasewise_2part_footlock` ->
-/// `phasewise-2part`).
-fn bundle_name(method: &str) -> Option<String> {
-    let mut base = method;
-    for suffix in [FOOT_LOCK_SUFFIX, LANDED_SUFFIX, STEERED_SUFFIX, TRACKED_SUFFIX, PELVIS_SUFFIX] {
-        base = base.strip_suffix(suffix).unwrap_or(base);
-    }
-    base.starts_with("phasewise_").then(|| base.replace('_', "-"))
-}
-
-/// Where method `name` reads its bundle: `<model>/<bundle name>/`, or `model` itself when it is a bundle
-/// directory of that name, or the shipped `assets/models/<bundle name>/` without `model`. None for the
-/// baselines.
-pub fn bundle_dir(name: &str, model: Option<&Path>) -> Option<PathBuf> {
-    let b = bundle_name(name)?;
+/// Where `spec` reads its bundle: `<model>/<bundle name>/`, or `model` itself when it is a bundle directory
+/// of that name, or the shipped `assets/models/<bundle name>/` without `model`. None for the baselines.
+pub fn bundle_dir(spec: &MethodSpec, model: Option<&Path>) -> Option<PathBuf> {
+    let b = spec.bundle_name()?;
     Some(match model {
         Some(m) if m.file_name().is_some_and(|f| f.to_string_lossy() == b) && m.join("model.toml").is_file() => {
             m.to_path_buf()
@@ -225,62 +314,57 @@ pub fn bundle_dir(name: &str, model: Option<&Path>) -> Option<PathBuf> {
     })
 }
 
-/// Whether method `name` can run: the baselines always, a phasewise method when its bundle exists.
-pub fn is_available(name: &str, model: Option<&Path>) -> bool {
-    match bundle_dir(name, model) {
-        None => METHODS.contains(&name),
+/// Whether `spec` can run: the baselines always, a model when its bundle exists.
+pub fn is_available(spec: &MethodSpec, model: Option<&Path>) -> bool {
+    match bundle_dir(spec, model) {
+        None => true,
         Some(d) => d.join(crate::api::bundle::MANIFEST_FILE).is_file(),
     }
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum MethodError {
-    #[error("unknown method `{name}`; available: {available}")]
+    #[error("unknown method `{name}`; the methods are {available} (--parts and --corrections choose the phasewise variants)")]
     Unknown { name: String, available: String },
+    #[error("--corrections: {error}")]
+    Corrections { error: crate::api::ApiError },
+    #[error("{what}")]
+    NotApplicable { what: String },
+    #[error("`{label}` is asked for twice; list each method, part count and corrections once")]
+    Twice { label: String },
     #[error("method `{name}` needs the model bundle {dir}, which does not exist; pass --model DIR (a folder holding the bundle directory, or the bundle itself) or build it with `phasewise bundle`; available: {available}")]
     NotAvailable { name: String, dir: String, available: String },
     #[error("method `{name}`: {error}")]
     Load { name: String, error: crate::api::ApiError },
 }
 
-/// The methods that can run with this `--model`, in report order.
-pub fn available(model: Option<&Path>) -> Vec<&'static str> {
-    METHODS.iter().copied().filter(|m| is_available(m, model)).collect()
+/// What can run with this `--model`, as report labels without corrections, in [`Kind`] order: the
+/// baselines, `phasewise N-part` for every N from 1 to 8 whose bundle exists, and `motion_style` when its
+/// bundle does.
+pub fn available(model: Option<&Path>) -> Vec<String> {
+    let mut specs = vec![MethodSpec::baseline(Kind::ZeroVelocity), MethodSpec::baseline(Kind::Interpolation)];
+    specs.extend((1..=8).map(|p| MethodSpec::phasewise(p, Corrections::none())));
+    specs.push(MethodSpec::baseline(Kind::MotionStyle));
+    specs.into_iter().filter(|s| is_available(s, model)).map(|s| s.label()).collect()
 }
 
-/// The method called `name`. `model`: where the phasewise bundles are read from (`--model`, see [`bundle_dir`]).
-pub fn create(name: &str, model: Option<&Path>) -> Result<Box<dyn Inbetweener + Send>, MethodError> {
-    let list = || available(model).join(", ");
-    match name {
-        "zero_velocity" => Ok(Box::new(ZeroVelocity)),
-        "interpolation" => Ok(Box::new(Interpolation)),
-        n if METHODS.contains(&n) => {
-            let dir = bundle_dir(n, model).expect("every other method is a phasewise one");
-            if !is_available(n, model) {
+/// The method `spec`. `model`: where the bundles are read from (`--model`, see [`bundle_dir`]).
+pub fn create(spec: &MethodSpec, model: Option<&Path>) -> Result<Box<dyn Inbetweener + Send>, MethodError> {
+    match spec.kind {
+        Kind::ZeroVelocity => Ok(Box::new(ZeroVelocity)),
+        Kind::Interpolation => Ok(Box::new(Interpolation)),
+        Kind::Phasewise | Kind::MotionStyle => {
+            let dir = bundle_dir(spec, model).expect("a model kind has a bundle");
+            if !is_available(spec, model) {
                 return Err(MethodError::NotAvailable {
-                    name: n.into(),
+                    name: spec.label(),
                     dir: dir.display().to_string(),
-                    available: list(),
+                    available: available(model).join(", "),
                 });
             }
-            let m = Model::load(&dir).map_err(|error| MethodError::Load { name: n.into(), error })?;
-            let name = METHODS.iter().copied().find(|m| *m == n).expect("listed");
-            let mut p = Phasewise::new(name, m, name.ends_with(FOOT_LOCK_SUFFIX));
-            let base = name.strip_suffix(FOOT_LOCK_SUFFIX).unwrap_or(name);
-            p.landed = base.ends_with(LANDED_SUFFIX);
-            let base = base.strip_suffix(LANDED_SUFFIX).unwrap_or(base);
-            if base.ends_with(STEERED_SUFFIX) {
-                p.steering = Some(crate::api::Steering::default());
-            }
-            let base = base.strip_suffix(STEERED_SUFFIX).unwrap_or(base);
-            if base.ends_with(TRACKED_SUFFIX) {
-                p.tracking = Some(crate::api::Tracking::default());
-            }
-            let base = base.strip_suffix(TRACKED_SUFFIX).unwrap_or(base);
-            p.pelvis = base.ends_with(PELVIS_SUFFIX);
-            Ok(Box::new(p))
+            let m = Model::load(&dir).map_err(|error| MethodError::Load { name: spec.label(), error })?;
+            Ok(Box::new(Phasewise::new(spec.clone(), m)))
         }
-        n => Err(MethodError::Unknown { name: n.into(), available: list() }),
     }
 }
 
@@ -293,33 +377,23 @@ const EVAL_BATCH: usize = 64;
 /// frame; the context states are featurised from the 10 context poses; the context phases are the PAE's
 /// labels of the context frames from the query's lead frames ([`PhaseWindow::Centered`], the reference
 /// protocol's: up to 30 frames after the context, which in the protocol are the ground truth, read for the
-/// phases only), or without lead frames from the 10 context poses alone ([`PhaseWindow::Online`]: each PAE
-/// window reflected inside them, far less accurate: docs/EVAL.md, "Context phases"); the target state is the
+/// phases only), or without lead frames from the 10 context frames alone ([`PhaseWindow::Online`]: the
+/// bundle's context phase estimator; docs/EVALUATION.md, "Context phases"); the target state is the
 /// target pose with its velocity set to the mean displacement per frame from the last context frame (the
 /// query has no frame before the target); the style input is the PAE's phases of the query's 120-frame style
 /// clip. The latent noise is zero (RSMT's test condition), so the query's seed is not used. The sampler runs
 /// L + 1 frames (its last lands on the target) and the first L are returned, as world poses from the
-/// generated hip position and global rotations, the limbs turned toward the predicted joint positions
-/// (`api::bridge::LimbIk`, RSMT's evaluation post-process).
+/// generated hip position and global rotations, with the spec's corrections as the library API runs them
+/// (`api::Corrections`; the network alone turns the limbs toward the predicted joint positions,
+/// `api::bridge::LimbIk`, RSMT's evaluation post-process).
 pub struct Phasewise {
-    name: &'static str,
+    spec: MethodSpec,
     model: Model,
     /// Style inputs by a digest of the style clip's body and poses: every length of a test set pairs a
     /// window with the same style clip, and labelling 120 frames with the PAE is most of a query's setup.
     style_cache: std::collections::HashMap<u64, Vec<f32>>,
     /// The landing poses (frame L + 1) of the last `infill_batch`, in query order ([`Inbetweener::landing`]).
     landings: Vec<Pose>,
-    /// Lock the feet after the limb IK (`api::footlock`).
-    foot_lock: bool,
-    /// Warp each transition so that the network's landing frame (L + 1) is the target exactly
-    /// (`api::landing`; the L frames before it are returned).
-    pub landed: bool,
-    /// Steer the root toward the target online (`api::steering`).
-    pub steering: Option<crate::api::Steering>,
-    /// Keep the root on the straight line to the target (`api::steering::Tracking`).
-    pub tracking: Option<crate::api::Tracking>,
-    /// Rebuild the pelvis' rotation from the spine's (`api::bridge::LimbIk`, "The pelvis").
-    pub pelvis: bool,
 }
 
 /// Style inputs kept at most (each `2P x 119` floats, ~10 KB at P = 10).
@@ -347,18 +421,9 @@ fn style_digest(style: &StyleClip, frames: usize) -> u64 {
 }
 
 impl Phasewise {
-    pub fn new(name: &'static str, model: Model, foot_lock: bool) -> Self {
-        Phasewise {
-            name,
-            model,
-            style_cache: std::collections::HashMap::new(),
-            landings: Vec::new(),
-            foot_lock,
-            landed: false,
-            steering: None,
-            tracking: None,
-            pelvis: false,
-        }
+    /// `spec`'s corrections run on `model`'s frames (`spec.kind` and `spec.parts` only name the rows).
+    pub fn new(spec: MethodSpec, model: Model) -> Self {
+        Phasewise { spec, model, style_cache: std::collections::HashMap::new(), landings: Vec::new() }
     }
 
     pub fn model(&self) -> &Model {
@@ -376,12 +441,12 @@ impl Phasewise {
         let pose = model.pose_layout();
         let ctx_n = model.context_frames();
         if let Err(e) = self.check(q.body, q.parts).and_then(|_| self.check(&q.style.body, q.parts)) {
-            panic!("{}: {e}", self.name);
+            panic!("{}: {e}", self.spec.label());
         }
         assert!(
             q.context.len() == ctx_n,
             "{}: the query has {} context frames, the model reads {ctx_n}",
-            self.name,
+            self.spec.label(),
             q.context.len()
         );
         let (pos, rot, contacts) = Self::frames(q.body, q.context);
@@ -400,7 +465,7 @@ impl Phasewise {
                 assert!(
                     lead_last + 1 >= ctx_n && lead_last < lead.len(),
                     "{}: the query's lead frames do not hold its context",
-                    self.name
+                    self.spec.label()
                 );
                 let (lp, lr, lc) = Self::frames(q.body, lead);
                 let lm = Motion {
@@ -424,7 +489,7 @@ impl Phasewise {
         assert!(
             q.style.poses.len() >= sf,
             "{}: the style clip has {} frames, the model reads {sf}",
-            self.name,
+            self.spec.label(),
             q.style.poses.len()
         );
         let key = style_digest(q.style, sf);
@@ -446,6 +511,7 @@ impl Phasewise {
             }
         };
         let parts = model.part_names().len();
+        let corr = self.spec.corrections;
         Prepared {
             facing,
             states,
@@ -457,18 +523,13 @@ impl Phasewise {
             freq: vec![1.0; parts],
             // The protocol never edits (scales of 1), so no unedited chain is ever run.
             isolate: true,
-            ik: Some({
-                let ik = bridge::LimbIk::new(pose, q.body.offsets_cm.clone());
-                if self.pelvis {
-                    ik.with_pelvis(
-                        &(0..q.body.joints()).map(|j| m.seq.rot(last, j)).collect::<Vec<_>>(),
-                        &(0..q.body.joints()).map(|j| tm.seq.rot(0, j)).collect::<Vec<_>>(),
-                    )
-                } else {
-                    ik
-                }
+            ik: limb_ik(&corr, pose, &q.body.offsets_cm, || {
+                (
+                    (0..q.body.joints()).map(|j| m.seq.rot(last, j)).collect(),
+                    (0..q.body.joints()).map(|j| tm.seq.rot(0, j)).collect(),
+                )
             }),
-            foot_lock: self
+            foot_lock: corr
                 .foot_lock
                 .then(|| {
                     let v = |x: &[f32]| {
@@ -479,15 +540,15 @@ impl Phasewise {
                     FootLock::new(pose, q.body.offsets_cm.clone(), &v(&pos), &v(&tp), len)
                 })
                 .flatten(),
-            steering: self.steering,
-            tracking: self.tracking,
+            steering: corr.steering,
+            tracking: corr.tracking,
         }
     }
 }
 
 impl Inbetweener for Phasewise {
-    fn name(&self) -> &str {
-        self.name
+    fn spec(&self) -> MethodSpec {
+        self.spec.clone()
     }
 
     fn check(&self, body: &Body, parts: &BTreeMap<String, Vec<PartInfo>>) -> Result<(), String> {
@@ -531,29 +592,12 @@ impl Inbetweener for Phasewise {
             let group = &qs[i..j];
             let preps: Vec<Prepared> = group.iter().map(|q| self.prepare(q)).collect();
             let mut batch = WorldBatch::start(&self.model, &preps, l + 1);
-            // World poses per query: all L + 1 (the last is where the network lands).
-            let steps = l + 1;
-            let mut worlds: Vec<Vec<WorldPose>> = vec![Vec::with_capacity(steps); group.len()];
-            for _ in 0..steps {
-                // Landing warps the network's frames first; the foot lock (if any) then runs on the warped
-                // frames, as `BatchTransition::run_landed` does.
-                let world = if self.landed { batch.step_unlocked() } else { batch.step() };
-                for (w, p) in worlds.iter_mut().zip(world.expect("the batch runs L + 1 frames")) {
-                    w.push(p);
-                }
-            }
-            if self.landed {
-                for (w, q) in worlds.iter_mut().zip(group) {
-                    crate::api::landing::land(w, &(q.target.root, q.body.fk(q.target).rot));
-                }
-                for f in 0..steps {
-                    let mut frame: Vec<WorldPose> = worlds.iter().map(|w| w[f].clone()).collect();
-                    batch.lock_feet(&mut frame);
-                    for (w, p) in worlds.iter_mut().zip(frame) {
-                        w[f] = p;
-                    }
-                }
-            }
+            // All L + 1 world poses per query (the last is where the network lands), warped onto the target
+            // first when the corrections land, as `BatchTransition::run` does.
+            let targets: Vec<WorldPose> = group.iter().map(|q| (q.target.root, q.body.fk(q.target).rot)).collect();
+            let land_on: Vec<Option<&WorldPose>> =
+                targets.iter().map(|t| self.spec.corrections.land.then_some(t)).collect();
+            let worlds = batch.run(&land_on);
             if i == 0 {
                 self.landings.clear();
             }

@@ -1,10 +1,11 @@
 //! The markdown report, in the layout of the paper's tables: rows = methods; Table 1 has one column group
 //! per metric with the transition lengths inside, per plain set (`seen`, `unseen`); Table 2 has one block per
-//! metric with a column group per part-modified style set; Table 3 (when `phasewise_motion_style` and a
-//! phase-based model were scored) repeats the Table 1 layout with only the [`ABLATION`] rows, for every set
+//! metric with a column group per part-modified style set; Table 3 (when `motion_style` and a phase-based
+//! model were scored) repeats the Table 1 layout with only the [`ABLATION`] rows, for every set
 //! (the paper builds its test data as for Table 2). Short (<= 40) and long lengths are
 //! tabled separately to keep the tables readable. The best method value of each column is bold, as in the
-//! paper; the GT row shows only skating (its errors are 0 by construction).
+//! paper; the GT row shows only skating (its errors are 0 by construction). Rows are named by
+//! [`Row::label`] (`phasewise 2-part + track+land`), and the `methods` lists below are such labels.
 
 use super::run::{Row, GROUND_TRUTH};
 use std::fmt::Write;
@@ -65,11 +66,13 @@ impl Metric {
 
 const TABLE1: [Metric; 4] = [Metric::Npss, Metric::L2p, Metric::Mpjpe, Metric::Skating];
 
-/// The rows of the Table 3 layout, in order: the motion-based style encoder, then the phase-based models.
-pub const ABLATION: [&str; 3] = ["phasewise_motion_style", "phasewise_2part", "phasewise_5part"];
+/// The rows of the Table 3 layout, in order (labels): the motion-based style encoder, then the phase-based
+/// models, each the network alone.
+pub const ABLATION: [&str; 3] = ["motion_style", "phasewise 2-part", "phasewise 5-part"];
 
+/// The row of the method labelled `method` ([`Row::label`]) on `set` at `length`.
 fn find<'a>(rows: &'a [Row], method: &str, set: &str, length: usize) -> Option<&'a Row> {
-    rows.iter().find(|r| r.method == method && r.set == set && r.length == length)
+    rows.iter().find(|r| r.set == set && r.length == length && r.label() == method)
 }
 
 /// A table: columns are (header, metric, set, length); rows are methods; GT shows skating only.
@@ -126,7 +129,8 @@ fn table1(out: &mut String, rows: &[Row], methods: &[String], set: &str, lengths
     }
 }
 
-/// The whole report. `methods` in report order (the ground truth included when it was scored); the sets
+/// The whole report. `methods`: row labels ([`Row::label`]) in report order (the ground truth,
+/// [`GROUND_TRUTH`], included when it was scored); the sets
 /// come in `meta.sets` order, those named `mod_*` going to the Table 2 layout.
 pub fn markdown(meta: &ReportMeta, rows: &[Row], methods: &[String], lengths: &[usize]) -> String {
     let mut out = String::new();
@@ -242,7 +246,7 @@ pub fn plot_set(
             }
             let pts: Vec<(f64, f64)> = rows
                 .iter()
-                .filter(|r| &r.method == name && r.set == set)
+                .filter(|r| r.set == set && &r.label() == name)
                 .filter_map(|r| m.of(r).map(|v| (r.length as f64, v)))
                 .collect();
             if pts.is_empty() {

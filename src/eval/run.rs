@@ -7,7 +7,7 @@
 //! `ground_truth` row: 0 on every error metric, and the data's own skating level. Skating heights are
 //! taken from one ground plane per sample ([`skating_ground`]).
 
-use super::method::{Inbetweener, Query};
+use super::method::{Inbetweener, MethodSpec, Query};
 use super::metrics::{self, MetricSums, Metrics, SKATING_H_CM};
 use super::pose::Pose;
 use super::protocol::{L2pNorm, Sample, TestSet};
@@ -84,16 +84,30 @@ pub fn landing_sums(sample: &Sample, landing: &Pose) -> (f64, usize) {
     (metrics::mean_joint_distance(&flat(landing), &flat(sample.target())), 1)
 }
 
-/// One line of the results.
+/// One line of the results (one JSON object of `phasewise eval --json`).
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct Row {
+    /// The method's kind (`method::KINDS`), or [`GROUND_TRUTH`].
     pub method: String,
+    /// A phasewise bundle's parts; None (JSON null) for the other methods.
+    pub parts: Option<usize>,
+    /// The corrections on the model's frames, in the order they run (`api::Corrections::names`); empty for
+    /// the network alone and for every baseline.
+    pub corrections: Vec<String>,
     pub set: String,
     pub length: usize,
     /// The set's context-phase mode (`protocol::ContextPhases::label`): rows of two modes do not compare.
     pub context_phases: &'static str,
     #[serde(flatten)]
     pub metrics: Metrics,
+}
+
+impl Row {
+    /// The row's name in reports (`method::label`: `phasewise 2-part + track+land`).
+    pub fn label(&self) -> String {
+        let c: Vec<&str> = self.corrections.iter().map(String::as_str).collect();
+        super::method::label(&self.method, self.parts, &c)
+    }
 }
 
 pub const GROUND_TRUTH: &str = "ground_truth";
@@ -121,7 +135,7 @@ pub fn evaluate(
                             m
                         })
                         .collect();
-                    rows.push(row(GROUND_TRUTH, set, l, &per));
+                    rows.push(row(None, set, l, &per));
                 }
             }
             rows
@@ -129,11 +143,14 @@ pub fn evaluate(
     }
 }
 
-fn row(name: &str, set: &TestSet, length: usize, per: &[MetricSums]) -> Row {
+/// The row of `spec` (None: the ground truth).
+fn row(spec: Option<&MethodSpec>, set: &TestSet, length: usize, per: &[MetricSums]) -> Row {
     let mut sum = MetricSums::default();
     per.iter().for_each(|m| sum.add(m));
     Row {
-        method: name.to_string(),
+        method: spec.map_or(GROUND_TRUTH, |s| s.kind.name()).to_string(),
+        parts: spec.and_then(|s| s.parts),
+        corrections: spec.map_or_else(Vec::new, |s| s.correction_names().iter().map(|c| c.to_string()).collect()),
         set: set.name.clone(),
         length,
         context_phases: set.context_phases.label(),
@@ -146,14 +163,14 @@ fn row(name: &str, set: &TestSet, length: usize, per: &[MetricSums]) -> Row {
 /// the windows in parallel with ONE level of parallelism (each instance should run its own maths on one
 /// thread). Sample i gets the seed `seed ^ i` whichever worker runs it, and the sums are added in sample
 /// order, so the rows are identical for any number of workers. Every instance must be the same method
-/// (the first one's name labels the rows).
+/// (the first one's spec labels the rows).
 pub fn evaluate_workers(
     workers: &mut [&mut (dyn Inbetweener + Send)], sets: &[TestSet], parts: &BTreeMap<String, Vec<PartInfo>>,
     norm: &L2pNorm, seed: u64, tick: &(dyn Fn() + Sync),
 ) -> Vec<Row> {
     assert!(!workers.is_empty(), "evaluate_workers: no method instance");
-    let name = workers[0].name().to_string();
-    assert!(workers.iter().all(|w| w.name() == name), "evaluate_workers: the instances are different methods");
+    let spec = workers[0].spec();
+    assert!(workers.iter().all(|w| w.spec() == spec), "evaluate_workers: the instances are different methods");
     let n = workers.len();
     let mut rows = Vec::new();
     for set in sets {
@@ -201,7 +218,7 @@ pub fn evaluate_workers(
                 per[i] = Some(m);
             }
             let per: Vec<MetricSums> = per.into_iter().map(|m| m.expect("every sample scored")).collect();
-            rows.push(row(&name, set, l, &per));
+            rows.push(row(Some(&spec), set, l, &per));
         }
     }
     rows

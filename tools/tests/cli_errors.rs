@@ -70,6 +70,63 @@ fn usage_mistakes_are_one_line() {
     mistake(&["bench", "gemm", "--only"], "value is required", None, None);
     // The context-phase mode names its choices.
     mistake(&["eval", "--data", "x.cache", "--context-phases", "sideways"], "centered", None, None);
+    // Methods are a kind, parts and corrections; a wrong one is refused before any data is read, with the list.
+    let line = mistake(&["eval", "--data", "x.cache", "--methods", "phasewise_2part"], "unknown method", None, None);
+    assert!(line.contains("zero_velocity, interpolation, phasewise, motion_style"), "{line}");
+    let line = mistake(
+        &["eval", "--data", "x.cache", "--methods", "phasewise", "--corrections", "none,lnad"],
+        "lnad",
+        None,
+        None,
+    );
+    assert!(line.contains("track, land, foot-lock"), "{line}");
+    mistake(
+        &["eval", "--data", "x.cache", "--methods", "interpolation", "--corrections", "land"],
+        "baselines",
+        None,
+        None,
+    );
+    let line = mistake(
+        &[
+            "infill",
+            "--from",
+            "a.bvh:9",
+            "--to",
+            "b.bvh:0",
+            "--frames",
+            "5",
+            "--style",
+            "s.bvh",
+            "-o",
+            "o.bvh",
+            "--corrections",
+            "track+lnad",
+        ],
+        "--corrections",
+        None,
+        None,
+    );
+    assert!(line.contains("`lnad` is not a correction") && line.contains("foot-lock"), "{line}");
+    mistake(
+        &[
+            "infill",
+            "--from",
+            "a.bvh:9",
+            "--to",
+            "b.bvh:0",
+            "--frames",
+            "5",
+            "--style",
+            "s.bvh",
+            "-o",
+            "o.bvh",
+            "--steer-max-cm",
+            "2",
+        ],
+        "needs steering",
+        None,
+        None,
+    );
     // Stages without their arguments (today: not built yet; later: required arguments missing).
     for args in [&["train"][..], &["train", "phase"], &["train", "moe"], &["train", "sampler"], &["phase"], &["eval"]] {
         mistake(args, "", None, None);
@@ -338,7 +395,7 @@ fn eval_refuses_another_rig_and_a_missing_report_folder_before_scoring() {
     let base = ["eval", "--profile", "100style", "--lengths", "10", "--model", &models];
     let mut args = base.to_vec();
     let data_s = p(&data);
-    args.extend(["--data", &data_s, "--methods", "phasewise_2part"]);
+    args.extend(["--data", &data_s, "--methods", "phasewise"]);
     let line = mistake(&args, "cannot run", Some(&d), None);
     assert!(line.contains("21 joints") && line.contains("23 joints"), "the message says what differs: {line}");
     // A report into a folder that does not exist fails at once, not after the scoring.

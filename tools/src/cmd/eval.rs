@@ -1,5 +1,10 @@
 //! `phasewise eval`: score in-betweeners with the paper's metrics on a dataset cache or a BVH folder and
-//! write a report in the layout of the paper's tables (docs/EVAL.md).
+//! write a report in the layout of the paper's tables (docs/EVALUATION.md).
+//!
+//! Methods are named as `phasewise::eval::method::specs` reads them: `--methods` lists kinds
+//! (`zero_velocity`, `interpolation`, `phasewise`, `motion_style`), and each `phasewise` is crossed with
+//! every `--parts` count (default 2) and every `--corrections` list (default `none`, the network alone), e.g.
+//! `--methods interpolation,phasewise --parts 1,2,5 --corrections none,land,track+land`.
 
 use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
@@ -31,9 +36,17 @@ pub struct Args {
     /// Transition lengths L (frames at 30 fps), comma separated.
     #[arg(long, value_delimiter = ',', default_value = "10,20,40,120,140,160")]
     lengths: Vec<usize>,
-    /// Methods, comma separated, in report order.
+    /// Methods, comma separated, in report order: zero_velocity, interpolation, phasewise, motion_style.
     #[arg(long, value_delimiter = ',', default_value = "zero_velocity,interpolation")]
     methods: Vec<String>,
+    /// Part counts of the phasewise bundles (`phasewise-<N>part`), comma separated; default 2 (the shipped
+    /// bundle). Each `phasewise` runs once per count and corrections list.
+    #[arg(long, value_delimiter = ',')]
+    parts: Option<Vec<usize>>,
+    /// Corrections lists of the models, comma separated: `none` (the network alone, the default) or names
+    /// joined by + (no-ik, pelvis, steer, track, land, foot-lock), e.g. none,land,track+land.
+    #[arg(long, value_delimiter = ',')]
+    corrections: Option<Vec<String>>,
     /// Test sets, comma separated (seen, unseen, mod_arms, mod_left_arm, mod_right_leg); default: every one
     /// the data has.
     #[arg(long, value_delimiter = ',')]
@@ -148,8 +161,11 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         if a.methods[..i].contains(name) {
             anyhow::bail!("--methods lists `{name}` twice");
         }
+    }
+    let specs = method::specs(&a.methods, a.parts.as_deref(), a.corrections.as_deref())?;
+    for spec in &specs {
         let instances = (0..a.threads)
-            .map(|_| method::create(name, a.model.as_deref()))
+            .map(|_| method::create(spec, a.model.as_deref()))
             .collect::<Result<Vec<_>, _>>()
             .map_err(|e| match &a.model {
                 Some(m) => anyhow::anyhow!("{e} (--model {})", m.display()),
@@ -276,7 +292,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     for instances in methods.iter_mut() {
         let mut workers: Vec<&mut (dyn Inbetweener + Send)> =
             instances.iter_mut().map(|m| m.as_mut() as &mut (dyn Inbetweener + Send)).collect();
-        let name = workers[0].name().to_string();
+        let name = workers[0].name();
         let t0 = std::time::Instant::now();
         rows.extend(run::evaluate_workers(&mut workers, &sets, &ds.parts, &norm, a.seed, &tick));
         timings.push((name, t0.elapsed().as_secs_f64()));
@@ -303,7 +319,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         print!("{}", report::json_lines(&rows));
     }
     let mut names = vec![GROUND_TRUTH.to_string()];
-    names.extend(methods.iter().map(|m| m[0].name().to_string()));
+    names.extend(methods.iter().map(|m| m[0].name()));
     let mut meta = ReportMeta {
         title: "phasewise evaluation".into(),
         lines: vec![
@@ -335,7 +351,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         plots: Vec::new(),
         notes,
     };
-    meta.notes.push("Scored frames: the L frames strictly between the last context frame (9) and the target (10 + L), as Harvey et al.; positions and rotations faced at frame 9. Skating measures every foot joint against one ground plane per sample, the lowest foot joint's floor (docs/EVAL.md); the raw-|y| variant is RSMT's.".into());
+    meta.notes.push("Scored frames: the L frames strictly between the last context frame (9) and the target (10 + L), as Harvey et al.; positions and rotations faced at frame 9. Skating measures every foot joint against one ground plane per sample, the lowest foot joint's floor (docs/EVALUATION.md); the raw-|y| variant is RSMT's.".into());
     meta.notes.push(match protocol::ContextPhases::from(a.context_phases) {
         protocol::ContextPhases::Centered => "Context phases: `centered` (the reference protocol's, as RSMT's benchmark passes the dataset's phases): each context frame's phase is the PAE's label from the 61-frame window centred on it, which READS UP TO 30 FRAMES AFTER THE CONTEXT (for the phases only; the methods' poses are the context and the target). A user does not have those frames; the default `--context-phases online` reads the 10 context frames alone.".to_string(),
         protocol::ContextPhases::Online => "Context phases: `online` (what a user's inference does): each context frame's phase from the 10 context frames alone, by the bundle's context phase estimator (a bundle without one: the PAE with its windows reflected at the last context frame). Nothing after the last context frame is read.".to_string(),
