@@ -166,7 +166,7 @@ fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
 
 /// The pelvis option (`Corrections::pelvis_from_spine`, `api::bridge::LimbIk`, "The pelvis") on the shipped
 /// model: the first generated frame of transitions cut from one clip lies nearer the clip's own next frame
-/// than the network's, whose hip rotation is about 30 degrees off there (docs/EVAL.md, "The hip rotation"),
+/// than the network's, whose hip rotation is about 30 degrees off there (docs/EVALUATION.md),
 /// and the last frame still ends near the target (the relation is blended to the target's).
 #[test]
 fn rebuilding_the_pelvis_from_the_spine_brings_the_first_frame_nearer_the_ground_truth() {

@@ -1,7 +1,7 @@
 //! A measurement, not a test (ignored by default): what one evaluation window costs a learned in-betweener,
 //! i.e. the sampler's rollout through the frozen BPMoE at batch 1 on ONE thread (the evaluation runs one
 //! instance per `--threads` worker, each single-threaded), for the transition lengths of the protocol. It uses
-//! the training forward (with its caches), an upper bound on the inference engine. docs/EVAL.md turns it into
+//! the training forward (with its caches), an upper bound on the inference engine. docs/EVALUATION.md turns it into
 //! the time of a whole evaluation run.
 //! `cargo test --release --test eval_timing -- --ignored --nocapture`
 

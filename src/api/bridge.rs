@@ -466,7 +466,7 @@ pub fn state_to_world(
 /// **The pelvis** ([`with_pelvis`](Self::with_pelvis), off unless asked for), first: the sampler hands the BPMoE the hip's rotation,
 /// and the trained sampler gets it badly wrong. On the test split the hips' world rotation is 32 degrees off
 /// (median) at the first generated frame, and 12 degrees at the 40th, while the spine's, which the BPMoE
-/// predicts, is 1 degree off at the first (docs/EVAL.md, "The hip rotation"). The hip rotation is one more
+/// predicts, is 1 degree off at the first (docs/EVALUATION.md). The hip rotation is one more
 /// input of the frozen BPMoE, and the sampler's losses weigh it as 2 of the 138 rotation entries, so training
 /// uses it to steer the BPMoE rather than to place the pelvis. So the root's world rotation is rebuilt from its
 /// child on the spine: `G_root = G_spine · D(w)`, where `D = G_spine⁻¹ G_root` is the root's rotation relative

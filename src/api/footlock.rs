@@ -1,6 +1,6 @@
 //! Foot locking: an optional post-process that pins a generated foot where it touches the ground, so planted
 //! feet do not slide. Game engines run the same kind of pass over any animation; the network's own output is
-//! what the paper's tables score, so the evaluation reports it with and without (`docs/EVAL.md`).
+//! what the paper's tables score, so the evaluation reports it with and without (`docs/EVALUATION.md`).
 //!
 //! # What counts as planted
 //! The profile's foot joints (`PoseLayout::feet`: ankle and toe of each leg) of each generated frame, taken

@@ -1,7 +1,7 @@
 //! Steering: an online correction of the root's path toward the target keyframe, one frame at a time.
 //!
 //! Why: over long transitions (120-160 frames) the network's root wanders. Its root error is 2-3x the straight
-//! line's in mid-transition (docs/EVAL.md, "Where the position error lies"), and the landing warp
+//! line's in mid-transition (docs/EVALUATION.md), and the landing warp
 //! ([`landing`](super::landing)) cannot fix a path that went astray on the way, because it only knows the miss
 //! at the end. Steering is the online counterpart: after every generated frame it predicts where the root will
 //! be when the transition ends and moves the root by a share of that predicted miss, so the network's next
@@ -31,7 +31,7 @@
 /// Frames the network's root velocity is averaged over (one gait cycle at 30 fps is about 30 frames).
 pub const VELOCITY_WINDOW: usize = 30;
 
-/// How strongly to steer; [`Default`] is the evaluated setting (docs/EVAL.md, "Steering").
+/// How strongly to steer; [`Default`] is the evaluated setting (docs/EVALUATION.md).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Steering {
     /// Share of the predicted miss spread over the frames left (0: off; 1: all of it).
@@ -115,7 +115,7 @@ impl RootSteer {
 }
 
 /// Line tracking: the root follows interpolation's straight line from the last context frame to the target,
-/// the pose and the gait stay the network's. Why (docs/EVAL.md, "Line tracking"): over 120-160 frames the
+/// the pose and the gait stay the network's. Why (docs/EVALUATION.md): over 120-160 frames the
 /// network's root strays 13-15 cm from the ground truth's even when steered, against the straight line's
 /// 11, and L2P, which scores global positions, counts that stray at every joint; with the root's ground
 /// position put on the line, the network's pose scores ahead of interpolation's. A game that drives the root

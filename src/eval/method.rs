@@ -378,7 +378,7 @@ const EVAL_BATCH: usize = 64;
 /// labels of the context frames from the query's lead frames ([`PhaseWindow::Centered`], the reference
 /// protocol's: up to 30 frames after the context, which in the protocol are the ground truth, read for the
 /// phases only), or without lead frames from the 10 context frames alone ([`PhaseWindow::Online`]: the
-/// bundle's context phase estimator; docs/EVALUATION.md, "Context phases"); the target state is the
+/// bundle's context phase estimator; docs/EVALUATION.md, "Protocol"); the target state is the
 /// target pose with its velocity set to the mean displacement per frame from the last context frame (the
 /// query has no frame before the target); the style input is the PAE's phases of the query's 120-frame style
 /// clip. The latent noise is zero (RSMT's test condition), so the query's seed is not used. The sampler runs

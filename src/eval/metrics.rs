@@ -16,7 +16,7 @@
 //!   predicted frame moved so its root sits on the ground truth's ([`l2p_local`]). L2P weighs a coordinate by
 //!   1 / sigma, and sigma is several times smaller vertically than on the ground plane, so L2P mostly scores
 //!   heights; the root's height counts for every joint. So the gap between L2P and local L2P is what the
-//!   root's path and height cost on the paper's metric (docs/EVAL.md, "Why the long transitions stay behind").
+//!   root's path and height cost on the paper's metric (docs/EVALUATION.md).
 //! * **NPSS** (Harvey's `fast_npss`): per (sample, feature), the full DFT over time of length T, keeping only
 //!   the REAL part, P_k = (Re X_k)^2 (a quirk of the reference code, kept so the numbers match); each P is
 //!   normalised by its own total, cumulated over k, and the EMD is the L1 distance of the two cumulative sums

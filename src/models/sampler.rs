@@ -970,7 +970,7 @@ pub struct LossWeights {
     pub pos_scale: f32,
     /// An extra L1 on the hip's 6D rotation alone (a mean over its 6 entries, added to the `rot` term), on top
     /// of its 2 of the 138 entries `rot` averages over. Without it the sampler learns to use the hip rotation
-    /// it hands the frozen BPMoE as one more control input and lets the hip itself go wrong (docs/EVAL.md,
+    /// it hands the frozen BPMoE as one more control input and lets the hip itself go wrong (docs/EVALUATION.md,
     /// "The hip rotation"). 0 (the paper's losses) by default; absent in older run configs.
     #[serde(default)]
     pub hip_rot: f32,

@@ -68,7 +68,7 @@ pub struct RuntimeOptions {
     /// more than 2 is treated as 2).
     pub par: Par,
     pub precision: Precision,
-    /// The batch-1 expert product's form (measured: `phasewise bench infer`; see BENCHMARKS.md).
+    /// The batch-1 expert product's form (measured: `phasewise bench infer`; see docs/BENCHMARKS.md).
     pub blend: ExpertBlend,
 }
 

@@ -4,7 +4,7 @@
 //! no upper bound here: on a loaded machine the probe can read a fifth of the idle bandwidth and the fraction
 //! exceed 4 (measured in a CI run beside a training), and no test asserts a timing.
 //! And a wrong `--config` is one `error:` line. (`bench train` runs for tens of seconds even with `--quick`; it
-//! shares this output code and is exercised by hand, see BENCHMARKS.md.)
+//! shares this output code and is exercised by hand, see docs/BENCHMARKS.md.)
 
 use std::process::Command;
 

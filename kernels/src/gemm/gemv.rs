@@ -147,7 +147,7 @@ unsafe fn finish(y: *mut f32, acc: f32, alpha: f32, beta: f32) {
 /// Why: with rows of 1024 floats (the LSTM's `W_ih`, `W_hh`) each row is exactly one 4 KiB page, and the
 /// hardware stream prefetchers do not cross a page: every row starts a stream that must be trained again. On
 /// AMD Zen 5 this held the 16 MiB LSTM gemv to 25 GB/s from L3 against the 56 GB/s read probe (kernels/
-/// BENCHMARKS.md). Prefetches never fault, so the rows past the matrix are harmless addresses.
+/// docs/BENCHMARKS.md). Prefetches never fault, so the rows past the matrix are harmless addresses.
 #[inline(always)]
 unsafe fn prefetch_next_rows(rows: &[*const f32; 4], p: usize, len: usize) {
     #[cfg(target_arch = "x86_64")]

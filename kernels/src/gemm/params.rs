@@ -21,7 +21,7 @@
 //! and faster at batch 32-64, where 14-row tiles waste more rows. The row-edge tiles (4 rows of the sixth
 //! tile at batch 64, 8 at batch 32) run 4- and 8-row copies of the kernel's loop, so MR = 12 costs nothing
 //! there either. 8 x 48 and 6 x 64 (also 24 accumulators) were tried with the generic body (perf64 session, root
-//! BENCHMARKS.md) and were within noise of 12 x 32; not retried with the asm kernel.
+//! docs/BENCHMARKS.md) and were within noise of 12 x 32; not retried with the asm kernel.
 //! * KC = 192: B micro-panel 192 * 32 * 4 B = 24 KiB (half of L1d) + A micro-panel 12 * 192 * 4 B = 9 KiB:
 //!   33 KiB < 48 KiB, leaving room for the C tile lines and the next A panel's prefetch. (KC 128..384 measured
 //!   within noise of each other on this shared machine, again with the asm kernel at 2048^3; 192 keeps the
@@ -151,7 +151,7 @@ pub fn b_block_l2_bytes() -> usize {
 /// Bytes of packed A the prepacked product ([`super::prepacked`]) keeps resident over its depth loop: half of
 /// this core's L2, like [`b_block_l2_bytes`]. It was a constant 1 MiB, half the Xeon's L2 but all of Zen 5's,
 /// where the LSTM `dx` at batch 256 (`NN 256 x 1024 x 4096`, B prepacked) then ran at 60% of the FMA peak
-/// against 72% unpacked (kernels/BENCHMARKS.md).
+/// against 72% unpacked (docs/BENCHMARKS.md).
 pub fn prepacked_a_block_bytes() -> usize {
     caches().l2 / 2
 }
@@ -171,7 +171,7 @@ pub fn balanced_block(len: usize, blk_len: usize, unit: usize) -> usize {
 /// 192 + 30; k = 1024: 5 x 192 + 64). A thin block pays a whole C tile's load and store, the prefetches and the
 /// loop entry for few FMAs. Balanced, 263 is 132 + 131, 222 is 112 + 110, 1024 is 5 x 172 + 164, 4096 is
 /// 21 x 188 + 148 (was 21 x 192 + 64). Measured (`tune` before and after alternating, thread CPU
-/// time, two rounds, background training stopped; kernels/BENCHMARKS.md): `NN 64x1024x4096` (the LSTM's `dx`
+/// time, two rounds, background training stopped; docs/BENCHMARKS.md): `NN 64x1024x4096` (the LSTM's `dx`
 /// at paper size) 74.7 / 72.6 -> 83.1 / 81.4 GFLOP/s; the other training shapes moved within this VM's noise
 /// (about 10%), either way.
 pub fn depth_block(k: usize, kc: usize) -> usize {

@@ -349,7 +349,7 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
 ///
 /// Added on the Xeon of the first sessions, where the panels of the depth-inside-columns order are not adjacent
 /// and the hardware prefetchers stop at 4 KiB pages. On AMD Zen 5 it costs: `tune` with the prefetch on against
-/// off, prepacked B, one thread, three alternating rounds each, training stopped (kernels/BENCHMARKS.md):
+/// off, prepacked B, one thread, three alternating rounds each, training stopped (docs/BENCHMARKS.md):
 /// off was 1.01-1.03x at 64 x {512 x 222, 1440 x 512, 4096 x 263}, 1.06-1.10x at 64 x 4096 x 1024, 1.06-1.13x at
 /// 64 x 4096 x 544, 1.16-1.19x at the LSTM's `dx` (64 x 1024 x 4096); at batch 256 1.03-1.04x (LSTM forward),
 /// 1.00-1.11x (dec544) and 0.98x (`dx`, the one loss). A burst of up to

@@ -25,7 +25,7 @@
 //! form ran at 79-80% of the FMA probe, the separate broadcasts (variant 0) at 98%, and the generic body at
 //! 94-95%; in 10 alternating rounds the folded form was 0.74-0.93x the generic body. Through whole products
 //! the separate form lifted the training shapes by 7-13% and the 1024^3 and 2048^3 squares by 10-15% on
-//! that machine (kernels/BENCHMARKS.md). So AMD gets `Separate` and every other vendor `Folded`;
+//! that machine (docs/BENCHMARKS.md). So AMD gets `Separate` and every other vendor `Folded`;
 //! `PHASEWISE_AVX512_BROADCAST=folded|separate` overrides the choice, and the two forms give bit-identical
 //! results (test `avx512_broadcast_forms_agree_on_every_edge`), so the choice is never a numerical one.
 //!
