@@ -15,6 +15,7 @@
 //! join would cost more than the half it saves.
 
 use super::pair::{Pair, SendPtr};
+use super::{Held, Weights};
 use crate::kernels::bf16::{gemv_bf16, to_bf16};
 use crate::kernels::fused::{bias_act_rows, blended_gemv, expert_blend_rows, Act};
 use crate::kernels::gemm::{sgemm, sgemm_packed_cols, PackedB};
@@ -42,7 +43,7 @@ pub enum ExpertBlend {
 }
 
 /// Per-call scratch shared by the layers of a frame (sized once by the state).
-#[derive(Debug, Default)]
+#[derive(Clone, Debug, Default)]
 pub struct Scratch {
     /// `(In)` the bf16 copy of a batch-1 input.
     pub x16: Vec<u16>,
@@ -103,7 +104,7 @@ where
 pub struct Dense<'a> {
     pub out: usize,
     pub inp: usize,
-    w: &'a [f32],
+    w: Weights<'a>,
     /// `(out)` the bias (zeros for a bias-free layer).
     b: Vec<f32>,
     /// bf16 copy of `w` (empty in f32 mode).
@@ -113,11 +114,11 @@ pub struct Dense<'a> {
 }
 
 impl<'a> Dense<'a> {
-    pub fn new(l: &Linear, p: &'a Params, bf16: bool) -> Self {
-        let w = p.value(l.w);
+    pub fn new(l: &Linear, p: &Held<'a, Params>, bf16: bool) -> Self {
+        let w = Weights::of(p, l.w);
         let b = l.b.map_or_else(|| vec![0.0; l.out_dim], |b| p.value(b).to_vec());
-        let w16 = bf16_copy(w, bf16);
-        let wp = PackedB::pack(Trans::T, l.in_dim, l.out_dim, w, l.in_dim);
+        let w16 = bf16_copy(&w, bf16);
+        let wp = PackedB::pack(Trans::T, l.in_dim, l.out_dim, &w, l.in_dim);
         Dense { out: l.out_dim, inp: l.in_dim, w, b, w16, wp }
     }
 
@@ -134,7 +135,7 @@ impl<'a> Dense<'a> {
             let x16 = narrow(x, !self.w16.is_empty(), &mut sc.x16);
             let parts = if o * i * 4 >= PAR_MIN_BYTES { pair.threads() } else { 1 };
             run_rows(pair, parts, o, 16, 1, y, |r, yh| {
-                gemv_rows(self.w, &self.w16, r.clone(), i, x, x16, yh);
+                gemv_rows(&self.w, &self.w16, r.clone(), i, x, x16, yh);
                 bias_act_rows(yh, &self.b[r], act);
             });
         } else {
@@ -163,8 +164,8 @@ pub struct Experts<'a> {
     pub k: usize,
     pub out: usize,
     pub inp: usize,
-    w: &'a [f32],
-    b: &'a [f32],
+    w: Weights<'a>,
+    b: Weights<'a>,
     w16: Vec<u16>,
     pub blend: ExpertBlend,
     /// `(K)` each expert's `W_kᵀ (in, out)` packed for the batch-B GEMM.
@@ -174,12 +175,12 @@ pub struct Experts<'a> {
 }
 
 impl<'a> Experts<'a> {
-    pub fn new(l: &ExpertLinear, p: &'a Params, bf16: bool, blend: ExpertBlend) -> Self {
-        let w = p.value(l.w);
-        let w16 = bf16_copy(w, bf16);
+    pub fn new(l: &ExpertLinear, p: &Held<'a, Params>, bf16: bool, blend: ExpertBlend) -> Self {
+        let w = Weights::of(p, l.w);
+        let w16 = bf16_copy(&w, bf16);
         let (o, i) = (l.output, l.input);
         let wp = (0..l.experts).map(|e| PackedB::pack(Trans::T, i, o, &w[e * o * i..(e + 1) * o * i], i)).collect();
-        Experts { k: l.experts, out: o, inp: i, w, b: p.value(l.b), w16, blend, wp, zeros: vec![0.0; o] }
+        Experts { k: l.experts, out: o, inp: i, w, b: Weights::of(p, l.b), w16, blend, wp, zeros: vec![0.0; o] }
     }
 
     pub fn weight_bytes(&self) -> usize {
@@ -213,8 +214,8 @@ impl<'a> Experts<'a> {
         let u = &mut sc.u[..batch * ko];
         if batch == 1 {
             let x16 = narrow(x, !self.w16.is_empty(), &mut sc.x16);
-            run_rows(pair, parts1, ko, 16, 1, u, |r, uh| gemv_rows(self.w, &self.w16, r, i, x, x16, uh));
-            expert_blend_rows(&sc.u[..ko], self.b, omega, k, y, act);
+            run_rows(pair, parts1, ko, 16, 1, u, |r, uh| gemv_rows(&self.w, &self.w16, r, i, x, x16, uh));
+            expert_blend_rows(&sc.u[..ko], &self.b, omega, k, y, act);
         } else {
             let flops = 2.0 * (batch * ko * i) as f64;
             let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
@@ -256,10 +257,10 @@ impl<'a> Experts<'a> {
 pub struct LstmLayer<'a> {
     pub input: usize,
     pub hidden: usize,
-    w_ih: &'a [f32],
-    w_hh: &'a [f32],
-    b_ih: &'a [f32],
-    b_hh: &'a [f32],
+    w_ih: Weights<'a>,
+    w_hh: Weights<'a>,
+    b_ih: Weights<'a>,
+    b_hh: Weights<'a>,
     w_ih16: Vec<u16>,
     w_hh16: Vec<u16>,
     /// `W_ihᵀ (I, 4H)` and `W_hhᵀ (H, 4H)` packed for the batch-B GEMMs.
@@ -268,19 +269,19 @@ pub struct LstmLayer<'a> {
 }
 
 impl<'a> LstmLayer<'a> {
-    pub fn new(l: &crate::nn::lstm::LstmCell, p: &'a Params, bf16: bool) -> Self {
-        let (w_ih, w_hh) = (p.value(l.w_ih), p.value(l.w_hh));
+    pub fn new(l: &crate::nn::lstm::LstmCell, p: &Held<'a, Params>, bf16: bool) -> Self {
+        let (w_ih, w_hh) = (Weights::of(p, l.w_ih), Weights::of(p, l.w_hh));
         LstmLayer {
             input: l.input,
             hidden: l.hidden,
+            w_ih16: bf16_copy(&w_ih, bf16),
+            w_hh16: bf16_copy(&w_hh, bf16),
+            w_ihp: PackedB::pack(Trans::T, l.input, 4 * l.hidden, &w_ih, l.input),
+            w_hhp: PackedB::pack(Trans::T, l.hidden, 4 * l.hidden, &w_hh, l.hidden),
             w_ih,
             w_hh,
-            b_ih: p.value(l.b_ih),
-            b_hh: p.value(l.b_hh),
-            w_ih16: bf16_copy(w_ih, bf16),
-            w_hh16: bf16_copy(w_hh, bf16),
-            w_ihp: PackedB::pack(Trans::T, l.input, 4 * l.hidden, w_ih, l.input),
-            w_hhp: PackedB::pack(Trans::T, l.hidden, 4 * l.hidden, w_hh, l.hidden),
+            b_ih: Weights::of(p, l.b_ih),
+            b_hh: Weights::of(p, l.b_hh),
         }
     }
 
@@ -308,7 +309,7 @@ impl<'a> LstmLayer<'a> {
             let tp = SendPtr::new(tmp);
             let hr: &[f32] = h;
             run_rows(pair, parts, h4, 16, 1, gates, |r, gh| {
-                gemv_rows(self.w_ih, &self.w_ih16, r.clone(), i, x, x16, gh);
+                gemv_rows(&self.w_ih, &self.w_ih16, r.clone(), i, x, x16, gh);
                 if bf16 {
                     // tmp's rows r, disjoint like gates'.
                     let th = unsafe { tp.slice(r.start, r.len()) };
@@ -334,7 +335,7 @@ impl<'a> LstmLayer<'a> {
                     );
                 }
             });
-            crate::kernels::fused::lstm_cell_rows(gates, self.b_ih, self.b_hh, c, h);
+            crate::kernels::fused::lstm_cell_rows(gates, &self.b_ih, &self.b_hh, c, h);
         } else {
             let flops = 2.0 * (batch * h4 * (i + hd)) as f64;
             let parts = if flops >= PAR_MIN_FLOPS { pair.threads() } else { 1 };
@@ -358,7 +359,7 @@ impl<'a> LstmLayer<'a> {
                 let n = r.len();
                 // Each part rewrites only its own rows of h and c.
                 let (hh, ch) = unsafe { (hp.slice(r.start * hd, n * hd), cp.slice(r.start * hd, n * hd)) };
-                crate::kernels::fused::lstm_cell_rows(gh, self.b_ih, self.b_hh, ch, hh);
+                crate::kernels::fused::lstm_cell_rows(gh, &self.b_ih, &self.b_hh, ch, hh);
             });
         }
     }

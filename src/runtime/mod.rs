@@ -42,7 +42,57 @@ use crate::kernels::Par;
 use crate::models::moe::{MoeDecoder, PoseLayout};
 use crate::models::sampler::{PhaseDecoderKind, Sampler};
 use crate::nn::embedding::{NoiseRamp, TtaEmbedding};
-use crate::params::Params;
+use crate::params::{ParamId, Params};
+use std::ops::{Deref, Range};
+use std::sync::Arc;
+
+/// A network (or its weight arena) as a [`Runtime`] holds it: borrowed from a caller that owns it (the
+/// benchmarks, the tests), or shared through an `Arc`, so that one value can own both the networks and the
+/// runtime built from them (`api::Model`; a runtime borrowing its owner's fields would be self-referential).
+#[derive(Debug)]
+pub enum Held<'a, T: ?Sized> {
+    Borrowed(&'a T),
+    Shared(Arc<T>),
+}
+
+impl<T: ?Sized> Clone for Held<'_, T> {
+    fn clone(&self) -> Self {
+        match self {
+            Held::Borrowed(r) => Held::Borrowed(r),
+            Held::Shared(a) => Held::Shared(Arc::clone(a)),
+        }
+    }
+}
+
+impl<T: ?Sized> Deref for Held<'_, T> {
+    type Target = T;
+    fn deref(&self) -> &T {
+        match self {
+            Held::Borrowed(r) => r,
+            Held::Shared(a) => a,
+        }
+    }
+}
+
+/// One slot's floats in a held arena (a view, never a copy: the batch-1 products stream the arena itself).
+#[derive(Clone, Debug)]
+struct Weights<'a> {
+    arena: Held<'a, Params>,
+    range: Range<usize>,
+}
+
+impl<'a> Weights<'a> {
+    fn of(p: &Held<'a, Params>, id: ParamId) -> Self {
+        Weights { arena: p.clone(), range: p.slot(id).range() }
+    }
+}
+
+impl Deref for Weights<'_> {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.arena.as_slice()[self.range.clone()]
+    }
+}
 
 /// How the weights of the per-frame products are stored.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -88,7 +138,7 @@ struct EncoderW<'a> {
 }
 
 impl<'a> EncoderW<'a> {
-    fn new(e: &crate::models::sampler::blocks::Encoder, p: &'a Params, bf16: bool) -> Self {
+    fn new(e: &crate::models::sampler::blocks::Encoder, p: &Held<'a, Params>, bf16: bool) -> Self {
         let plu = |pl: &crate::nn::activation::Plu| (p.value(pl.alpha)[0], p.value(pl.c)[0]);
         EncoderW { l1: Dense::new(&e.l1, p, bf16), a1: plu(&e.a1), l2: Dense::new(&e.l2, p, bf16), a2: plu(&e.a2) }
     }
@@ -102,19 +152,21 @@ struct StyleW<'a> {
 }
 
 impl<'a> StyleW<'a> {
-    fn new(s: &crate::models::sampler::blocks::StyleBlock, p: &'a Params, bf16: bool) -> Self {
+    fn new(s: &crate::models::sampler::blocks::StyleBlock, p: &Held<'a, Params>, bf16: bool) -> Self {
         StyleW { f: Dense::new(&s.atn.f, p, bf16), k: Dense::new(&s.atn.k, p, bf16) }
     }
 }
 
 /// The sampler and the frozen BPMoE decoder, prepared for inference (weights viewed in place; bf16 copies
-/// and the batch-B GEMM's packed copies made once: the packed copy is as large as the f32 weights). Start transitions with [`Runtime::start`].
+/// and the batch-B GEMM's packed copies made once: the packed copy is as large as the f32 weights). Start
+/// transitions with [`Runtime::start`]. [`Runtime::new`] borrows the networks, [`Runtime::shared`] shares
+/// them (a `Runtime<'static>` that can live beside them).
 pub struct Runtime<'a> {
-    pub sampler: &'a Sampler,
-    pub params: &'a Params,
-    pub moe: &'a MoeDecoder,
-    pub moe_params: &'a Params,
-    pub pose: &'a PoseLayout,
+    pub sampler: Held<'a, Sampler>,
+    pub params: Held<'a, Params>,
+    pub moe: Held<'a, MoeDecoder>,
+    pub moe_params: Held<'a, Params>,
+    pub pose: Held<'a, PoseLayout>,
     pub options: RuntimeOptions,
     state_enc: EncoderW<'a>,
     offset_enc: EncoderW<'a>,
@@ -145,6 +197,23 @@ impl<'a> Runtime<'a> {
         sampler: &'a Sampler, params: &'a Params, moe: &'a MoeDecoder, moe_params: &'a Params, pose: &'a PoseLayout,
         options: RuntimeOptions,
     ) -> Self {
+        use Held::Borrowed as B;
+        Runtime::build(B(sampler), B(params), B(moe), B(moe_params), B(pose), options)
+    }
+
+    /// [`Runtime::new`] over shared networks: the runtime keeps them alive, so it borrows nothing.
+    pub fn shared(
+        sampler: Arc<Sampler>, params: Arc<Params>, moe: Arc<MoeDecoder>, moe_params: Arc<Params>,
+        pose: Arc<PoseLayout>, options: RuntimeOptions,
+    ) -> Runtime<'static> {
+        use Held::Shared as S;
+        Runtime::build(S(sampler), S(params), S(moe), S(moe_params), S(pose), options)
+    }
+
+    fn build(
+        sampler: Held<'a, Sampler>, params: Held<'a, Params>, moe: Held<'a, MoeDecoder>, moe_params: Held<'a, Params>,
+        pose: Held<'a, PoseLayout>, options: RuntimeOptions,
+    ) -> Self {
         let cfg = &sampler.config;
         assert_eq!(cfg.state_dim, pose.state_dim(), "runtime: sampler state width vs BPMoE layout");
         assert_eq!(cfg.z_dim, moe.z_dim, "runtime: sampler z width vs BPMoE");
@@ -153,36 +222,36 @@ impl<'a> Runtime<'a> {
         let dec = &sampler.decoder;
         let (dec_style, dec_l3) = match dec.kind {
             PhaseDecoderKind::Rsmt => (
-                Some(StyleW::new(dec.style.as_ref().expect("RSMT decoder has a style block"), params, bf)),
-                Some(Dense::new(dec.l3.as_ref().expect("RSMT decoder has l3"), params, bf)),
+                Some(StyleW::new(dec.style.as_ref().expect("RSMT decoder has a style block"), &params, bf)),
+                Some(Dense::new(dec.l3.as_ref().expect("RSMT decoder has l3"), &params, bf)),
             ),
             PhaseDecoderKind::Paper => (None, None),
         };
         Runtime {
+            state_enc: EncoderW::new(&sampler.state_enc, &params, bf),
+            offset_enc: EncoderW::new(&sampler.offset_enc, &params, bf),
+            embed_lin: Dense::new(&sampler.embed_lin, &params, bf),
+            embed_style: StyleW::new(&sampler.embed_style, &params, bf),
+            lstm: LstmLayer::new(&sampler.lstm, &params, bf),
+            dec_l1: Dense::new(&dec.l1, &params, bf),
+            dec_l2: Dense::new(&dec.l2, &params, bf),
+            dec_style,
+            dec_l3,
+            dec_head: Dense::new(&dec.head, &params, bf),
+            gate: moe.gate.layers.iter().map(|l| Dense::new(l, &moe_params, bf)).collect(),
+            e1: Experts::new(&moe.e1, &moe_params, bf, options.blend),
+            e2: Experts::new(&moe.e2, &moe_params, bf, options.blend),
+            e3: Experts::new(&moe.e3, &moe_params, bf, options.blend),
+            pe_style: TtaEmbedding::new(cfg.style_width, cfg.tta_cap),
+            pe_enc: TtaEmbedding::new(cfg.enc_out, cfg.tta_cap),
+            ramp: NoiseRamp { start: cfg.noise_ramp_start, end: cfg.noise_ramp_end },
+            channel_part: cfg.channel_parts(),
             sampler,
             params,
             moe,
             moe_params,
             pose,
             options,
-            state_enc: EncoderW::new(&sampler.state_enc, params, bf),
-            offset_enc: EncoderW::new(&sampler.offset_enc, params, bf),
-            embed_lin: Dense::new(&sampler.embed_lin, params, bf),
-            embed_style: StyleW::new(&sampler.embed_style, params, bf),
-            lstm: LstmLayer::new(&sampler.lstm, params, bf),
-            dec_l1: Dense::new(&dec.l1, params, bf),
-            dec_l2: Dense::new(&dec.l2, params, bf),
-            dec_style,
-            dec_l3,
-            dec_head: Dense::new(&dec.head, params, bf),
-            gate: moe.gate.layers.iter().map(|l| Dense::new(l, moe_params, bf)).collect(),
-            e1: Experts::new(&moe.e1, moe_params, bf, options.blend),
-            e2: Experts::new(&moe.e2, moe_params, bf, options.blend),
-            e3: Experts::new(&moe.e3, moe_params, bf, options.blend),
-            pe_style: TtaEmbedding::new(cfg.style_width, cfg.tta_cap),
-            pe_enc: TtaEmbedding::new(cfg.enc_out, cfg.tta_cap),
-            ramp: NoiseRamp { start: cfg.noise_ramp_start, end: cfg.noise_ramp_end },
-            channel_part: cfg.channel_parts(),
         }
     }
 

@@ -19,7 +19,7 @@ use crate::nn::softmax::softmax_infer;
 use crate::nn::{reuse, Mode};
 
 /// Every per-frame buffer (shapes for batch B).
-#[derive(Debug, Default)]
+#[derive(Clone, Debug, Default)]
 struct Bufs {
     /// `(B, S)` target - state.
     offset: Vec<f32>,
@@ -99,6 +99,37 @@ pub struct InferState<'a> {
     sc: Scratch,
 }
 
+/// A copy that continues exactly as the original would (the same buffers and recurrent state, its own
+/// thread pair of the runtime's width): the API's unedited shadow chain of isolated edits. It allocates (a
+/// copy of every buffer, and a helper thread on a 2-thread runtime), once, when the chain forks.
+impl Clone for InferState<'_> {
+    fn clone(&self) -> Self {
+        InferState {
+            rt: self.rt,
+            pair: Pair::new(self.rt.options.par.threads().min(2)),
+            batch: self.batch,
+            frame: self.frame,
+            len: self.len,
+            n_tokens: self.n_tokens,
+            style_cache: self.style_cache.clone(),
+            tokens: self.tokens.clone(),
+            mean_token: self.mean_token.clone(),
+            embed_seq: self.embed_seq.clone(),
+            dec_seq: self.dec_seq.clone(),
+            target: self.target.clone(),
+            noise: self.noise.clone(),
+            t_lat: self.t_lat.clone(),
+            tenc: self.tenc.clone(),
+            state: self.state.clone(),
+            phase: self.phase.clone(),
+            h: self.h.clone(),
+            c: self.c.clone(),
+            b: self.b.clone(),
+            sc: self.sc.clone(),
+        }
+    }
+}
+
 impl<'a> InferState<'a> {
     /// An idle state (call [`restart`](Self::restart) before stepping).
     pub fn new(rt: &'a Runtime<'a>) -> Self {
@@ -137,7 +168,7 @@ impl<'a> InferState<'a> {
         style_frames: usize, noise: &[f32], batch: usize,
     ) {
         let rt = self.rt;
-        let (sm, p) = (rt.sampler, rt.params);
+        let (sm, p) = (&*rt.sampler, &*rt.params);
         let cfg = &sm.config;
         let (s, ctx, e, d) = (cfg.state_dim, cfg.context, cfg.enc_out, cfg.style_width);
         let pch = cfg.phase_channels();
@@ -199,7 +230,7 @@ impl<'a> InferState<'a> {
         let pch = cfg.phase_channels();
         let od = cfg.head_dim();
         let di = hd + 2 * pch + 2 * e;
-        let moe = rt.moe;
+        let moe = &*rt.moe;
         let (kx, mh, zd) = (moe.experts, moe.hidden, moe.z_dim);
         let gmax = rt.gate.iter().map(|g| g.out).max().unwrap_or(0);
         let b = &mut self.b;
@@ -277,6 +308,12 @@ impl<'a> InferState<'a> {
     /// `(B, S)` the current pose state.
     pub fn state(&self) -> &[f32] {
         &self.state
+    }
+
+    /// `(B, S)` the current pose state, to change before the next step (the API's root steering moves it):
+    /// the next step reads it as its input state, as it reads its own last output.
+    pub fn state_mut(&mut self) -> &mut [f32] {
+        &mut self.state
     }
 
     /// `(B, 2P)` the current phase.
@@ -510,7 +547,7 @@ fn style_frame(
 
 /// The BPMoE decoder's step (`MoeDecoder::forward_step` without the FK positions) into `b.state_next`.
 fn moe_step(rt: &Runtime, pair: &Pair, b: &mut Bufs, sc: &mut Scratch, state: &[f32], bsz: usize) {
-    let (moe, layout, mp) = (rt.moe, rt.pose, rt.moe_params);
+    let (moe, layout, mp) = (&*rt.moe, &*rt.pose, &*rt.moe_params);
     let (s, zd, pd, kx) = (layout.state_dim(), moe.z_dim, moe.phase_dim, moe.experts);
     let (c, o, h) = (layout.cond_dim(), layout.out_dim(), moe.hidden);
     // 1. gate
