@@ -26,10 +26,11 @@
 //! C ABI).
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
 
-use super::engine::MoeDecoderStep;
+use super::engine::{self, MoeDecoderStep};
 use super::ApiError;
 use crate::data::hash::fnv64;
 use crate::io::checkpoint::{self, Checkpoint};
@@ -41,6 +42,7 @@ use crate::models::style::{motion_channels, MotionStyleNorm, StyleInput};
 use crate::motion::profile::Profile;
 use crate::params::Params;
 use crate::rng::Rng;
+use crate::runtime::Runtime;
 
 /// The `format` field of model.toml.
 pub const FORMAT: &str = "phasewise-bundle";
@@ -539,11 +541,13 @@ pub struct Model {
     pub(crate) context_phase: Option<ContextPhase>,
     pub(crate) pae_params: Params,
     pub(crate) decoder: MoeDecoderStep,
-    pub(crate) moe_params: Params,
     pub(crate) sampler: Sampler,
-    pub(crate) sampler_params: Params,
     /// The motion style input's normalisation (`Some` exactly when the sampler reads motion features).
     pub(crate) style_norm: Option<MotionStyleNorm>,
+    /// The sampler and the BPMoE decoder prepared for inference once, at load (the batch GEMM's packed copy of
+    /// the weights, as large as them): what every transition of this model runs (`api::engine`). It holds
+    /// the two weight arenas (`runtime.params`, `runtime.moe_params`).
+    pub(crate) runtime: Runtime<'static>,
 }
 
 impl std::fmt::Debug for Model {
@@ -713,18 +717,17 @@ impl Model {
         }
         let decoder = MoeDecoderStep::new(moe.decoder, mc.layout);
         let style_norm = sc.style_norm;
-        Ok(Model {
-            manifest: man,
-            profile,
-            pae,
-            pae_params,
-            context_phase,
-            decoder,
-            moe_params,
-            sampler,
-            sampler_params,
-            style_norm,
-        })
+        // The runtime owns the weight arenas and its own copies of the networks' descriptions (slot ids and
+        // shapes, a few KB; the model keeps its own for the bridge).
+        let runtime = Runtime::shared(
+            Arc::new(sampler.clone()),
+            Arc::new(sampler_params),
+            Arc::new(decoder.moe.clone()),
+            Arc::new(moe_params),
+            Arc::new(decoder.pose.clone()),
+            engine::runtime_options(),
+        );
+        Ok(Model { manifest: man, profile, pae, pae_params, context_phase, decoder, sampler, style_norm, runtime })
     }
 
     /// Whether the bundle has a context phase estimator (without one, online context phases come from the PAE
