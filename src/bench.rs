@@ -102,7 +102,12 @@ pub struct InferInputs {
 
 impl InferInputs {
     pub fn new(m: &Model, batch: usize, len: usize, seed: u64) -> Self {
-        let cfg = &m.sampler.config;
+        InferInputs::for_sampler(&m.sampler, batch, len, seed)
+    }
+
+    /// Random inputs of `sampler`'s shapes (a runtime's time per frame does not depend on the values).
+    pub fn for_sampler(sampler: &Sampler, batch: usize, len: usize, seed: u64) -> Self {
+        let cfg = &sampler.config;
         let (s, ctx, p2) = (cfg.state_dim, cfg.context, 2 * cfg.phase_channels());
         let mut rng = Rng::new(seed);
         InferInputs {
@@ -112,7 +117,7 @@ impl InferInputs {
             context_phases: (0..ctx * batch * p2).map(|_| 0.5 * rng.normal()).collect(),
             target: (0..batch * s).map(|_| 0.3 * rng.normal()).collect(),
             style: (0..batch * cfg.style_channels * STYLE_FRAMES).map(|_| rng.normal()).collect(),
-            noise: m.sampler.draw_noise(batch, &mut rng),
+            noise: sampler.draw_noise(batch, &mut rng),
         }
     }
 
@@ -188,6 +193,76 @@ pub fn validate_infer(m: &Model, options: RuntimeOptions, batch: usize) -> Resul
         ));
     }
     Ok(worst)
+}
+
+/// A transition path timed the way a user runs it: the start (per transition) and the mean step over all N
+/// frames of the transition, each the best over the repeats.
+#[derive(Clone, Copy, Debug)]
+pub struct PathTime {
+    pub start: f64,
+    pub frame: f64,
+}
+
+impl PathTime {
+    fn best(reps: usize, mut run: impl FnMut() -> (f64, f64)) -> PathTime {
+        let mut best = PathTime { start: f64::INFINITY, frame: f64::INFINITY };
+        for _ in 0..reps.max(1) {
+            let (start, frame) = run();
+            best = PathTime { start: best.start.min(start), frame: best.frame.min(frame) };
+        }
+        best
+    }
+}
+
+/// The API path beside the runtime it runs, on one bundle, for `batch` copies of `request` (its length N):
+/// `runtime` is the bundle's runtime stepped N frames from random inputs of its shapes (state-space frames
+/// out), `api` is [`BatchTransition`](crate::api::BatchTransition) (a [`Transition`](crate::api::Transition) at
+/// batch 1) stepped to its end (world-space frames out: the steps plus the bridge, limb IK and everything else
+/// the request turns on). Best of `reps` transitions each.
+pub fn time_api(
+    model: &crate::api::Model, request: &crate::api::Request, batch: usize, reps: usize,
+) -> Result<(PathTime, PathTime), crate::api::ApiError> {
+    use crate::api::{BatchTransition, Transition};
+    let n = request.length;
+    let rt = &model.runtime;
+    let inp = InferInputs::for_sampler(&rt.sampler, batch, n, 3);
+    let mut st = InferState::new(rt);
+    let mut pose = vec![0.0; batch * rt.sampler.config.state_dim];
+    let none = PartEdits::none();
+    let runtime = PathTime::best(reps, || {
+        let t = Instant::now();
+        st.restart(&inp.context, &inp.context_phases, &inp.target, n, &inp.style, STYLE_FRAMES, &inp.noise, batch);
+        let start = t.elapsed().as_secs_f64();
+        let t = Instant::now();
+        for _ in 0..n {
+            st.step(&none, &mut pose);
+        }
+        (start, t.elapsed().as_secs_f64() / n as f64)
+    });
+    // A request that does not fit the model fails here, before timing; the timed starts below repeat it.
+    BatchTransition::start(model, vec![request.clone(); batch])?;
+    let api = PathTime::best(reps, || {
+        let t = Instant::now();
+        let steps = if batch == 1 {
+            let mut tr = Transition::start(model, request.clone()).expect("started above");
+            let start = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            while let Some(f) = tr.step() {
+                std::hint::black_box(f);
+            }
+            (start, t.elapsed().as_secs_f64())
+        } else {
+            let mut tr = BatchTransition::start(model, vec![request.clone(); batch]).expect("started above");
+            let start = t.elapsed().as_secs_f64();
+            let t = Instant::now();
+            while let Some(f) = tr.step() {
+                std::hint::black_box(f);
+            }
+            (start, t.elapsed().as_secs_f64())
+        };
+        (steps.0, steps.1 / n as f64)
+    });
+    Ok((runtime, api))
 }
 
 /// Best seconds per frame over batches of frames lasting `min_seconds` in total (after warm-up frames).

@@ -31,7 +31,9 @@ enum What {
     /// matrixmultiply and as a fraction of this CPU's measured FMA peak (gemv: of its read bandwidth).
     Gemm(GemmArgs),
     /// Runtime frame latency at batch 1 (f32 and bf16, 1 and 2 threads, both expert-blend forms) and
-    /// character-frames/s at batch 64, for the `small` and `paper` configs, against the roofline.
+    /// character-frames/s at batch 64, for the `small` and `paper` configs, against the roofline; then the
+    /// API path as a user calls it on the shipped bundle (`small`), a `Transition` and a `BatchTransition`
+    /// of 64, world-space frames out, beside the runtime it runs.
     Infer(ModelArgs),
     /// Seconds per training step of each stage (BPMoE over 25 frames, sampler over 40) at batch 32 and 64,
     /// 1 and 2 threads, for the `small` and `paper` configs, against the FMA-peak roofline.
@@ -520,6 +522,63 @@ fn infer(a: ModelArgs) -> Result<()> {
                 ),
             );
         }
+    }
+    if configs.iter().any(|c| c == "small") {
+        api_rows(&out, &a)?;
+    }
+    Ok(())
+}
+
+/// The shipped bundle's transition of the API rows: the demo's walk into a run, the style of another walk.
+const API_FROM: (&str, usize) = ("dataset-2_walk_normal_013.bvh", 100);
+const API_TO: (&str, usize) = ("dataset-2_run_normal_001.bvh", 60);
+const API_STYLE: &str = "dataset-1_walk_normal_001.bvh";
+/// Frames of each timed transition (as the runtime rows' transitions).
+const API_FRAMES: usize = 60;
+
+/// The API path as a user calls it (`Transition`, and `BatchTransition` of 64, world-space frames out) on the
+/// shipped bundle, beside the bundle's own runtime stepped the same number of frames: both one thread, as the
+/// API runs (`api::engine`). Skipped, with a note, when the bundle or the clips are missing.
+fn api_rows(out: &Out, a: &ModelArgs) -> Result<()> {
+    use phasewise::api::{Model as ApiModel, Request};
+    let assets = super::common::assets();
+    let dir = assets.join("models").join(super::common::DEFAULT_BUNDLE);
+    let clips = assets.join("clips");
+    let paths = [clips.join(API_FROM.0), clips.join(API_TO.0), clips.join(API_STYLE)];
+    if !dir.join(phasewise::api::bundle::MANIFEST_FILE).is_file() || paths.iter().any(|p| !p.is_file()) {
+        if !out.json {
+            println!("# api rows skipped: the shipped bundle or sample clips are missing under {}", assets.display());
+        }
+        return Ok(());
+    }
+    let model = ApiModel::load(&dir)?;
+    let load = |p: &std::path::Path| phasewise::motion::bvh::load(p).with_context(|| p.display().to_string());
+    let (from, to, style) = (load(&paths[0])?, load(&paths[1])?, load(&paths[2])?);
+    let request = Request::new(from.slice(0, API_FROM.1 + 1), API_FROM.1, to, API_TO.1, API_FRAMES, style);
+    let repeat = a.repeat.max(1);
+    for batch in [1usize, 64] {
+        // One transition of 60 frames is ~20 ms at batch 1 and ~1 s at batch 64: keep each row to seconds.
+        let reps =
+            if batch == 1 { (if a.quick { 5 } else { 20 }) * repeat } else { (if a.quick { 1 } else { 3 }) * repeat };
+        let (rt, api) = rb::time_api(&model, &request, batch, reps)?;
+        let ratio = api.frame / rt.frame;
+        let name = if batch == 1 { "Transition" } else { "BatchTransition" };
+        out.emit(
+            json!({"what": "infer_api", "bundle": super::common::DEFAULT_BUNDLE, "config": "small", "batch": batch,
+                "threads": 1, "path": name, "frames": API_FRAMES, "runtime_ms_per_frame": rt.frame * 1e3,
+                "api_ms_per_frame": api.frame * 1e3, "api_over_runtime": ratio,
+                "runtime_ms_per_char_frame": rt.frame * 1e3 / batch as f64,
+                "api_ms_per_char_frame": api.frame * 1e3 / batch as f64,
+                "runtime_start_ms": rt.start * 1e3, "api_start_ms": api.start * 1e3}),
+            format!(
+                "api   small B={batch:<3} thr 1 {name:<15} {:>9.3} ms/frame ({:>7.4} ms/ch-fr)  runtime {:>9.3} ms/frame  = {ratio:.2}x; start {:.1} ms (runtime {:.1} ms)",
+                api.frame * 1e3,
+                api.frame * 1e3 / batch as f64,
+                rt.frame * 1e3,
+                api.start * 1e3,
+                rt.start * 1e3
+            ),
+        );
     }
     Ok(())
 }
