@@ -106,7 +106,10 @@ fn run_with_land_ends_on_the_target_and_starts_where_run_does() {
     let walk = clip("dataset-2_walk_normal_013.bvh");
     let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
     // Context and target from one clip, so both have the same bones and the target error can reach 0.
-    let req = || Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone());
+    let req = || Request {
+        corrections: Corrections::none(),
+        ..Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone())
+    };
     let mut plain = Transition::start(&model, req()).unwrap();
     let frames = plain.run();
     let landing = || {
@@ -148,4 +151,23 @@ fn run_with_land_ends_on_the_target_and_starts_where_run_does() {
     let mut stepped = Transition::start(&model, landing()).unwrap();
     let all: Vec<_> = std::iter::from_fn(|| stepped.step()).collect();
     assert_eq!(all, frames);
+}
+
+/// What a user gets without choosing: `Request::new`'s corrections (`Corrections::default`, `track+land`)
+/// put `run()`'s last frame on the keyframe exactly, where the network alone misses it.
+#[test]
+fn the_default_request_lands_on_the_keyframe() {
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
+    let default_req = Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone());
+    assert_eq!(default_req.corrections, Corrections::default());
+    let mut alone =
+        Transition::start(&model, Request { corrections: Corrections::none(), ..default_req.clone() }).unwrap();
+    let frames = alone.run();
+    let miss = alone.target_error_cm(&frames[29]).unwrap();
+    let mut t = Transition::start(&model, default_req).unwrap();
+    let out = t.run();
+    let hit = t.target_error_cm(&out[29]).unwrap();
+    assert!(miss > 5.0, "the tiny bundle was expected to miss the target alone (it missed by {miss} cm)");
+    assert!(hit < 1e-6 * miss.max(1.0), "the default request ended {hit} cm from the target (alone: {miss} cm)");
 }

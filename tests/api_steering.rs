@@ -3,7 +3,7 @@
 //! root on the target's ground position, gain 0 changes nothing, bad settings are refused. On the shipped model,
 //! over a long transition, the default setting lands the root nearer than the network alone.
 
-use phasewise::api::{testing, ApiError, Frame, Model, Request, Steering, Transition};
+use phasewise::api::{testing, ApiError, Corrections, Frame, Model, Request, Steering, Transition};
 use phasewise::motion::{bvh, Clip};
 
 fn clip(name: &str) -> Clip {
@@ -26,7 +26,10 @@ fn an_unbounded_steer_lands_the_root_and_gain_zero_changes_nothing() {
     let walk = clip("dataset-2_walk_normal_013.bvh");
     let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
     let (tf, n) = (140, 30);
-    let req = || Request::new(walk.clone(), 100, walk.clone(), tf, n, walk.clone());
+    let req = || Request {
+        corrections: Corrections::none(),
+        ..Request::new(walk.clone(), 100, walk.clone(), tf, n, walk.clone())
+    };
     let target = Frame::of_clip(&walk, tf);
     let plain = run(&model, req());
     let miss = ground_distance(&plain[n - 1], &target);
@@ -59,7 +62,10 @@ fn bad_steering_settings_are_refused_with_an_error() {
     let walk = clip("dataset-2_walk_normal_013.bvh");
     let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
     for (gain, max) in [(1.5, 1.0), (-0.1, 1.0), (f32::NAN, 1.0), (1.0, 0.0), (1.0, -1.0), (1.0, f32::INFINITY)] {
-        let mut req = Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone());
+        let mut req = Request {
+            corrections: Corrections::none(),
+            ..Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone())
+        };
         req.corrections.steering = Some(Steering { gain, max_cm_per_frame: max });
         match Transition::start(&model, req) {
             Err(e @ ApiError::BadSteering { .. }) => assert!(e.to_string().contains("gain"), "{e}"),
@@ -79,7 +85,10 @@ fn on_the_shipped_model_steering_brings_a_long_transition_nearer_its_target() {
         .expect("the shipped bundle");
     let (last, n) = (40, 120);
     let tf = last + n;
-    let req = || Request::new(walk.clone(), last, walk.clone(), tf, n, walk.clone());
+    let req = || Request {
+        corrections: Corrections::none(),
+        ..Request::new(walk.clone(), last, walk.clone(), tf, n, walk.clone())
+    };
     let target = Frame::of_clip(&walk, tf);
     let plain = run(&model, req());
     let mut s = req();

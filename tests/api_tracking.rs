@@ -5,7 +5,7 @@
 //! output only; gain 0 without height changes nothing; bad settings are refused. On the shipped model, a
 //! 120-frame transition cut from one walk stays nearer the ground truth's path tracked than alone.
 
-use phasewise::api::{testing, ApiError, Frame, Model, Request, Tracking, Transition};
+use phasewise::api::{testing, ApiError, Corrections, Frame, Model, Request, Tracking, Transition};
 use phasewise::motion::{bvh, Clip};
 
 fn clip(name: &str) -> Clip {
@@ -32,7 +32,10 @@ fn tracking_puts_the_root_on_the_line_and_moves_the_height_by_the_window_means()
     let j = root_joint(&walk);
     let root = |f: &Frame| f.translations[j];
     let (last, tf, n) = (100usize, 140usize, 30usize);
-    let req = || Request::new(walk.clone(), last, walk.clone(), tf, n, walk.clone());
+    let req = || Request {
+        corrections: Corrections::none(),
+        ..Request::new(walk.clone(), last, walk.clone(), tf, n, walk.clone())
+    };
     let (start, target) = (root(&Frame::of_clip(&walk, last)), root(&Frame::of_clip(&walk, tf)));
     let line = |k: usize| start.lerp(&target, k as f64 / n as f64);
     let plain = run(&model, req());
@@ -82,7 +85,10 @@ fn bad_tracking_settings_are_refused_with_an_error() {
     let walk = clip("dataset-2_walk_normal_013.bvh");
     let model = Model::from_bundle(testing::tiny_bundle("bandai", &walk, 2, 11).expect("bundle")).expect("model");
     for (gain, max) in [(1.5, 1.0), (-0.1, 1.0), (f32::NAN, 1.0), (1.0, 0.0), (1.0, -1.0), (1.0, f32::INFINITY)] {
-        let mut req = Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone());
+        let mut req = Request {
+            corrections: Corrections::none(),
+            ..Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone())
+        };
         req.corrections.tracking = Some(Tracking { gain, max_cm_per_frame: max, height: true });
         match Transition::start(&model, req) {
             Err(e @ ApiError::BadTracking { .. }) => assert!(e.to_string().contains("gain"), "{e}"),
@@ -103,7 +109,10 @@ fn on_the_shipped_model_tracking_keeps_a_long_transition_nearer_the_ground_truth
         .expect("the shipped bundle");
     let j = root_joint(&walk);
     let (last, n) = (40usize, 120usize);
-    let req = || Request::new(walk.clone(), last, walk.clone(), last + n, n, walk.clone());
+    let req = || Request {
+        corrections: Corrections::none(),
+        ..Request::new(walk.clone(), last, walk.clone(), last + n, n, walk.clone())
+    };
     let plain = run(&model, req());
     let mut t = req();
     t.corrections.tracking = Some(Tracking::default());

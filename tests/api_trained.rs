@@ -7,7 +7,7 @@
 //! styled by another clip, seed 0, default (online) phase window.
 
 use phasewise::api::bridge::BoundClip;
-use phasewise::api::{bridge, Frame, Model, Request, Transition};
+use phasewise::api::{bridge, Corrections, Frame, Model, Request, Transition};
 use phasewise::motion::{bvh, Clip};
 use std::path::PathBuf;
 
@@ -65,7 +65,10 @@ fn transitions_start_at_the_context_and_end_on_the_target() {
         let b = bridge::bind(&model, c.clip.clone(), "gt").unwrap();
         let row = |f| Frame::of_clip(&c.clip, f);
         for n in [20usize, 30, 40] {
-            let req = Request::new(c.clip.clone(), last, c.clip.clone(), last + n, n, c.style.clone());
+            let req = Request {
+                corrections: Corrections::none(),
+                ..Request::new(c.clip.clone(), last, c.clip.clone(), last + n, n, c.style.clone())
+            };
             let mut t = Transition::start(&model, req).unwrap();
             let frames = t.run();
             assert_eq!(frames.len(), n);
@@ -138,7 +141,10 @@ fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
     for (c, style) in [(&walk, &walk1), (&walk1, &walk)] {
         let b = bridge::bind(&model, c.clone(), "gt").unwrap();
         for n in [20usize, 40] {
-            let mut req = Request::new(c.clone(), last, c.clone(), last + n, n, style.clone());
+            let mut req = Request {
+                corrections: Corrections::none(),
+                ..Request::new(c.clone(), last, c.clone(), last + n, n, style.clone())
+            };
             let plain = Transition::start(&model, req.clone()).unwrap().run();
             req.corrections.foot_lock = true;
             let locked = Transition::start(&model, req).unwrap().run();
@@ -181,7 +187,10 @@ fn rebuilding_the_pelvis_from_the_spine_brings_the_first_frame_nearer_the_ground
         let b = bridge::bind(&model, c.clone(), "gt").unwrap();
         let gt_next = Frame::of_clip(c, last + 1);
         for n in [20usize, 40] {
-            let req = Request::new(c.clone(), last, c.clone(), last + n, n, style.clone());
+            let req = Request {
+                corrections: Corrections::none(),
+                ..Request::new(c.clone(), last, c.clone(), last + n, n, style.clone())
+            };
             let plain = Transition::start(&model, req.clone()).unwrap().run();
             let mut with = req;
             with.corrections.pelvis_from_spine = true;

@@ -4,7 +4,8 @@
 
 use phasewise::api::bundle::FileEntry;
 use phasewise::api::{
-    testing, ApiError, BatchTransition, Bundle, Edits, Frame, Model, PhaseWindow, Request, StyleSwap, Transition,
+    testing, ApiError, BatchTransition, Bundle, Corrections, Edits, Frame, Model, PhaseWindow, Request, StyleSwap,
+    Transition,
 };
 use phasewise::models::style::StyleInput;
 use phasewise::motion::{bvh, Clip};
@@ -39,7 +40,10 @@ fn fx() -> &'static Fixture {
 /// Walk frames 91..=100 as context, run frame 40 as target, the wave clip as style.
 fn request(len: usize) -> Request {
     let f = fx();
-    Request::new(f.walk.clone(), 100, f.run.clone(), 40, len, f.wave.clone())
+    Request {
+        corrections: Corrections::none(),
+        ..Request::new(f.walk.clone(), 100, f.run.clone(), 40, len, f.wave.clone())
+    }
 }
 
 fn run(req: Request) -> Vec<Frame> {
@@ -122,7 +126,10 @@ fn a_batch_equals_its_single_runs() {
     let f = fx();
     let mut reqs = vec![request(5), request(5), request(5)];
     reqs[1].seed = 9;
-    reqs[2] = Request::new(f.run.clone(), 30, f.walk.clone(), 150, 5, f.walk.clone());
+    reqs[2] = Request {
+        corrections: Corrections::none(),
+        ..Request::new(f.run.clone(), 30, f.walk.clone(), 150, 5, f.walk.clone())
+    };
     reqs[2].edits = Edits::none().amplitude("arms", 2.0).frequency("rest", 0.5);
     let singles: Vec<Vec<Frame>> = reqs.iter().cloned().map(run).collect();
     let mut batch = BatchTransition::start(&f.model, reqs).unwrap();

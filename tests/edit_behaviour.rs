@@ -28,7 +28,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use phasewise::api::{Edits, Model, Request, Transition};
+use phasewise::api::{Corrections, Edits, Model, Request, Transition};
 use phasewise::motion::{bvh, kinematics, Clip};
 use phasewise::plot::edits::{edit_chart, edit_figure, mean_crossings, range_of, Curve, Landmarks, Measures, Quantity};
 use phasewise::plot::skeleton::points;
@@ -79,7 +79,10 @@ fn landmarks(model: &Model, c: &Clip) -> Landmarks {
 
 fn generate(model: &Model, n: usize, edits: Edits, seed: u64) -> Run {
     let walk = clip(WALK);
-    let mut req = Request::new(walk.clone(), FROM, walk.clone(), FROM + n, n, walk);
+    let mut req = Request {
+        corrections: Corrections::none(),
+        ..Request::new(walk.clone(), FROM, walk.clone(), FROM + n, n, walk)
+    };
     req.edits = edits;
     req.seed = seed;
     let mut t = Transition::start(model, req).expect("the request is valid");
@@ -310,8 +313,14 @@ fn isolated_edits_keep_the_other_parts_and_take_the_edited_ones_from_the_edited_
     let root = model.profile().check(&walk.skeleton).unwrap().root;
     let (ctx, switch) = (model.context_frames(), 8);
     let run = |edits: Option<Edits>| -> Clip {
-        let mut t = Transition::start(model, Request::new(walk.clone(), FROM, walk.clone(), FROM + N, N, walk.clone()))
-            .unwrap();
+        let mut t = Transition::start(
+            model,
+            Request {
+                corrections: Corrections::none(),
+                ..Request::new(walk.clone(), FROM, walk.clone(), FROM + N, N, walk.clone())
+            },
+        )
+        .unwrap();
         let mut frames = Vec::new();
         for k in 0..N {
             if k == switch {
@@ -382,7 +391,10 @@ fn arm_amplitude_scales_the_hand_distance_monotonically_and_the_legs_change_litt
 /// the part's channels weighted by their mean amplitude.
 fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
     let walk = clip(WALK);
-    let mut req = Request::new(walk.clone(), FROM, walk.clone(), FROM + n, n, walk);
+    let mut req = Request {
+        corrections: Corrections::none(),
+        ..Request::new(walk.clone(), FROM, walk.clone(), FROM + n, n, walk)
+    };
     req.edits = edits;
     let mut t = Transition::start(model, req).unwrap();
     let m = model.manifest().channels;

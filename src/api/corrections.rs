@@ -62,10 +62,13 @@ pub const CORRECTION_NAMES: [&str; 6] = ["no-ik", "pelvis", "steer", "track", "l
 
 impl Default for Corrections {
     /// The corrections a [`Request`](super::Request) gets unless told otherwise, and what the CLI's and the
-    /// C ABI's defaults are: this is the one place to change them. Today: the network alone
-    /// ([`Corrections::none`]: limb IK on, every other correction off).
+    /// C ABI's defaults are: this is the one place to change them. `track+land`: the root held near
+    /// interpolation's line to the target and the last frame warped onto the keyframe exactly, with limb IK.
+    /// Of the lists docs/EVALUATION.md measures on the held-out style (online context phases), it scores
+    /// best overall: level with `land` alone at 10-40 frames and far ahead at 120-160, where the network's
+    /// own root drifts. The network alone is [`Corrections::none`].
     fn default() -> Self {
-        Corrections::none()
+        Corrections { tracking: Some(Tracking::default()), land: true, ..Corrections::none() }
     }
 }
 
@@ -210,9 +213,9 @@ mod tests {
     }
 
     #[test]
-    fn the_default_is_the_network_alone() {
-        // The shipped default is chosen from measurements elsewhere; this pins what it is today so that a
-        // change of it is a deliberate edit of `Default for Corrections` and of this line.
-        assert_eq!(Corrections::default(), Corrections::none());
+    fn the_default_is_track_and_land() {
+        // The shipped default is chosen from measurements (docs/EVALUATION.md); this pins what it is so that
+        // a change of it is a deliberate edit of `Default for Corrections` and of this line.
+        assert_eq!(Corrections::default(), Corrections::parse("track+land").unwrap());
     }
 }

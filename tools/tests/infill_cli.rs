@@ -130,11 +130,17 @@ fn infill_writes_context_then_generated_frames_and_a_summary() {
 fn infill_land_ends_on_the_target_keyframe() {
     let d = temp_dir("land");
     let (plain_out, landed_out) = (d.join("plain.bvh"), d.join("landed.bvh"));
-    let o = run(&strs(&infill(&plain_out, &["--json"])));
+    let o = run(&strs(&infill(&plain_out, &["--json", "--corrections", "none"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let plain: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(plain["corrections"], serde_json::json!([]), "the default is the network alone: {plain}");
+    assert_eq!(plain["corrections"], serde_json::json!([]), "`none` is the network alone: {plain}");
     assert!(plain["network_target_error_cm"].is_null());
+    // Without the flag: the default corrections, which land.
+    let o = run(&strs(&infill(&landed_out, &["--json"])));
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let default: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(default["corrections"], serde_json::json!(["track", "land"]), "the default: {default}");
+    assert!(default["target_error_cm"].as_f64().unwrap() < 1e-3, "the default does not land: {default}");
     let o = run(&strs(&infill(&landed_out, &["--json", "--corrections", "land"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let landed: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
@@ -161,7 +167,7 @@ fn infill_land_ends_on_the_target_keyframe() {
 fn infill_track_pulls_the_root_onto_the_line_to_the_target() {
     let d = temp_dir("track");
     let (plain_out, tracked_out) = (d.join("plain.bvh"), d.join("tracked.bvh"));
-    let o = run(&strs(&infill(&plain_out, &["--json"])));
+    let o = run(&strs(&infill(&plain_out, &["--json", "--corrections", "none"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let plain: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(plain["corrections"], serde_json::json!([]));
