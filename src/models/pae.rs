@@ -213,6 +213,24 @@ impl PartAe {
         self.heads.shift.bn.update_running_stats(p, &cache.heads.shift_cache.bn);
         self.bn3.update_running_stats(p, &cache.b3);
     }
+
+    /// What [`PartAe::update_running_stats`] reads of `cache`, appended to `out` (the batch norms' batch
+    /// statistics, `nn::batchnorm`), for a rank that folds another rank's forward.
+    pub fn running_stats_input(&self, cache: &PartCache, out: &mut Vec<f32>) {
+        for bn in [&cache.b1, &cache.b2, &cache.heads.shift_cache.bn, &cache.b3] {
+            bn.running_stats_input(out);
+        }
+    }
+
+    /// The inverse of [`PartAe::running_stats_input`] into `cache`; returns the rest of `input`.
+    pub fn load_running_stats_input<'a>(&self, cache: &mut PartCache, mut input: &'a [f32]) -> &'a [f32] {
+        let channels = [self.bn1.channels(), self.bn2.channels(), self.heads.shift.bn.channels(), self.bn3.channels()];
+        let caches = [&mut cache.b1, &mut cache.b2, &mut cache.heads.shift_cache.bn, &mut cache.b3];
+        for (bn, c) in caches.into_iter().zip(channels) {
+            input = bn.load_running_stats_input(c, input);
+        }
+        input
+    }
 }
 
 /// The whole body-part PAE: one [`PartAe`] per part.

@@ -71,7 +71,35 @@ impl Default for BatchNormCache {
     }
 }
 
+impl BatchNormCache {
+    /// What [`BatchNorm1d::update_running_stats`] reads of a Train forward, as floats: `batch, t`, then the
+    /// batch mean and variance (one per channel). A run over several processes sends it to the ranks that
+    /// fold this forward's statistics without having run it.
+    pub fn running_stats_input(&self, out: &mut Vec<f32>) {
+        out.extend([self.batch as f32, self.t as f32]);
+        out.extend_from_slice(&self.mean);
+        out.extend_from_slice(&self.var);
+    }
+
+    /// The inverse of [`BatchNormCache::running_stats_input`] for `c` channels: this cache then folds into
+    /// the running statistics as the sender's did (its other buffers are left as they are). Returns the rest
+    /// of `input`.
+    pub fn load_running_stats_input<'a>(&mut self, c: usize, input: &'a [f32]) -> &'a [f32] {
+        assert!(input.len() >= 2 + 2 * c, "batchnorm: running-statistics input of {c} channels is too short");
+        // Sizes travel as f32, exact for counts below 2^24 (a batch times a window is far below).
+        (self.batch, self.t, self.mode) = (input[0] as usize, input[1] as usize, Mode::Train);
+        self.mean = input[2..2 + c].to_vec();
+        self.var = input[2 + c..2 + 2 * c].to_vec();
+        &input[2 + 2 * c..]
+    }
+}
+
 impl BatchNorm1d {
+    /// Channels.
+    pub fn channels(&self) -> usize {
+        self.c
+    }
+
     pub fn new(p: &mut Params, name: &str, c: usize, rng: &mut Rng) -> Self {
         let gamma = p.add(&format!("{name}.gamma"), &[c], Init::Ones, rng);
         let beta = p.add(&format!("{name}.beta"), &[c], Init::Zeros, rng);

@@ -28,6 +28,20 @@
 //!    (params, optimizer moments, master RNG, step, cursor, config JSON) and the loss log `<out>/loss.csv`.
 //!    At the end also `<out>/model.safetensors` (weights and config only: the shipped artefact).
 //!
+//! # Several processes (MPI)
+//! [`train_with`] runs the same loop on every rank of a [`Comm`] (`train` is the one-process case). Every
+//! rank holds all the weights, the optimizer and the master RNG, and draws the same batches. `threads` is the
+//! number of *shards* each batch is cut into (step 2): the shards are dealt to the ranks in contiguous runs
+//! ([`split_ranges`]), and each rank runs its own on its threads, with the child RNGs of those shards (every
+//! rank splits all of them off the master, so the streams are the shards', not the ranks'). The gradients are
+//! then added in shard order by a reduce-scatter that is ours, not the MPI library's: rank `r` receives
+//! segment `r` of every shard's gradient and adds them exactly as step 3 does, then every rank gathers the
+//! sums. The losses, and the worker state `after_update` reads ([`Model::update_state`]), are gathered in
+//! shard order too. So the weights depend on the shard count only: 1 process of 2 threads and 2 processes of
+//! 1 thread give bit-identical checkpoints, and a run may resume on another layout of the same shard count.
+//! Every rank makes the same decisions (the same sums), so none waits for ever on another that stopped;
+//! rank 0 alone writes the checkpoint, the loss log and the final model, and calls `progress`.
+//!
 //! # Resume
 //! [`train`] with `resume = true` loads `<out>/checkpoint.safetensors`, checks that its config equals this
 //! run's (model config and training config; `stop_at` is not part of it, and `steps` may grow, which extends a
@@ -40,6 +54,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use super::comm::{Comm, SingleProcess};
 use crate::io::checkpoint::{self, CheckpointError, TrainState};
 use crate::optim::{Adam, AdamConfig, OptimStateError, Schedule};
 use crate::params::{Grads, Params};
@@ -109,6 +124,14 @@ pub trait Model: Clone + Send {
     /// After the optimizer update, with every worker (in thread order) as it was after its forward/backward:
     /// fold state that is not learned by gradient (batch-norm running statistics) into `p`. Default: nothing.
     fn after_update(_workers: &[Self], _p: &mut Params) {}
+    /// What `after_update` reads of this worker after its forward/backward, as floats, so that a run over
+    /// several processes can hand it to the ranks that did not run this shard ([`Model::load_update_state`]
+    /// on their stand-in worker). Default: nothing, for models whose `after_update` reads no worker state.
+    fn update_state(&self) -> Vec<f32> {
+        Vec::new()
+    }
+    /// Make this (stand-in) worker look, to `after_update`, like the one whose [`Model::update_state`] this is.
+    fn load_update_state(&mut self, _state: &[f32]) {}
     /// Before the first step and after every update (after `after_update`): derived, read-only forms of the
     /// weights the workers use, such as prepacked GEMM operands (`Params::prepack_matrix`). Default: nothing.
     fn prepare_params(&self, _p: &mut Params) {}
@@ -119,7 +142,8 @@ pub trait Model: Clone + Send {
 pub struct TrainConfig {
     pub steps: u64,
     pub batch_size: usize,
-    /// Data-parallel threads (results are bit-identical for a given count, not across counts).
+    /// Data-parallel shards of each batch: threads of one process, or threads per process times processes
+    /// over MPI (results are bit-identical for a given count however the shards are spread, not across counts).
     pub threads: usize,
     pub seed: u64,
     /// Global gradient-norm clip (None: no clipping).
@@ -257,6 +281,114 @@ pub struct Outcome {
     pub log: Vec<LogRow>,
     /// The final validation loss (if there is a validation set).
     pub final_val: Option<f64>,
+    /// Seconds of the loop on this process (steps, validation, checkpoints).
+    pub seconds: f64,
+    /// Of those, seconds in the collective operations: waiting at the barrier before each step's reduction
+    /// (for the slowest rank: load imbalance), and moving and adding the gradients and losses. 0 on one process.
+    pub comm_wait_seconds: f64,
+    pub comm_seconds: f64,
+}
+
+/// A shard's loss as it crosses processes: floats as bits (exact), term names owned.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct ShardLoss {
+    weight: u64,
+    total: u64,
+    terms: Vec<(String, u64)>,
+}
+
+/// What one rank sends the others after its shards of a pass: their losses and [`Model::update_state`]s.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct ShardReport {
+    losses: Vec<ShardLoss>,
+    states: Vec<Vec<u32>>,
+}
+
+/// `Σ_i w_i loss_i` over `(w_i, total_i, terms_i)` term by term, in the given (shard) order.
+fn weighted_sum_owned(parts: &[(f64, f64, Vec<(String, f64)>)]) -> (f64, Vec<(String, f64)>) {
+    let mut terms: Vec<(String, f64)> =
+        parts.first().map(|p| p.2.iter().map(|(n, _)| (n.clone(), 0.0)).collect()).unwrap_or_default();
+    let mut total = 0.0;
+    for (w, t, ts) in parts {
+        total += w * t;
+        for (o, (_, v)) in terms.iter_mut().zip(ts) {
+            o.1 += w * v;
+        }
+    }
+    (total, terms)
+}
+
+/// The losses of a pass's shards (this rank's, `local`, as `(weight, loss)`) summed in shard order over all
+/// ranks, and every shard's update state (`local_states` are this rank's, in shard order) in shard order.
+fn gather_pass(
+    comm: &dyn Comm, local: &[(f64, Loss)], local_states: Vec<Vec<f32>>,
+) -> ((f64, Vec<(String, f64)>), Vec<Vec<f32>>) {
+    let own = |(w, l): &(f64, Loss)| (*w, l.total, owned_terms(l));
+    if comm.size() == 1 {
+        let parts: Vec<_> = local.iter().map(own).collect();
+        return (weighted_sum_owned(&parts), local_states);
+    }
+    let report = ShardReport {
+        losses: local
+            .iter()
+            .map(|(w, l)| ShardLoss {
+                weight: w.to_bits(),
+                total: l.total.to_bits(),
+                terms: l.terms.iter().map(|&(n, v)| (n.to_string(), v.to_bits())).collect(),
+            })
+            .collect(),
+        states: local_states.iter().map(|s| s.iter().map(|v| v.to_bits()).collect()).collect(),
+    };
+    let bytes = serde_json::to_vec(&report).expect("a shard report serialises");
+    let mut parts = Vec::new();
+    let mut states = Vec::new();
+    for b in comm.all_gather_bytes(&bytes) {
+        // Every rank runs this same build, so a report that does not parse is a bug, not user input.
+        let r: ShardReport = serde_json::from_slice(&b).expect("another rank's shard report parses");
+        for l in r.losses {
+            let terms = l.terms.into_iter().map(|(n, v)| (n, f64::from_bits(v))).collect();
+            parts.push((f64::from_bits(l.weight), f64::from_bits(l.total), terms));
+        }
+        states.extend(r.states.into_iter().map(|s| s.into_iter().map(f32::from_bits).collect::<Vec<f32>>()));
+    }
+    (weighted_sum_owned(&parts), states)
+}
+
+/// `total = Σ_k w_k g_k` over the pass's shards in shard order (`weights`, all of them), on every rank, from
+/// this rank's shards' gradients `local` (contiguous, `counts[r]` shards on rank `r`). With several ranks:
+/// rank `r` gets segment `r` of every shard's gradient (all-to-all), adds them in shard order with the same
+/// kernel as one process (`axpy` is elementwise, so a segment's sum is bit for bit the whole one's), and every
+/// rank gathers the segments. Each rank sends and receives about `(local shards + 1)` gradients' worth,
+/// spread over the others, whatever the rank count.
+fn reduce_grads(
+    comm: &dyn Comm, weights: &[f64], local: &[&Grads], counts: &[usize], total: &mut Grads, buf: &mut Vec<f32>,
+) {
+    total.zero();
+    if comm.size() == 1 {
+        for (w, g) in weights.iter().zip(local) {
+            phasewise_kernels::vec::axpy(*w as f32, g.as_slice(), total.as_mut_slice());
+        }
+        return;
+    }
+    let n = total.as_slice().len();
+    let segs = split_ranges(n, comm.size());
+    let me = &segs[comm.rank()];
+    let mut send = Vec::with_capacity(local.len() * n);
+    for seg in &segs {
+        for g in local {
+            send.extend_from_slice(&g.as_slice()[seg.clone()]);
+        }
+    }
+    let send_counts: Vec<usize> = segs.iter().map(|s| s.len() * local.len()).collect();
+    let recv_counts: Vec<usize> = counts.iter().map(|c| c * me.len()).collect();
+    buf.resize(weights.len() * me.len(), 0.0);
+    comm.all_to_all_f32(&send, &send_counts, buf, &recv_counts);
+    let mut mine = vec![0.0f32; me.len()];
+    for (k, w) in weights.iter().enumerate() {
+        phasewise_kernels::vec::axpy(*w as f32, &buf[k * me.len()..(k + 1) * me.len()], &mut mine);
+    }
+    let seg_counts: Vec<usize> = segs.iter().map(|s| s.len()).collect();
+    comm.all_gather_f32(&mine, total.as_mut_slice(), &seg_counts);
 }
 
 /// The JSON stored as the checkpoint config: the model's own config plus the training config.
@@ -425,6 +557,24 @@ pub fn validation_loss<M: Model>(workers: &mut [M], p: &Params, val_items: usize
     Some(Loss::weighted_sum(&parts))
 }
 
+/// [`validation_loss`] with its shards dealt over the ranks of `comm` as a batch's are, summed in shard
+/// order on every rank: `(total, terms)`.
+fn validation_loss_with<M: Model>(
+    comm: &dyn Comm, workers: &mut [M], p: &Params, val_items: usize,
+) -> Option<(f64, Vec<(String, f64)>)> {
+    let n = workers.first()?.val_len().min(val_items);
+    if n == 0 {
+        return None;
+    }
+    let threads = workers.len().min(n);
+    let items: Vec<usize> = (0..n).collect();
+    let ranges = split_ranges(n, threads);
+    let mine = split_ranges(threads, comm.size())[comm.rank()].clone();
+    let jobs: Vec<_> = workers[mine.clone()].iter_mut().zip(ranges[mine].iter().cloned()).collect();
+    let parts = par_map(jobs, |(w, c)| (c.len() as f64 / n as f64, w.val_loss(p, &items[c])));
+    Some(gather_pass(comm, &parts, Vec::new()).0)
+}
+
 /// Write the loss log as CSV (atomically): `step,epoch,lr,loss,grad_norm,val_loss,<terms>,val_<terms>`;
 /// `val_*` cells are empty on rows without a validation pass.
 pub fn write_loss_csv(path: &Path, log: &[LogRow]) -> Result<(), TrainError> {
@@ -580,6 +730,16 @@ pub fn train<M: Model>(
     model: &M, params: &mut Params, model_config: &serde_json::Value, cfg: &TrainConfig, opts: &RunOptions,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<Outcome, TrainError> {
+    train_with(&SingleProcess, model, params, model_config, cfg, opts, progress)
+}
+
+/// [`train`] on every rank of `comm` (module docs, "Several processes"): each rank calls it with the same
+/// arguments; `cfg.threads` is the total shard count, and this rank runs its share of the shards on as many
+/// threads. `progress` is called on rank 0 only; the other ranks' `Outcome` has the same log.
+pub fn train_with<M: Model>(
+    comm: &dyn Comm, model: &M, params: &mut Params, model_config: &serde_json::Value, cfg: &TrainConfig,
+    opts: &RunOptions, progress: &mut dyn FnMut(&Progress),
+) -> Result<Outcome, TrainError> {
     if cfg.batch_size == 0 || cfg.threads == 0 {
         return Err(TrainError::Setup(format!(
             "batch size ({}) and threads ({}) must be at least 1",
@@ -651,7 +811,6 @@ pub fn train<M: Model>(
     // 46 ms of a 0.4 s step without the flush. The workers set their own (`par_map`).
     let _flush = FlushDenormals::new();
     let mut workers: Vec<M> = (0..cfg.threads).map(|_| model.clone()).collect();
-    let mut grads: Vec<Grads> = (0..cfg.threads).map(|_| params.new_grads()).collect();
     let mut total = params.new_grads();
     let mut perm = epoch_permutation(cfg.seed, epoch, n_train);
     let (start_step, t0) = (step, Instant::now());
@@ -660,6 +819,15 @@ pub fn train<M: Model>(
     let threads = cfg.threads.min(cfg.batch_size);
     let chunks = split_ranges(cfg.batch_size, threads);
     let n = cfg.batch_size as f64;
+    let weights: Vec<f64> = chunks.iter().map(|c| c.len() as f64 / n).collect();
+    // This rank's shards of a step, and every rank's count (a contiguous run each, in rank order).
+    let per_rank: Vec<usize> = split_ranges(threads, comm.size()).iter().map(|r| r.len()).collect();
+    let mine = split_ranges(threads, comm.size())[comm.rank()].clone();
+    let root = comm.rank() == 0;
+    // Gradients of this rank's shards only (a stand-in worker of another rank's shard needs none).
+    let mut grads: Vec<Grads> = mine.clone().map(|_| params.new_grads()).collect();
+    let (mut comm_wait, mut comm_time) = (0.0f64, 0.0f64);
+    let mut buf = Vec::new();
 
     model.prepare_params(params);
     while step < end {
@@ -669,26 +837,39 @@ pub fn train<M: Model>(
             perm = epoch_permutation(cfg.seed, epoch, n_train);
         }
         let batch = &perm[cursor..cursor + cfg.batch_size];
+        // Every shard's stream, on every rank, so that the master advances alike everywhere.
+        let rngs: Vec<Rng> = (0..threads).map(|_| master.split()).collect();
         let p: &Params = params;
-        let jobs: Vec<_> = workers[..threads]
+        let jobs: Vec<_> = workers[mine.clone()]
             .iter_mut()
-            .zip(grads[..threads].iter_mut())
-            .zip(&chunks)
-            .enumerate()
-            .map(|(k, ((w, g), c))| (k, w, g, master.split(), &batch[c.clone()]))
+            .zip(grads.iter_mut())
+            .zip(mine.clone())
+            .map(|((w, g), k)| (k, w, g, rngs[k].clone(), &batch[chunks[k].clone()]))
             .collect();
         let parts = par_map(jobs, |(k, w, g, mut rng, items)| {
             g.zero();
             let info = StepInfo { step, total_steps: cfg.steps, epoch, worker: k };
             (items.len() as f64 / n, w.batch_loss_and_grads(p, g, items, &mut rng, info))
         });
-        let loss = Loss::weighted_sum(&parts);
-        if !loss.total.is_finite() {
-            return Err(TrainError::NonFinite { step: step + 1, what: "loss", slot: None });
+        let states: Vec<Vec<f32>> =
+            if comm.size() > 1 { workers[mine.clone()].iter().map(M::update_state).collect() } else { Vec::new() };
+        let t_wait = Instant::now();
+        comm.barrier();
+        let t_comm = Instant::now();
+        let ((loss_total, loss_terms), states) = gather_pass(comm, &parts, states);
+        let local: Vec<&Grads> = grads.iter().collect();
+        reduce_grads(comm, &weights, &local, &per_rank, &mut total, &mut buf);
+        if comm.size() > 1 {
+            comm_wait += (t_comm - t_wait).as_secs_f64();
+            comm_time += t_comm.elapsed().as_secs_f64();
+            for (k, st) in states.iter().enumerate() {
+                if !mine.contains(&k) {
+                    workers[k].load_update_state(st);
+                }
+            }
         }
-        total.zero();
-        for ((w, _), g) in parts.iter().zip(&grads[..threads]) {
-            phasewise_kernels::vec::axpy(*w as f32, g.as_slice(), total.as_mut_slice());
+        if !loss_total.is_finite() {
+            return Err(TrainError::NonFinite { step: step + 1, what: "loss", slot: None });
         }
         if let Some((slot, i)) = params.first_non_finite(total.as_slice()) {
             return Err(TrainError::NonFinite { step: step + 1, what: "gradient", slot: Some((slot.name.clone(), i)) });
@@ -711,44 +892,58 @@ pub fn train<M: Model>(
         cursor += cfg.batch_size;
         step += 1;
         let val = if (cfg.val_every > 0 && step % cfg.val_every == 0) || step == cfg.steps {
-            validation_loss(&mut workers, params, cfg.val_items)
+            let t = Instant::now();
+            let v = validation_loss_with(comm, &mut workers, params, cfg.val_items);
+            if comm.size() > 1 {
+                comm_time += t.elapsed().as_secs_f64();
+            }
+            v
         } else {
             None
         };
         if let Some(v) = &val {
-            if !v.total.is_finite() {
+            if !v.0.is_finite() {
                 return Err(TrainError::NonFinite { step, what: "validation loss", slot: None });
             }
-            last_val = Some(v.total);
+            last_val = Some(v.0);
         }
         log.push(LogRow {
             step,
             epoch,
             lr,
-            loss: loss.total,
-            terms: owned_terms(&loss),
+            loss: loss_total,
+            terms: loss_terms,
             grad_norm,
-            val: val.as_ref().map(|v| v.total),
-            val_terms: val.as_ref().map(owned_terms).unwrap_or_default(),
+            val: val.as_ref().map(|v| v.0),
+            val_terms: val.map(|v| v.1).unwrap_or_default(),
         });
         let row = log.last().expect("just pushed");
-        progress(&Progress {
-            step,
-            total_steps: cfg.steps,
-            start_step,
-            row,
-            last_val,
-            elapsed: t0.elapsed().as_secs_f64(),
-        });
-        if (cfg.checkpoint_every > 0 && step % cfg.checkpoint_every == 0) || step == end {
+        if root {
+            progress(&Progress {
+                step,
+                total_steps: cfg.steps,
+                start_step,
+                row,
+                last_val,
+                elapsed: t0.elapsed().as_secs_f64(),
+            });
+        }
+        if root && ((cfg.checkpoint_every > 0 && step % cfg.checkpoint_every == 0) || step == end) {
             let pos = Position { optimizer: &optimizer, master: &master, step, epoch, cursor, log: &log };
             save_checkpoint(&ck_path, &csv_path, params, &config_json, pos)?;
         }
     }
-    if step == cfg.steps {
+    if root && step == cfg.steps {
         checkpoint::save(&opts.model_path(), params, &config_json, None)?;
     }
-    Ok(Outcome { steps_done: step, final_val: log.iter().rev().find_map(|r| r.val), log })
+    Ok(Outcome {
+        steps_done: step,
+        final_val: log.iter().rev().find_map(|r| r.val),
+        log,
+        seconds: t0.elapsed().as_secs_f64(),
+        comm_wait_seconds: comm_wait,
+        comm_seconds: comm_time,
+    })
 }
 
 #[cfg(test)]

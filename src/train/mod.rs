@@ -1,5 +1,6 @@
-//! Training: the shared loop (`common`) and one recipe per stage.
+//! Training: the shared loop (`common`), the processes it runs on (`comm`), and one recipe per stage.
 
+pub mod comm;
 pub mod common;
 pub mod context_phase;
 pub mod moe;

@@ -13,7 +13,9 @@
 //! length).
 //!
 //! Batch norm with 2 threads: each worker normalises its half-batch; after each update the running
-//! statistics absorb each worker's batch statistics in turn (two momentum-0.1 updates per step).
+//! statistics absorb each worker's batch statistics in turn (two momentum-0.1 updates per step). Over MPI the
+//! shards are the threads of every process, and each rank folds every shard's statistics in shard order
+//! (`update_state`), so the running statistics too are those of one process with as many threads.
 
 use std::sync::Arc;
 
@@ -182,6 +184,19 @@ impl Model for PaeWorker {
             for (pt, c) in w.pae.parts.iter().zip(&w.caches) {
                 pt.update_running_stats(p, c);
             }
+        }
+    }
+    fn update_state(&self) -> Vec<f32> {
+        let mut out = Vec::new();
+        for (pt, c) in self.pae.parts.iter().zip(&self.caches) {
+            pt.running_stats_input(c, &mut out);
+        }
+        out
+    }
+    fn load_update_state(&mut self, state: &[f32]) {
+        let mut rest = state;
+        for (pt, c) in self.pae.parts.iter().zip(self.caches.iter_mut()) {
+            rest = pt.load_running_stats_input(c, rest);
         }
     }
 }

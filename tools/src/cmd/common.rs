@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context as _};
 use indicatif::{ProgressBar, ProgressStyle};
+use phasewise::train::comm::{self, Comm, SingleProcess};
 use phasewise::train::common;
 
 /// The repository's `assets/` folder: beside this source tree when it is there (a build from a clone), else
@@ -122,8 +123,12 @@ pub fn parse_parts(s: &str) -> Result<usize, String> {
     }
 }
 
-/// The progress bar of a training run of `steps` steps (train phase, train sampler).
-pub fn progress_bar(steps: u64) -> ProgressBar {
+/// The progress bar of a training run of `steps` steps (train phase, train sampler); hidden on every
+/// rank but 0 of a run over MPI.
+pub fn progress_bar(steps: u64, world: &World) -> ProgressBar {
+    if !world.is_root() {
+        return ProgressBar::hidden();
+    }
     let bar = ProgressBar::new(steps);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} steps  {msg}  [{elapsed_precise}, ETA {eta_precise}]")
@@ -132,8 +137,23 @@ pub fn progress_bar(steps: u64) -> ProgressBar {
     bar
 }
 
-/// The last line of a finished run: steps done, final train and validation losses, where it wrote.
-pub fn print_outcome(outcome: &common::Outcome, out: &Path) {
+/// The last line of a finished run: steps done, final train and validation losses, where it wrote (rank 0
+/// only); over MPI also the time per step and how much of it the collective operations took.
+pub fn print_outcome(outcome: &common::Outcome, out: &Path, world: &World) {
+    if !world.is_root() {
+        return;
+    }
+    let steps = outcome.log.len().max(1) as f64;
+    if world.comm().size() > 1 {
+        eprintln!(
+            "{} processes: {:.3} s per step, of which {:.1} ms waiting for the slowest rank and {:.1} ms moving \
+             and adding gradients and losses (rank 0)",
+            world.comm().size(),
+            outcome.seconds / steps,
+            1e3 * outcome.comm_wait_seconds / steps,
+            1e3 * outcome.comm_seconds / steps
+        );
+    }
     eprintln!(
         "trained {} steps; final train loss {:.5}, validation loss {}; wrote {}",
         outcome.steps_done,
@@ -142,3 +162,78 @@ pub fn print_outcome(outcome: &common::Outcome, out: &Path) {
         out.display()
     );
 }
+
+/// The processes of a `phasewise train` run: this one alone, or the ranks of an MPI job (`mpirun`, `srun`)
+/// when this build has the `mpi` feature and a launcher started it.
+pub enum World {
+    One(SingleProcess),
+    #[cfg(feature = "mpi")]
+    Mpi(comm::Mpi),
+}
+
+impl World {
+    /// MPI when a launcher started this process and the build can speak it; one process otherwise. A build
+    /// without MPI started as one of several ranks refuses: each rank would train alone and all would write
+    /// the same files.
+    pub fn start() -> anyhow::Result<World> {
+        let launched = comm::launched_ranks();
+        #[cfg(feature = "mpi")]
+        if launched.is_some() {
+            return Ok(World::Mpi(comm::Mpi::init().map_err(anyhow::Error::msg)?));
+        }
+        if let Some(n) = launched.filter(|&n| n > 1) {
+            bail!(
+                "this process is one of {n} that mpirun or srun started, but this phasewise was built without MPI; \
+                 build it with `cargo build --release --features mpi -p phasewise-tools` (needs an MPI library and \
+                 libclang, docs/TRAINING.md), or start one process without mpirun"
+            );
+        }
+        Ok(World::One(SingleProcess))
+    }
+
+    pub fn comm(&self) -> &dyn Comm {
+        match self {
+            World::One(c) => c,
+            #[cfg(feature = "mpi")]
+            World::Mpi(c) => c,
+        }
+    }
+
+    /// Rank 0: the one that prints and writes.
+    pub fn is_root(&self) -> bool {
+        self.comm().rank() == 0
+    }
+
+    /// A run that failed on this rank: with other ranks, print the error naming this rank and end the whole
+    /// job (`MPI_Abort`), since the others would wait for this one in their next step for ever; alone, hand
+    /// the error back to be printed as any other.
+    pub fn fail(&self, e: anyhow::Error) -> anyhow::Error {
+        #[cfg(feature = "mpi")]
+        if let World::Mpi(m) = self {
+            if m.size() > 1 {
+                let text = format!("{e:#}");
+                let line: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
+                eprintln!(
+                    "error: rank {} of {} (on {}): {}; stopping every rank of the job; the last checkpoint rank 0 \
+                     wrote is kept, continue with --resume",
+                    m.rank(),
+                    m.size(),
+                    m.host(),
+                    line.join("; ")
+                );
+                m.abort(1);
+            }
+        }
+        e
+    }
+}
+
+/// `eprintln!` on rank 0 only: every rank runs the same command, and one copy of each line is enough.
+macro_rules! note {
+    ($world:expr, $($arg:tt)*) => {
+        if $world.is_root() {
+            eprintln!($($arg)*);
+        }
+    };
+}
+pub(crate) use note;

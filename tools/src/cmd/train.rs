@@ -5,6 +5,7 @@ use std::path::PathBuf;
 
 use phasewise::train::common;
 
+use super::common::World;
 use super::{train_context_phase, train_moe, train_phase, train_sampler};
 
 #[derive(clap::Args)]
@@ -52,12 +53,18 @@ fn plot(a: PlotArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Every stage runs alone or as one rank of an MPI job ([`World`]); a rank's error ends the whole job.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    match args.stage {
-        Stage::Phase(a) => train_phase::run(a),
-        Stage::Moe(a) => train_moe::run(a),
-        Stage::Sampler(a) => train_sampler::run(a),
-        Stage::ContextPhase(a) => train_context_phase::run(a),
-        Stage::Plot(a) => plot(a),
+    if let Stage::Plot(a) = args.stage {
+        return plot(a);
     }
+    let world = World::start()?;
+    let result = match args.stage {
+        Stage::Phase(a) => train_phase::run(a, &world),
+        Stage::Moe(a) => train_moe::run(a, &world),
+        Stage::Sampler(a) => train_sampler::run(a, &world),
+        Stage::ContextPhase(a) => train_context_phase::run(a, &world),
+        Stage::Plot(_) => unreachable!("handled above"),
+    };
+    result.map_err(|e| world.fail(e))
 }

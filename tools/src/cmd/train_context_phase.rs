@@ -15,7 +15,7 @@ use phasewise::train::context_phase::{
     build_model, default_train_config, pae_online_estimate, phase_error, stretches, ContextPhaseWorker,
 };
 
-use super::common::{print_outcome, progress_bar};
+use super::common::{note, print_outcome, progress_bar, World};
 
 /// Context frames (the sampler's).
 const CONTEXT: usize = 10;
@@ -39,6 +39,8 @@ pub struct Args {
     /// Width of the two hidden layers.
     #[arg(long, default_value_t = 256)]
     hidden: usize,
+    /// Data-parallel threads of this process. Each batch is cut into threads x processes shards (processes: the
+    /// ranks of `mpirun -np N` or `srun`, else 1), and the weights depend only on that product and the seed.
     #[arg(long, default_value_t = 2)]
     threads: usize,
     #[arg(long, default_value_t = 3407)]
@@ -48,7 +50,7 @@ pub struct Args {
     resume: bool,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
     if args.batch == 0 || args.threads == 0 || args.steps == 0 || args.hidden == 0 {
         bail!("--batch, --threads, --steps and --hidden must be at least 1");
     }
@@ -92,7 +94,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             args.batch
         );
     }
-    eprintln!(
+    note!(
+        world,
         "context phase estimator: {} inputs, {} hidden, {} outputs, {} parameters; {} train / {} validation stretches; {} steps of {}",
         est.config.input_dim(),
         args.hidden,
@@ -105,19 +108,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     );
     let mut tc = default_train_config(args.steps, args.seed);
     tc.batch_size = args.batch;
-    tc.threads = args.threads;
-    let bar = progress_bar(args.steps);
+    tc.threads = args.threads * world.comm().size();
+    let bar = progress_bar(args.steps, world);
     let opts = RunOptions { out_dir: args.output.clone(), resume: args.resume, stop_at: None };
     let model_json =
         serde_json::json!({ "kind": "context_phase", "model": est.config, "pae": pae_file.display().to_string() });
-    let outcome = common::train(&worker, &mut params, &model_json, &tc, &opts, &mut |pr| {
+    let outcome = common::train_with(world.comm(), &worker, &mut params, &model_json, &tc, &opts, &mut |pr| {
         bar.set_position(pr.step);
         let val = pr.last_val.map(|v| format!(" val {v:.4}")).unwrap_or_default();
         bar.set_message(format!("loss {:.4}{val} lr {:.1e}", pr.row.loss, pr.row.lr));
     });
     bar.finish_and_clear();
     let outcome = outcome?;
-    print_outcome(&outcome, &args.output);
+    print_outcome(&outcome, &args.output, world);
+    if !world.is_root() {
+        return Ok(());
+    }
     // The figure that matters: the phase error of the context frames on the test split.
     let items: Vec<_> = stretches(&ds, Split::Test, CONTEXT, 7);
     let ours =

@@ -15,7 +15,7 @@ use phasewise::rng::Rng;
 use phasewise::train::common::{self, RunOptions, TrainConfig};
 use phasewise::train::moe::{MoeData, MoeTrainer, PhaseSource, ROLLOUT_FRAMES};
 
-use super::common::parse_parts;
+use super::common::{note, parse_parts, print_outcome, World};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -46,7 +46,8 @@ pub struct Args {
     stop_at: Option<u64>,
     #[arg(long, default_value_t = 32)]
     batch: usize,
-    /// Data-parallel threads (results are bit-identical for a given count).
+    /// Data-parallel threads of this process. Each batch is cut into threads x processes shards (processes: the
+    /// ranks of `mpirun -np N` or `srun`, else 1), and the weights depend only on that product and the seed.
     #[arg(long, default_value_t = 2)]
     threads: usize,
     #[arg(long, default_value_t = 3407)]
@@ -72,7 +73,7 @@ pub struct Args {
     allow_standin: bool,
 }
 
-pub fn run(a: Args) -> anyhow::Result<()> {
+pub fn run(a: Args, world: &World) -> anyhow::Result<()> {
     if a.batch == 0 || a.threads == 0 {
         bail!("--batch and --threads must be at least 1");
     }
@@ -87,7 +88,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
                 a.parts
             );
         }
-        eprintln!("warning: no phase labels for --parts {} in the cache: the gate gets zeros (stand-in)", a.parts);
+        note!(world, "warning: no phase labels for --parts {} in the cache: the gate gets zeros (stand-in)", a.parts);
     }
     let cfg =
         MoeConfig { beta_kl: a.beta_kl, ..MoeConfig::by_name(&a.config, phases.dim()).expect("clap checked the name") };
@@ -111,7 +112,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     let tc = TrainConfig {
         steps,
         batch_size: a.batch,
-        threads: a.threads,
+        threads: a.threads * world.comm().size(),
         seed: a.seed,
         clip_norm: Some(1.0),
         optim: AdamConfig { weight_decay: 0.0, ..AdamConfig::paper() },
@@ -122,8 +123,9 @@ pub fn run(a: Args) -> anyhow::Result<()> {
     };
     let model_cfg = serde_json::to_value(trainer.checkpoint_config(a.parts))?;
     let opts = RunOptions { out_dir: a.out.clone(), resume: a.resume, stop_at: a.stop_at };
-    eprintln!(
-        "bpmoe {}: {} params, layout J={} J_p={}, {} train / {} held-out windows, {} styles, {} steps ({} per epoch), batch {} x {} threads",
+    note!(
+        world,
+        "bpmoe {}: {} params, layout J={} J_p={}, {} train / {} held-out windows, {} styles, {} steps ({} per epoch), batch {} in {} shards ({} threads x {} processes)",
         a.config,
         p.slots().iter().filter(|s| s.trainable).map(|s| s.len).sum::<usize>(),
         data.layout.joints,
@@ -134,10 +136,12 @@ pub fn run(a: Args) -> anyhow::Result<()> {
         steps,
         spe,
         a.batch,
-        a.threads
+        tc.threads,
+        a.threads,
+        world.comm().size()
     );
     let mut last_print = std::time::Instant::now();
-    let out = common::train(&trainer, &mut p, &model_cfg, &tc, &opts, &mut |pr| {
+    let out = common::train_with(world.comm(), &trainer, &mut p, &model_cfg, &tc, &opts, &mut |pr| {
         if pr.row.val.is_some() || last_print.elapsed().as_secs_f64() > 10.0 || pr.step == pr.total_steps {
             last_print = std::time::Instant::now();
             let per = pr.elapsed / (pr.step - pr.start_step).max(1) as f64;
@@ -154,12 +158,7 @@ pub fn run(a: Args) -> anyhow::Result<()> {
             );
         }
     })?;
-    eprintln!(
-        "done: {} steps, final validation loss {}; outputs in {}",
-        out.steps_done,
-        out.final_val.map_or("-".into(), |v| format!("{v:.5}")),
-        a.out.display()
-    );
+    print_outcome(&out, &a.out, world);
     Ok(())
 }
 

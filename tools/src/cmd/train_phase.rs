@@ -10,7 +10,7 @@ use phasewise::models::pae::{self, default_channels};
 use phasewise::train::common::{self, RunOptions};
 use phasewise::train::pae::{build_model, config_for, dataset_inputs, default_train_config, label_dataset, PaeWorker};
 
-use super::common::{parse_parts, print_outcome, progress_bar};
+use super::common::{note, parse_parts, print_outcome, progress_bar, World};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -34,7 +34,8 @@ pub struct Args {
     channels: Option<usize>,
     #[arg(long, default_value_t = 32)]
     batch: usize,
-    /// Data-parallel threads (weights are bit-identical for the same seed and thread count).
+    /// Data-parallel threads of this process. Each batch is cut into threads x processes shards (processes: the
+    /// ranks of `mpirun -np N` or `srun`, else 1), and the weights depend only on that product and the seed.
     #[arg(long, default_value_t = 2)]
     threads: usize,
     #[arg(long, default_value_t = 3407)]
@@ -57,13 +58,16 @@ pub struct Args {
     model: Option<PathBuf>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
     let mut ds =
         Dataset::load(&args.data).with_context(|| format!("cannot load the dataset cache {}", args.data.display()))?;
     if args.label_only {
         let model = args.model.clone().expect("clap requires --model");
         let file = if model.is_dir() { model.join(common::MODEL_FILE) } else { model.clone() };
         let (pae, p) = pae::load(&file).map_err(anyhow::Error::msg)?;
+        if !world.is_root() {
+            return Ok(());
+        }
         return label(&mut ds, &args.data, &pae, &p, &file.display().to_string());
     }
     let out = args.output.clone().expect("clap requires --output");
@@ -75,7 +79,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("--channels must be at least 1");
     }
     let config = config_for(&ds, args.parts, channels).map_err(anyhow::Error::msg)?;
-    eprintln!("computing the phase-autoencoder inputs of {} ...", args.data.display());
+    note!(world, "computing the phase-autoencoder inputs of {} ...", args.data.display());
     let (train, val) = dataset_inputs(&ds, &config);
     if train.windows < args.batch {
         bail!(
@@ -94,32 +98,35 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let mut cfg = default_train_config(steps, args.seed);
     cfg.batch_size = args.batch;
-    cfg.threads = args.threads;
+    cfg.threads = args.threads * world.comm().size();
     cfg.checkpoint_every = args.checkpoint_every;
     let (pae, mut params) = build_model(config.clone(), args.seed);
-    eprintln!(
-        "{} parts x {} channels, {} parameters; {} train / {} validation windows; {steps} steps of {}",
+    note!(
+        world,
+        "{} parts x {} channels, {} parameters; {} train / {} validation windows; {steps} steps of {} in {} shards",
         config.parts,
         channels,
         params.len(),
         train.windows,
         val.windows,
-        args.batch
+        args.batch,
+        cfg.threads
     );
     let pae = Arc::new(pae);
     let worker = PaeWorker::new(Arc::clone(&pae), Arc::new(train), Arc::new(val));
-    let bar = progress_bar(steps);
+    let bar = progress_bar(steps, world);
     let opts = RunOptions { out_dir: out.clone(), resume: args.resume, stop_at: None };
     let model_json = serde_json::to_value(&config).expect("config serialises");
-    let outcome = common::train(&worker, &mut params, &model_json, &cfg, &opts, &mut |pr| {
+    let outcome = common::train_with(world.comm(), &worker, &mut params, &model_json, &cfg, &opts, &mut |pr| {
         bar.set_position(pr.step);
         let val = pr.last_val.map(|v| format!(" val {v:.4}")).unwrap_or_default();
         bar.set_message(format!("loss {:.4}{val} lr {:.1e}", pr.row.loss, pr.row.lr));
     });
     bar.finish_and_clear();
     let outcome = outcome?;
-    print_outcome(&outcome, &out);
-    if args.label {
+    print_outcome(&outcome, &out, world);
+    // Rank 0 alone writes the labels into the cache; the others are done.
+    if args.label && world.is_root() {
         label(&mut ds, &args.data, &pae, &params, &opts.model_path().display().to_string())?;
     }
     Ok(())

@@ -17,7 +17,7 @@ use phasewise::train::sampler::{
     SamplerData, SamplerWorker, MAX_LEN, MAX_MAX_LEN, MIN_LEN,
 };
 
-use super::common::{print_outcome, progress_bar};
+use super::common::{note, print_outcome, progress_bar, World};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -40,12 +40,14 @@ pub struct Args {
     /// Training steps. Default 2000.
     #[arg(long, default_value_t = 2000)]
     steps: u64,
-    /// Windows per chunk (one style each); a step runs --threads chunks.
+    /// Windows per chunk (one style each); a step runs one chunk per shard (--threads x processes).
     #[arg(long, default_value_t = 16)]
     chunk: usize,
     /// Steps over which the curriculum's upper length grows from 20 to 40 (RSMT: 3 epochs).
     #[arg(long)]
     curriculum_steps: Option<u64>,
+    /// Data-parallel threads of this process. Each batch is cut into threads x processes shards (processes: the
+    /// ranks of `mpirun -np N` or `srun`, else 1), and the weights depend only on that product and the seed.
     #[arg(long, default_value_t = 2)]
     threads: usize,
     #[arg(long, default_value_t = 3407)]
@@ -109,7 +111,7 @@ pub struct Args {
     root_weight: Option<f32>,
 }
 
-pub fn run(args: Args) -> anyhow::Result<()> {
+pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
     if args.chunk == 0 || args.threads == 0 || args.steps == 0 {
         bail!("--chunk, --threads and --steps must be at least 1");
     }
@@ -167,16 +169,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let mut config = with_style_input(config, style_input, ds.joints());
     config.tta_cap = tta_cap_for(config.context, max_len);
-    eprintln!("collecting windows and style clips of {} ...", args.data.display());
+    let shards = args.threads * world.comm().size();
+    note!(world, "collecting windows and style clips of {} ...", args.data.display());
     let data =
         SamplerData::build_long(Arc::clone(&ds), &pose, Arc::new(labels), args.chunk, args.seed, style_input, max_len)
             .map_err(anyhow::Error::msg)?;
-    if data.train_chunks.len() < args.threads {
+    if data.train_chunks.len() < shards {
         bail!(
-            "{} training chunks of {} windows, fewer than --threads {}; lower --chunk",
+            "{} training chunks of {} windows, fewer than the {shards} shards of a step (--threads x processes); \
+             lower --chunk",
             data.train_chunks.len(),
             args.chunk,
-            args.threads
         );
     }
     let mut data = data;
@@ -208,7 +211,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let init = match &args.init_from {
         Some(path) => {
             let (file, step) = warm_start(&mut params, &config, path).map_err(anyhow::Error::msg)?;
-            eprintln!(
+            note!(
+                world,
                 "fine-tuning from {}{}",
                 file.display(),
                 step.map(|s| format!(" (step {s})")).unwrap_or_default()
@@ -218,7 +222,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => None,
     };
     let (per_frame, once) = macs(&config, data.style_frames);
-    eprintln!(
+    note!(
+        world,
         "sampler {} ({style_input:?} style input, {} channels): {} parameters, {:.2} M MACs per frame (+ {:.1} M once per transition); {} train / {} validation chunks of {}; {} steps",
         args.config,
         config.style_channels,
@@ -236,12 +241,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // From the constant rate, so updates before `hold` are those of a constant run.
         cfg.schedule = Schedule::LinearDecay { lr, hold, end, final_lr };
     }
-    cfg.batch_size = args.threads;
-    cfg.threads = args.threads;
+    cfg.batch_size = shards;
+    cfg.threads = shards;
     cfg.checkpoint_every = args.checkpoint_every;
     cfg.val_items = cfg.val_items.min(data.val_chunks.len());
     let curriculum =
-        args.curriculum_steps.unwrap_or_else(|| 3 * (data.train_chunks.len() / args.threads).max(1) as u64);
+        args.curriculum_steps.unwrap_or_else(|| 3 * (data.train_chunks.len() / shards).max(1) as u64);
     let mut worker = SamplerWorker::new(
         Arc::new(sampler),
         Arc::new(moe_model),
@@ -275,7 +280,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // Both workers on one length: lengths of 20-160 per chunk would idle a core (SamplerWorker docs).
         worker.length_per_step = Some(args.seed);
     }
-    let bar = progress_bar(args.steps);
+    let bar = progress_bar(args.steps, world);
     let opts = RunOptions { out_dir: args.output.clone(), resume: args.resume, stop_at: None };
     let mut model_json = serde_json::json!({ "kind": "sampler", "config": config, "size": args.config, "parts": parts, "moe": args.moe.display().to_string() });
     // Only a departure from the defaults enters the run config, so the runs before these options resume.
@@ -310,13 +315,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // The motion input's z-score, needed to feed the style encoder at inference.
         model_json["style_norm"] = serde_json::to_value(norm).expect("the norm serialises");
     }
-    let outcome = common::train(&worker, &mut params, &model_json, &cfg, &opts, &mut |pr| {
+    let outcome = common::train_with(world.comm(), &worker, &mut params, &model_json, &cfg, &opts, &mut |pr| {
         bar.set_position(pr.step);
         let val = pr.last_val.map(|v| format!(" val {v:.4}")).unwrap_or_default();
         bar.set_message(format!("loss {:.4}{val}", pr.row.loss));
     });
     bar.finish_and_clear();
     let outcome = outcome?;
-    print_outcome(&outcome, &args.output);
+    print_outcome(&outcome, &args.output, world);
     Ok(())
 }
