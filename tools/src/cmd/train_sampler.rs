@@ -245,8 +245,7 @@ pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
     cfg.threads = shards;
     cfg.checkpoint_every = args.checkpoint_every;
     cfg.val_items = cfg.val_items.min(data.val_chunks.len());
-    let curriculum =
-        args.curriculum_steps.unwrap_or_else(|| 3 * (data.train_chunks.len() / shards).max(1) as u64);
+    let curriculum = args.curriculum_steps.unwrap_or_else(|| 3 * (data.train_chunks.len() / shards).max(1) as u64);
     let mut worker = SamplerWorker::new(
         Arc::new(sampler),
         Arc::new(moe_model),
