@@ -413,6 +413,16 @@ impl Checkpoint {
         n
     }
 
+    /// Every tensor as `(name, shape, values)`, sorted by name (the optimizer moments included, named with
+    /// [`OPTIM_PREFIX`]): for tools that compare checkpoints without building their model.
+    pub fn tensors(&self) -> Vec<(String, Vec<usize>, Vec<f32>)> {
+        let st = parse(&self.bytes).expect("verified at open").0;
+        let mut out: Vec<(String, Vec<usize>, Vec<f32>)> =
+            st.tensors().into_iter().map(|(n, v)| (n, v.shape().to_vec(), decode(v.data()))).collect();
+        out.sort_by(|a, b| a.0.cmp(&b.0));
+        out
+    }
+
     /// Check the config (`check_config` returns a message on disagreement), every name and shape against
     /// `params`, then copy the weights in and return the training state (if one was saved). On any error
     /// `params` is unchanged.

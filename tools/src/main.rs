@@ -38,6 +38,8 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Pack a trained phase autoencoder, BPMoE and sampler into one model bundle.
     Bundle(cmd::bundle::Args),
+    /// Compare checkpoints: `checkpoint diff A B` gives each slot's largest absolute and relative difference.
+    Checkpoint(cmd::checkpoint::Args),
     /// See the motion: write a self-contained HTML page (and optionally a GIF) that plays BVH clips in 3D.
     View(cmd::view::Args),
 }
@@ -78,6 +80,7 @@ fn main() {
         Command::Eval(a) => cmd::eval::run(a),
         Command::Bundle(a) => cmd::bundle::run(a),
         Command::View(a) => cmd::view::run(a),
+        Command::Checkpoint(a) => cmd::checkpoint::run(a),
     };
     if let Err(e) = result {
         eprintln!("error: {}", one_line(&format!("{e:#}")));

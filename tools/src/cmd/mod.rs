@@ -1,5 +1,6 @@
 pub mod bench;
 pub mod bundle;
+pub mod checkpoint;
 pub mod common;
 pub mod convert;
 pub mod data;
