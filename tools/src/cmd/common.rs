@@ -213,14 +213,17 @@ impl World {
             if m.size() > 1 {
                 let text = format!("{e:#}");
                 let line: Vec<&str> = text.lines().map(str::trim).filter(|l| !l.is_empty()).collect();
-                eprintln!(
-                    "error: rank {} of {} (on {}): {}; stopping every rank of the job; the last checkpoint rank 0 \
-                     wrote is kept, continue with --resume",
+                // One write per line: several ranks failing at once (a missing cache) would otherwise
+                // interleave their messages mid-line in mpirun's output.
+                let msg = format!(
+                    "error: rank {} of {} (on {}): {}; stopping every rank of the job\n",
                     m.rank(),
                     m.size(),
                     m.host(),
                     line.join("; ")
                 );
+                use std::io::Write as _;
+                let _ = std::io::stderr().write_all(msg.as_bytes());
                 m.abort(1);
             }
         }
