@@ -281,8 +281,10 @@ pub struct Outcome {
     pub log: Vec<LogRow>,
     /// The final validation loss (if there is a validation set).
     pub final_val: Option<f64>,
-    /// Seconds of the loop on this process (steps, validation, checkpoints).
-    pub seconds: f64,
+    /// Seconds of this process's training steps (forward, backward, reduction, update; not the validation
+    /// passes or the checkpoints), over `steps_run` steps (fewer than `steps_done` after a resume).
+    pub step_seconds: f64,
+    pub steps_run: u64,
     /// Of those, seconds in the collective operations: waiting at the barrier before each step's reduction
     /// (for the slowest rank: load imbalance), and moving and adding the gradients and losses. 0 on one process.
     pub comm_wait_seconds: f64,
@@ -826,7 +828,7 @@ pub fn train_with<M: Model>(
     let root = comm.rank() == 0;
     // Gradients of this rank's shards only (a stand-in worker of another rank's shard needs none).
     let mut grads: Vec<Grads> = mine.clone().map(|_| params.new_grads()).collect();
-    let (mut comm_wait, mut comm_time) = (0.0f64, 0.0f64);
+    let (mut comm_wait, mut comm_time, mut step_seconds) = (0.0f64, 0.0f64, 0.0f64);
     let mut buf = Vec::new();
 
     model.prepare_params(params);
@@ -836,6 +838,7 @@ pub fn train_with<M: Model>(
             cursor = 0;
             perm = epoch_permutation(cfg.seed, epoch, n_train);
         }
+        let t_step = Instant::now();
         let batch = &perm[cursor..cursor + cfg.batch_size];
         // Every shard's stream, on every rank, so that the master advances alike everywhere.
         let rngs: Vec<Rng> = (0..threads).map(|_| master.split()).collect();
@@ -889,6 +892,7 @@ pub fn train_with<M: Model>(
                 slot: Some((slot.name.clone(), i)),
             });
         }
+        step_seconds += t_step.elapsed().as_secs_f64();
         cursor += cfg.batch_size;
         step += 1;
         let val = if (cfg.val_every > 0 && step % cfg.val_every == 0) || step == cfg.steps {
@@ -940,7 +944,8 @@ pub fn train_with<M: Model>(
         steps_done: step,
         final_val: log.iter().rev().find_map(|r| r.val),
         log,
-        seconds: t0.elapsed().as_secs_f64(),
+        step_seconds,
+        steps_run: step - start_step,
         comm_wait_seconds: comm_wait,
         comm_seconds: comm_time,
     })

@@ -143,16 +143,19 @@ pub fn print_outcome(outcome: &common::Outcome, out: &Path, world: &World) {
     if !world.is_root() {
         return;
     }
-    let steps = outcome.log.len().max(1) as f64;
+    let steps = outcome.steps_run.max(1) as f64;
+    let per_step = outcome.step_seconds / steps;
     if world.comm().size() > 1 {
         eprintln!(
-            "{} processes: {:.3} s per step, of which {:.1} ms waiting for the slowest rank and {:.1} ms moving \
-             and adding gradients and losses (rank 0)",
+            "{} processes: {per_step:.4} s per step ({:.2} steps/s), of which {:.1} ms waiting for the slowest \
+             rank and {:.1} ms moving and adding gradients and losses (rank 0)",
             world.comm().size(),
-            outcome.seconds / steps,
+            1.0 / per_step,
             1e3 * outcome.comm_wait_seconds / steps,
             1e3 * outcome.comm_seconds / steps
         );
+    } else {
+        eprintln!("{per_step:.4} s per step ({:.2} steps/s)", 1.0 / per_step);
     }
     eprintln!(
         "trained {} steps; final train loss {:.5}, validation loss {}; wrote {}",
