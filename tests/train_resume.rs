@@ -3,13 +3,15 @@
 //!
 //! The toy model is linear regression `y = W x + b` onto a fixed random linear target, with the loop's
 //! per-worker RNG used for input dropout (so a resume that restored the RNG wrongly would change the weights)
-//! and a buffer slot updated in `after_update` from the workers' state (so that hook is covered).
+//! and a buffer slot updated in `after_update` from the workers' state (so that hook is covered). The loop's
+//! ranks are checked here too, over a [`Comm`] of threads (the MPI one is `tools/tests/train_mpi.rs`).
 
 use phasewise::io::checkpoint;
 use phasewise::optim::Schedule;
 use phasewise::params::{Grads, Init, ParamId, Params};
 use phasewise::rng::Rng;
-use phasewise::train::common::{train, Loss, Model, RunOptions, StepInfo, TrainConfig, TrainError};
+use phasewise::train::comm::Comm;
+use phasewise::train::common::{train, train_with, Loss, Model, RunOptions, StepInfo, TrainConfig, TrainError};
 
 const DIN: usize = 4;
 const DOUT: usize = 3;
@@ -101,6 +103,12 @@ impl Model for Toy {
     fn after_update(workers: &[Self], p: &mut Params) {
         let seen: usize = workers.iter().map(|w| w.last_batch).sum();
         p.value_mut(workers[0].seen)[0] += seen as f32;
+    }
+    fn update_state(&self) -> Vec<f32> {
+        vec![self.last_batch as f32]
+    }
+    fn load_update_state(&mut self, state: &[f32]) {
+        self.last_batch = state[0] as usize;
     }
 }
 
@@ -289,4 +297,128 @@ fn it_optimises() {
     // The target is exactly linear; what remains is the dropout noise (10% of inputs zeroed in training,
     // none in validation), so the held-out loss falls far below the initial loss.
     assert!(val < first / 10.0, "initial {first}, final validation {val}");
+}
+
+/// Ranks as threads of one process, for testing the loop's collectives without MPI: every operation is a
+/// deposit into a shared table, a barrier, a read of what the others deposited, and a barrier.
+struct ThreadRanks {
+    rank: usize,
+    size: usize,
+    table: std::sync::Arc<(std::sync::Barrier, std::sync::Mutex<Vec<Vec<u8>>>)>,
+}
+
+impl ThreadRanks {
+    fn group(size: usize) -> Vec<ThreadRanks> {
+        let table = std::sync::Arc::new((std::sync::Barrier::new(size), std::sync::Mutex::new(vec![Vec::new(); size])));
+        (0..size).map(|rank| ThreadRanks { rank, size, table: table.clone() }).collect()
+    }
+
+    fn exchange(&self, bytes: Vec<u8>) -> Vec<Vec<u8>> {
+        self.table.1.lock().unwrap()[self.rank] = bytes;
+        self.table.0.wait();
+        let all = self.table.1.lock().unwrap().clone();
+        self.table.0.wait();
+        all
+    }
+}
+
+fn f32s(b: &[u8]) -> Vec<f32> {
+    b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect()
+}
+
+fn bytes(v: &[f32]) -> Vec<u8> {
+    v.iter().flat_map(|x| x.to_le_bytes()).collect()
+}
+
+impl Comm for ThreadRanks {
+    fn rank(&self) -> usize {
+        self.rank
+    }
+    fn size(&self) -> usize {
+        self.size
+    }
+    fn all_gather_bytes(&self, send: &[u8]) -> Vec<Vec<u8>> {
+        self.exchange(send.to_vec())
+    }
+    fn all_to_all_f32(&self, send: &[f32], send_counts: &[usize], recv: &mut [f32], recv_counts: &[usize]) {
+        // Each rank deposits its counts (one u64 per rank) and then its floats.
+        let mut mine: Vec<u8> = send_counts.iter().flat_map(|&c| (c as u64).to_le_bytes()).collect();
+        mine.extend(bytes(send));
+        let all = self.exchange(mine);
+        let mut at = 0;
+        for (j, b) in all.iter().enumerate() {
+            let (head, data) = b.split_at(8 * self.size);
+            let counts: Vec<usize> =
+                head.chunks_exact(8).map(|c| u64::from_le_bytes(c.try_into().unwrap()) as usize).collect();
+            assert_eq!(counts[self.rank], recv_counts[j], "rank {j} sends what rank {} expects", self.rank);
+            let offset: usize = counts[..self.rank].iter().sum();
+            let theirs = f32s(data);
+            recv[at..at + recv_counts[j]].copy_from_slice(&theirs[offset..offset + recv_counts[j]]);
+            at += recv_counts[j];
+        }
+    }
+    fn all_gather_f32(&self, send: &[f32], recv: &mut [f32], counts: &[usize]) {
+        let all = self.exchange(bytes(send));
+        let mut at = 0;
+        for (b, &c) in all.iter().zip(counts) {
+            recv[at..at + c].copy_from_slice(&f32s(b));
+            at += c;
+        }
+    }
+    fn barrier(&self) {
+        self.table.0.wait();
+    }
+}
+
+/// `cfg.threads` shards trained on `ranks` thread-ranks (each rank running its share of the shards), in
+/// `dir`: the weights and the loss log of rank 0, after checking that every rank ended with the same.
+fn run_ranks(dir: &std::path::Path, steps: u64, shards: usize, ranks: usize) -> (Params, Vec<f64>) {
+    let results: Vec<(Params, Vec<f64>)> = std::thread::scope(|s| {
+        let handles: Vec<_> = ThreadRanks::group(ranks)
+            .into_iter()
+            .map(|comm| {
+                s.spawn(move || {
+                    let mut p = Params::new();
+                    let m = toy(&mut p, 37, 16);
+                    let mut cfg = config(steps);
+                    cfg.threads = shards;
+                    let opts = RunOptions::new(dir);
+                    let out = train_with(&comm, &m, &mut p, &serde_json::json!({"toy": 1}), &cfg, &opts, &mut |_| {})
+                        .unwrap();
+                    (p, out.log.iter().map(|r| r.loss).collect())
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    let bits = |p: &Params| p.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    for (r, (p, log)) in results.iter().enumerate() {
+        assert_eq!(bits(p), bits(&results[0].0), "rank {r} ended with other weights than rank 0");
+        assert_eq!(log, &results[0].1, "rank {r} logged other losses than rank 0");
+    }
+    results.into_iter().next().unwrap()
+}
+
+/// The shards, not the ranks, fix the result: 4 shards on 1, 2, 3 and 4 ranks (3 ranks get 2, 1 and 1
+/// shards) give bit-identical weights, losses and `after_update` state, and rank 0's checkpoint; 2 shards
+/// differ from 4 (another cut of the batch, other streams), so the equality is not vacuous.
+#[test]
+fn the_same_shards_on_any_number_of_ranks_give_the_same_weights() {
+    let bits = |p: &Params| p.as_slice().iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+    let one = tmp("ranks-1");
+    let (p1, log1) = run(&one, 11, None, false, 4).unwrap();
+    for ranks in [1, 2, 3, 4] {
+        let dir = tmp(&format!("ranks-{ranks}x"));
+        let (p, log) = run_ranks(&dir, 11, 4, ranks);
+        assert_eq!(bits(&p), bits(&p1), "4 shards on {ranks} ranks differ from 1 process of 4 threads");
+        assert_eq!(log, log1, "4 shards on {ranks} ranks logged other losses");
+        let a = std::fs::read(one.join(checkpoint::CHECKPOINT_FILE)).unwrap();
+        let b = std::fs::read(dir.join(checkpoint::CHECKPOINT_FILE)).unwrap();
+        assert!(a == b, "rank 0's checkpoint on {ranks} ranks is not byte for byte the one-process one");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+    let seen = p1.value(p1.id("toy.seen").unwrap())[0];
+    assert_eq!(seen, (11 * 8) as f32, "after_update saw every shard's batch");
+    let (p2, _) = run(&tmp("ranks-2shards"), 11, None, false, 2).unwrap();
+    assert_ne!(bits(&p2), bits(&p1), "2 and 4 shards should differ");
 }
