@@ -365,8 +365,8 @@ fn gather_pass(
 fn reduce_grads(
     comm: &dyn Comm, weights: &[f64], local: &[&Grads], counts: &[usize], total: &mut Grads, buf: &mut Vec<f32>,
 ) {
-    total.zero();
     if comm.size() == 1 {
+        total.zero();
         for (w, g) in weights.iter().zip(local) {
             phasewise_kernels::vec::axpy(*w as f32, g.as_slice(), total.as_mut_slice());
         }
@@ -375,16 +375,20 @@ fn reduce_grads(
     let n = total.as_slice().len();
     let segs = split_ranges(n, comm.size());
     let me = &segs[comm.rank()];
-    let mut send = Vec::with_capacity(local.len() * n);
-    for seg in &segs {
-        for g in local {
-            send.extend_from_slice(&g.as_slice()[seg.clone()]);
-        }
-    }
+    // Rank k's part is segment k of each local shard in shard order; with one local shard that is the
+    // gradient itself (the segments are contiguous in rank order), so 12 MB are not copied for nothing.
+    let packed: Vec<f32>;
+    let send: &[f32] = if let [g] = local {
+        g.as_slice()
+    } else {
+        packed =
+            segs.iter().flat_map(|seg| local.iter().flat_map(move |g| &g.as_slice()[seg.clone()])).copied().collect();
+        &packed
+    };
     let send_counts: Vec<usize> = segs.iter().map(|s| s.len() * local.len()).collect();
     let recv_counts: Vec<usize> = counts.iter().map(|c| c * me.len()).collect();
     buf.resize(weights.len() * me.len(), 0.0);
-    comm.all_to_all_f32(&send, &send_counts, buf, &recv_counts);
+    comm.all_to_all_f32(send, &send_counts, buf, &recv_counts);
     let mut mine = vec![0.0f32; me.len()];
     for (k, w) in weights.iter().enumerate() {
         phasewise_kernels::vec::axpy(*w as f32, &buf[k * me.len()..(k + 1) * me.len()], &mut mine);
