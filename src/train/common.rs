@@ -900,12 +900,7 @@ pub fn train_with<M: Model>(
         cursor += cfg.batch_size;
         step += 1;
         let val = if (cfg.val_every > 0 && step % cfg.val_every == 0) || step == cfg.steps {
-            let t = Instant::now();
-            let v = validation_loss_with(comm, &mut workers, params, cfg.val_items);
-            if comm.size() > 1 {
-                comm_time += t.elapsed().as_secs_f64();
-            }
-            v
+            validation_loss_with(comm, &mut workers, params, cfg.val_items)
         } else {
             None
         };
