@@ -70,7 +70,9 @@ fn check(finish: Finish) {
         ok(ib, pw_inbetweener_set_length(ib, len));
     }
     let lists = match finish {
-        Finish::RunLanded => ["land", "land"],
+        // `pw_inbetweener_run_landed` lands whatever the corrections; untouched, they are the default
+        // (`Corrections::default`, which is `track+land`).
+        Finish::RunLanded => ["track+land", "track+land"],
         Finish::Run(lists) => {
             for bad in ["lnad", "track+track", ""] {
                 let c = CString::new(bad).unwrap();
@@ -144,7 +146,7 @@ fn check(finish: Finish) {
         // A landed last frame is on the target (character 0: same clip, same bones, so exactly); an unlanded
         // one is not (the tiny bundle misses by metres).
         let miss = bt.target_error_cm(c, rest[c].last().unwrap()).unwrap();
-        if lists[c] == "land" && c == 0 {
+        if Corrections::parse(lists[c]).unwrap().land && c == 0 {
             // 1e-4 cm: the frame's conversion from world rotations to the file's local ones rounds (3.7e-6
             // measured).
             assert!(miss < 1e-4, "{finish:?}: character 0 landed {miss} cm from its target");
