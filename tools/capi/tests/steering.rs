@@ -8,7 +8,7 @@
 use std::ffi::{c_char, CStr};
 use std::ptr;
 
-use phasewise::api::{testing, Model, Request, Steering, Tracking, Transition};
+use phasewise::api::{testing, Corrections, Model, Request, Steering, Tracking, Transition};
 use phasewise::motion::bvh;
 use phasewise_capi::channels::rows_to_clip;
 use phasewise_capi::inbetweener::*;
@@ -38,6 +38,10 @@ fn steering_and_tracking_through_c_match_the_rust_api_and_bad_clamps_are_refused
         ok(ib, pw_inbetweener_set_target_bvh_file(ib, 0, w.as_ptr(), 90));
         ok(ib, pw_inbetweener_set_style_bvh_file(ib, 0, w.as_ptr(), 0));
         ok(ib, pw_inbetweener_set_length(ib, len));
+        // From the network alone, so each single setter below adds one correction (the default,
+        // `track+land`, would track every run).
+        let none = std::ffi::CString::new("none").unwrap();
+        ok(ib, pw_inbetweener_set_corrections(ib, 0, none.as_ptr()));
     }
     for bad in [-1.0f32, f32::NAN, f32::INFINITY] {
         assert_eq!(unsafe { pw_inbetweener_set_steering(ib, 0, bad) }, PwStatus::InvalidArgument);
@@ -73,11 +77,13 @@ fn steering_and_tracking_through_c_match_the_rust_api_and_bad_clamps_are_refused
 
     let rust_tracked = {
         let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
+        r.corrections = Corrections::none();
         r.corrections.tracking = Some(Tracking::default());
         Transition::start(&rust_model, r).unwrap().run()
     };
     let rust = |steering: Option<Steering>, pelvis: bool| {
         let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
+        r.corrections = Corrections::none();
         r.corrections.steering = steering;
         r.corrections.pelvis_from_spine = pelvis;
         Transition::start(&rust_model, r).unwrap().run()
