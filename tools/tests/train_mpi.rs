@@ -115,16 +115,22 @@ fn same_on_one_and_two(bin: &Path, root: &Path, stage: &str, args: &[&str]) -> P
     one
 }
 
-#[test]
-fn every_stage_trains_alike_on_one_and_two_ranks_and_resumes() {
-    let Some(bin) = mpi_binary() else { return };
-    let root = temp_dir("stages");
+/// A dataset cache of the shipped clips in `root`, built by `bin`.
+fn clips_cache(bin: &Path, root: &Path) -> PathBuf {
     let cache = root.join("clips.cache");
-    run(Command::new(&bin)
+    run(Command::new(bin)
         .args(["data", "build", "--profile", "bandai"])
         .arg(repo().join("assets/clips"))
         .arg("-o")
         .arg(&cache));
+    cache
+}
+
+#[test]
+fn every_stage_trains_alike_on_one_and_two_ranks_and_resumes() {
+    let Some(bin) = mpi_binary() else { return };
+    let root = temp_dir("stages");
+    let cache = clips_cache(&bin, &root);
     let c = cache.to_str().unwrap();
 
     let pae = same_on_one_and_two(
@@ -186,12 +192,7 @@ fn rank_pid(parent: u32, rank: u32) -> Option<u32> {
 fn a_killed_rank_stops_the_job_and_a_resume_continues() {
     let Some(bin) = mpi_binary() else { return };
     let root = temp_dir("kill");
-    let cache = root.join("clips.cache");
-    run(Command::new(&bin)
-        .args(["data", "build", "--profile", "bandai"])
-        .arg(repo().join("assets/clips"))
-        .arg("-o")
-        .arg(&cache));
+    let cache = clips_cache(&bin, &root);
     let c = cache.to_str().unwrap();
     let steps = "400";
     let args = [
