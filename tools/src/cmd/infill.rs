@@ -101,8 +101,8 @@ pub struct RawArgs {
     /// steer, track, land, foot-lock), e.g. track+land. land: the last frame onto the keyframe exactly (a warp
     /// over the whole transition); track: the root held near the straight line to the target; steer: the
     /// root steered toward the target; foot-lock: planted feet pinned; pelvis: the pelvis rebuilt from the
-    /// spine; no-ik: FK of the predicted rotations alone. Default: the library's default corrections (today
-    /// the network alone).
+    /// spine; no-ik: FK of the predicted rotations alone. Default: the library's default corrections,
+    /// track+land (the last frame on the keyframe); `none` gives the paper's method.
     #[arg(long, value_name = "LIST")]
     pub corrections: Option<String>,
     /// With steer in --corrections: the largest root correction of one frame, in cm (default 1).
