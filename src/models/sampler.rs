@@ -979,6 +979,14 @@ pub struct LossWeights {
     /// which decides the long transitions' global error. 0 (the paper's losses) by default.
     #[serde(default)]
     pub root_pos: f32,
+    /// An L1 on the hip rotation's change from one frame to the next (6D entries, predicted change against
+    /// the ground truth's, a mean over entries, windows and frames; added to the `rot` term). The `rot` and
+    /// `hip_rot` terms weigh a frame's absolute hip rotation 1/L of the rollout, so a jump at the first
+    /// generated frame that later frames turn back costs little there, and a sampler that gains by handing
+    /// the BPMoE a turned hip keeps it. This term prices every frame's turn alike, the first one included
+    /// (its previous frame is the last context frame). 0 (the paper's losses) by default.
+    #[serde(default)]
+    pub hip_turn: f32,
 }
 
 impl Default for LossWeights {
@@ -996,6 +1004,7 @@ impl Default for LossWeights {
             pos_scale: 1.0 / 21.0,
             hip_rot: 0.0,
             root_pos: 0.0,
+            hip_turn: 0.0,
         }
     }
 }
@@ -1079,7 +1088,8 @@ pub fn rollout_loss<C>(
     for j in 0..l {
         let f = ctx + j;
         let st = &sc.steps[wu + j];
-        let gd = &mut dout[j];
+        let (done, rest) = dout.split_at_mut(j);
+        let gd = &mut rest[0];
         gd.state_next.clear();
         gd.state_next.resize(b * s, 0.0);
         gd.phase_next.clear();
@@ -1129,6 +1139,28 @@ pub fn rollout_loss<C>(
             &mut gd.state_next,
             l,
         );
+        if w.hip_turn != 0.0 {
+            // The previous frame: the step before's output, or the last context frame (data) at j = 0.
+            let gt_prev = &tr.states[(f - 1) * b * s..f * b * s];
+            let denom = (layout.hip_rot.len() * b * l) as f32;
+            let mut d_prev = vec![0.0f32; if j > 0 { b * s } else { 0 }];
+            let prev = if j > 0 { &sc.steps[wu + j - 1].state_next[..] } else { gt_prev };
+            for bi in 0..b {
+                for i in layout.hip_rot.clone() {
+                    let k = bi * s + i;
+                    let diff = (st.state_next[k] - prev[k]) - (gt_s[k] - gt_prev[k]);
+                    lp.rot += (w.hip_turn * diff.abs() / denom) as f64;
+                    let gr = w.hip_turn * diff.signum() / denom;
+                    gd.state_next[k] += gr;
+                    if j > 0 {
+                        d_prev[k] -= gr;
+                    }
+                }
+            }
+            if j > 0 {
+                kv::axpy(1.0, &d_prev, &mut done[j - 1].state_next);
+            }
+        }
         if last {
             l1(&layout.pos, n_pos, w.pos_scale, w.last_pos, &mut lp.last_pos, &mut gd.state_next, 1);
             l1(&layout.rot, n_rot, 1.0, w.last_rot, &mut lp.last_rot, &mut gd.state_next, 1);

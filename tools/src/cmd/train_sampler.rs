@@ -109,6 +109,11 @@ pub struct Args {
     /// root's path, which decides the global error of long transitions.
     #[arg(long, value_name = "W")]
     root_weight: Option<f32>,
+    /// Weight of an L1 on the hip rotation's change from frame to frame (default 0, the paper's losses): it
+    /// prices a turn of the hips at the first generated frame as much as at any other, so the hips continue
+    /// the context instead of jumping.
+    #[arg(long, value_name = "W")]
+    hip_turn_weight: Option<f32>,
 }
 
 pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
@@ -268,6 +273,12 @@ pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
         }
         worker.weights.root_pos = w;
     }
+    if let Some(w) = args.hip_turn_weight {
+        if !(w.is_finite() && w >= 0.0) {
+            bail!("--hip-turn-weight must be a finite number >= 0; got {w}");
+        }
+        worker.weights.hip_turn = w;
+    }
     if let Some(w) = args.last_frame_weight {
         if !(w.is_finite() && w >= 0.0) {
             bail!("--last-frame-weight must be a finite number >= 0; got {w}");
@@ -309,6 +320,9 @@ pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
     }
     if let Some(w) = args.last_frame_weight {
         model_json["last_frame_weight"] = w.into();
+    }
+    if let Some(w) = args.hip_turn_weight {
+        model_json["hip_turn_weight"] = w.into();
     }
     if let Some(norm) = &style_norm {
         // The motion input's z-score, needed to feed the style encoder at inference.
