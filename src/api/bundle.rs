@@ -425,11 +425,27 @@ fn provenance(stage: &str, ck: &Checkpoint, file: &Path, extra: &str) -> String 
     let model = v.get("model");
     let size = model.and_then(|m| m.get("size")).and_then(|s| s.as_str());
     let mut size = size.map_or(String::new(), |s| format!(" --config {s}"));
-    // The sampler's departures from the default data (`train sampler --max-len/--long-share`).
-    for (key, flag) in [("max_len", "--max-len"), ("long_share", "--long-share")] {
-        if let Some(x) = model.and_then(|m| m.get(key)).filter(|x| x.is_number()) {
-            size.push_str(&format!(" {flag} {x}"));
+    // The sampler's departures from the default data and losses (`train sampler --max-len`, ...).
+    for (key, flag) in [
+        ("max_len", "--max-len"),
+        ("long_share", "--long-share"),
+        ("hip_rot_weight", "--hip-rot-weight"),
+        ("hip_turn_weight", "--hip-turn-weight"),
+        ("root_weight", "--root-weight"),
+        ("last_frame_weight", "--last-frame-weight"),
+    ] {
+        // As the flag was given: the run config holds f32 options widened to f64 (0.1 as 0.10000000149).
+        if let Some(x) = model.and_then(|m| m.get(key)).and_then(|x| x.as_f64()) {
+            size.push_str(&format!(" {flag} {}", x as f32));
         }
+    }
+    for (key, flag) in [("detach_hip_rotation", "--detach-hip-rotation")] {
+        if model.and_then(|m| m.get(key)).and_then(|x| x.as_bool()) == Some(true) {
+            size.push_str(&format!(" {flag}"));
+        }
+    }
+    if model.and_then(|m| m.get("context_phase")).is_some() {
+        size.push_str(" --context-phase");
     }
     // A fine-tune names the weights it started from (`train sampler --init-from`).
     let init = model.and_then(|m| m.get("init_from")).map_or(String::new(), |i| {

@@ -81,8 +81,9 @@ fn bundle_packs_three_training_dirs_and_refuses_mismatches() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
-/// A fine-tuned sampler's provenance says so: the manifest names the long curriculum and the weights it
-/// started from (their folder and file only, never the training machine's path).
+/// A fine-tuned sampler's provenance says so: the manifest names the long curriculum, the extra losses, the
+/// context phase estimator and the weights it started from (their folder and file only, never the training
+/// machine's path).
 #[test]
 fn bundle_names_a_fine_tune_and_its_long_curriculum() {
     use phasewise::io::checkpoint::{self, Checkpoint};
@@ -95,6 +96,9 @@ fn bundle_names_a_fine_tune_and_its_long_curriculum() {
     let model = v.get_mut("model").unwrap_or_else(|| panic!("a shared-loop config: {}", ck.config()));
     let cfg: SamplerConfig = serde_json::from_value(model["config"].clone()).unwrap();
     model["max_len"] = 160.into();
+    model["hip_turn_weight"] = 10.0.into();
+    model["detach_hip_rotation"] = true.into();
+    model["context_phase"] = s(&dir.join("runs/cp")).into();
     model["init_from"] =
         serde_json::json!({ "file": s(&dir.join("runs/d16300/checkpoint.safetensors")), "step": 16300 });
     let mut p = phasewise::params::Params::new();
@@ -108,6 +112,8 @@ fn bundle_names_a_fine_tune_and_its_long_curriculum() {
     let toml = std::fs::read_to_string(out.join("model.toml")).unwrap();
     let line = toml.lines().find(|l| l.starts_with("sampler = ")).unwrap();
     assert!(line.contains("--max-len 160"), "{line}");
+    assert!(line.contains("--hip-turn-weight 10 --detach-hip-rotation --context-phase,"), "{line}");
+    assert!(!line.contains("--root-weight"), "only the options the run set: {line}");
     assert!(line.contains("fine-tuned from d16300/checkpoint.safetensors (step 16300)"), "{line}");
     assert!(!toml.contains(s(&dir)), "{toml}");
     assert!(Model::load(&out).is_ok());
