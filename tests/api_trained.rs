@@ -207,3 +207,54 @@ fn rebuilding_the_pelvis_from_the_spine_brings_the_first_frame_nearer_the_ground
     assert!(fixed < 0.8 * net, "the rebuilt pelvis leaves the first frame {fixed:.2} cm off, the network {net:.2} cm");
     assert!(target_fixed < TARGET_MAX_CM, "with the pelvis rebuilt a last frame misses by {target_fixed:.2} cm");
 }
+
+/// The first generated frame continues the context: the network alone, on transitions cut from inside the
+/// shipped clips (contexts ending at frames 40, 60 and 80, N = 20 and 40), puts the hips' world rotation
+/// near the clip's own next frame's, and the whole pose near it. This is what a pelvis that snaps at the
+/// first frame fails: the sampler handing the frozen BPMoE a hip rotation far from the context's as one
+/// more control input.
+#[test]
+fn the_first_generated_frame_continues_the_context() {
+    let Some(model) = model() else { return };
+    let walk = clip("dataset-2_walk_normal_013.bvh");
+    let walk1 = clip("dataset-1_walk_normal_001.bvh");
+    let wave = clip("dataset-2_wave-left-hand_normal_001.bvh");
+    let (mut hip_deg, mut first_cm, mut own_cm) = (Vec::new(), Vec::new(), Vec::new());
+    for (c, style) in [(&walk, &walk1), (&walk1, &walk), (&wave, &walk)] {
+        let b = bridge::bind(&model, c.clone(), "gt").unwrap();
+        for last in [40usize, 60, 80] {
+            let gt_next = Frame::of_clip(c, last + 1);
+            for n in [20usize, 40] {
+                let req = Request {
+                    corrections: Corrections::none(),
+                    ..Request::new(c.clone(), last, c.clone(), last + n, n, style.clone())
+                };
+                let frames = Transition::start(&model, req).unwrap().run();
+                let (hip, hip_gt) = (b.feature_rotations(&frames[0])[0], b.feature_rotations(&gt_next)[0]);
+                hip_deg.push(hip.angle_to(&hip_gt).to_degrees());
+                first_cm.push(dist(&b, &frames[0], &gt_next));
+                own_cm.push(dist(&b, &gt_next, &Frame::of_clip(c, last)));
+            }
+        }
+    }
+    let median = |v: &mut Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (hip_med, first_mean, own_mean) = (median(&mut hip_deg), mean(&first_cm), mean(&own_cm));
+    eprintln!(
+        "first frame: hips {hip_med:.2} degrees off (median of {}), pose {first_mean:.2} cm from the clip's next \
+         frame (mean; the clip itself moves {own_mean:.2} cm a frame)",
+        hip_deg.len()
+    );
+    assert!(hip_med < HIP_FIRST_MAX_DEG, "the hips turn {hip_med:.2} degrees away at the first frame");
+    assert!(first_mean < FIRST_NEXT_MAX_CM, "the first frame lies {first_mean:.2} cm from the clip's next frame");
+}
+
+// The shipped bundle measures 9.3 degrees and 1.77 cm here (`-- --nocapture`); the bounds sit about 1.3x
+// above, so a bundle whose pelvis snaps further fails. The network's aim is 3 degrees and 1 cm: with its
+// predicted hip turn of the first frame set to zero, the same bundle scores 1.3 degrees and 1.2 cm on the
+// test split (docs/API.md, "The pelvis"), so the rest of the first frame already continues the context.
+const HIP_FIRST_MAX_DEG: f64 = 12.0;
+const FIRST_NEXT_MAX_CM: f64 = 2.3;

@@ -186,6 +186,21 @@ impl BoundClip {
 
     /// World positions (cm) of the feature joints of a row of the source skeleton (FK of the whole file).
     pub fn feature_positions(&self, frame: &Frame) -> Vec<Vector3<f64>> {
+        let (_, gpos) = self.globals(frame);
+        let sk = &self.clip.skeleton;
+        (0..sk.len()).filter(|&j| self.feature_of[j].is_some()).map(|j| gpos[j] / self.units_per_cm).collect()
+    }
+
+    /// World rotations of the feature joints of a row of the source skeleton, in the order of
+    /// [`Self::feature_positions`] (file order, so the profile's root, an ancestor of the others, first).
+    pub fn feature_rotations(&self, frame: &Frame) -> Vec<UnitQuaternion<f64>> {
+        let (grot, _) = self.globals(frame);
+        let sk = &self.clip.skeleton;
+        (0..sk.len()).filter(|&j| self.feature_of[j].is_some()).map(|j| grot[j]).collect()
+    }
+
+    /// Forward kinematics of the whole file: every joint's world rotation and position (file units).
+    fn globals(&self, frame: &Frame) -> (Vec<UnitQuaternion<f64>>, Vec<Vector3<f64>>) {
         let sk = &self.clip.skeleton;
         let mut grot = vec![UnitQuaternion::identity(); sk.len()];
         let mut gpos = vec![Vector3::zeros(); sk.len()];
@@ -202,7 +217,7 @@ impl BoundClip {
                 }
             }
         }
-        (0..sk.len()).filter(|&j| self.feature_of[j].is_some()).map(|j| gpos[j] / self.units_per_cm).collect()
+        (grot, gpos)
     }
 }
 
@@ -464,9 +479,9 @@ pub fn state_to_world(
 /// predicted; end effectors, the root and the spine keep their predicted rotations.
 ///
 /// **The pelvis** ([`with_pelvis`](Self::with_pelvis), off unless asked for), first: the sampler hands the BPMoE the hip's rotation,
-/// and the trained sampler gets it badly wrong. On the test split the hips' world rotation is 32 degrees off
-/// (median) at the first generated frame, and 12 degrees at the 40th, while the spine's, which the BPMoE
-/// predicts, is 1 degree off at the first (docs/EVALUATION.md). The hip rotation is one more
+/// and the trained sampler gets it wrong. On the test split the hips' world rotation is about 20 degrees off
+/// (median) at the first generated frame, while the spine, which the BPMoE predicts, is about right
+/// (docs/API.md, "The pelvis"). The hip rotation is one more
 /// input of the frozen BPMoE, and the sampler's losses weigh it as 2 of the 138 rotation entries, so training
 /// uses it to steer the BPMoE rather than to place the pelvis. So the root's world rotation is rebuilt from its
 /// child on the spine: `G_root = G_spine · D(w)`, where `D = G_spine⁻¹ G_root` is the root's rotation relative

@@ -970,8 +970,8 @@ pub struct LossWeights {
     pub pos_scale: f32,
     /// An extra L1 on the hip's 6D rotation alone (a mean over its 6 entries, added to the `rot` term), on top
     /// of its 2 of the 138 entries `rot` averages over. Without it the sampler learns to use the hip rotation
-    /// it hands the frozen BPMoE as one more control input and lets the hip itself go wrong (docs/EVALUATION.md,
-    /// "The hip rotation"). 0 (the paper's losses) by default; absent in older run configs.
+    /// it hands the frozen BPMoE as one more control input and lets the hip itself go wrong (docs/API.md,
+    /// "The pelvis"). 0 (the paper's losses) by default; absent in older run configs.
     #[serde(default)]
     pub hip_rot: f32,
     /// An extra L1 on the hip's position alone (a mean over its 3 entries, scaled as every position, added to

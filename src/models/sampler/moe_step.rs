@@ -8,7 +8,7 @@
 //! The sampler hands the decoder the hip's next rotation `hr`, and the decoder reads it twice as a condition:
 //! as `hip_rot_{t+1}` and, at the following step, as the root's entry of `rot_t`. Through those two inputs the
 //! position and rotation losses of every joint reach `hr`, which lets training use the hip rotation as one more
-//! control of the frozen decoder, whatever it does to the hip itself (docs/EVALUATION.md).
+//! control of the frozen decoder, whatever it does to the hip itself (docs/API.md, "The pelvis").
 //! Detached, both condition paths pass no gradient: `d hr` is what reaches the state's own hip-rotation
 //! entries (`hip_rot'` and the root's `rot'`, which the decoder sets to `hr`), so the hip rotation is learned
 //! from its own targets only, while the decoder's forward pass is unchanged. Implemented around the

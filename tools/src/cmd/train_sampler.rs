@@ -87,8 +87,8 @@ pub struct Args {
     #[arg(long)]
     init_from: Option<PathBuf>,
     /// Weight of an extra L1 on the hip's rotation alone (default 0, the paper's losses). Without it the
-    /// sampler uses the hip rotation it hands the BPMoE as a control input and lets the hip go 30 degrees wrong
-    /// on the first frame (docs/EVALUATION.md).
+    /// sampler uses the hip rotation it hands the BPMoE as a control input and lets the hip go about 20 degrees wrong
+    /// on the first frame (docs/API.md, "The pelvis").
     #[arg(long, value_name = "W")]
     hip_rot_weight: Option<f32>,
     /// Pass no gradient from the frozen BPMoE's hip-rotation inputs back to the sampler, so the hip rotation
