@@ -439,10 +439,8 @@ fn provenance(stage: &str, ck: &Checkpoint, file: &Path, extra: &str) -> String 
             size.push_str(&format!(" {flag} {}", x as f32));
         }
     }
-    for (key, flag) in [("detach_hip_rotation", "--detach-hip-rotation")] {
-        if model.and_then(|m| m.get(key)).and_then(|x| x.as_bool()) == Some(true) {
-            size.push_str(&format!(" {flag}"));
-        }
+    if model.and_then(|m| m.get("detach_hip_rotation")).and_then(|x| x.as_bool()) == Some(true) {
+        size.push_str(" --detach-hip-rotation");
     }
     if model.and_then(|m| m.get("context_phase")).is_some() {
         size.push_str(" --context-phase");

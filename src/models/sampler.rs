@@ -1143,7 +1143,6 @@ pub fn rollout_loss<C>(
             // The previous frame: the step before's output, or the last context frame (data) at j = 0.
             let gt_prev = &tr.states[(f - 1) * b * s..f * b * s];
             let denom = (layout.hip_rot.len() * b * l) as f32;
-            let mut d_prev = vec![0.0f32; if j > 0 { b * s } else { 0 }];
             let prev = if j > 0 { &sc.steps[wu + j - 1].state_next[..] } else { gt_prev };
             for bi in 0..b {
                 for i in layout.hip_rot.clone() {
@@ -1153,12 +1152,9 @@ pub fn rollout_loss<C>(
                     let gr = w.hip_turn * diff.signum() / denom;
                     gd.state_next[k] += gr;
                     if j > 0 {
-                        d_prev[k] -= gr;
+                        done[j - 1].state_next[k] -= gr;
                     }
                 }
-            }
-            if j > 0 {
-                kv::axpy(1.0, &d_prev, &mut done[j - 1].state_next);
             }
         }
         if last {
