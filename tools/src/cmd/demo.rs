@@ -4,12 +4,13 @@
 //! style of another walk, by the shipped bundle `assets/models/phasewise-2part`, reading nothing of the walk
 //! after its last context frame. Writes, in `out/demo/`:
 //!
-//! - `inbetween.bvh`: the transition as the model makes it,
+//! - `inbetween.bvh`: the transition as the network alone makes it (`Corrections::none`),
 //! - `edited.bvh`: the same transition with one body part edited ([`EDIT_PART`] amplitude x[`EDIT_AMP`]),
 //! - `inbetween.png`: a contact sheet, the unedited transition above the edited one,
 //! - `edit.png`: what the edit changes over the transition (the plot of `plot::edits`),
-//! - `landed.bvh`: the unedited transition warped onto the keyframe (`api::landing`, a post-process): its
-//!   last frame is the run's keyframe exactly, where the network's own ends some cm away,
+//! - `landed.bvh`: the unedited transition with the default corrections (`Corrections::default`: the root
+//!   held near the line to the keyframe, then the landing warp of `api::landing`): its last frame is the
+//!   run's keyframe exactly, where the network's own ends some cm away,
 //! - `view.html`: a page that plays the unedited, edited and landed transitions side by side in 3D, the
 //!   target keyframe as a ghost (`phasewise view`); `--gif PATH` adds the same as an animated GIF.
 //!
@@ -21,7 +22,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
-use phasewise::api::{Edits, Model, Request};
+use phasewise::api::{Corrections, Edits, Model, Request};
 use phasewise::motion::{bvh, kinematics, profile, Clip};
 use phasewise::plot::edits::{edit_chart, edit_figure, Curve, Landmarks, Measures, Quantity};
 use phasewise::plot::skeleton::{contact_sheet, part_colors, part_of_joint, points, SheetOptions, SheetRow, View};
@@ -124,12 +125,14 @@ fn run_with(args: &Args, model_dir: &Path, explicit: bool) -> anyhow::Result<Wri
 fn with_model(args: &Args, model: &Model, from: Clip, to: Clip, style: Clip) -> anyhow::Result<Written> {
     let n = args.frames;
     let keyframe = to.clone();
-    // The context clip ends at its context frame: what a user in an engine has.
-    let request = Request::new(from.slice(0, FROM.1 + 1), FROM.1, to, TO.1, n, style);
+    // The context clip ends at its context frame: what a user in an engine has. The first two files are
+    // the network alone (the paper's method, so the edit shows as the network makes it); `landed.bvh` has
+    // the default corrections, what `infill` and the API give.
+    let defaults = Request::new(from.slice(0, FROM.1 + 1), FROM.1, to, TO.1, n, style);
+    let request = Request { corrections: Corrections::none(), ..defaults.clone() };
     let mut edited_request = request.clone();
     edited_request.edits = Edits::none().amplitude(EDIT_PART, EDIT_AMP);
-    let mut landed_request = request.clone();
-    landed_request.corrections.land = true;
+    let landed_request = defaults;
     let landed = generate(model, landed_request)?;
     let plain = generate(model, request)?;
     let edited = generate(model, edited_request)?;
@@ -180,7 +183,7 @@ fn with_model(args: &Args, model: &Model, from: Clip, to: Clip, style: Clip) -> 
     write_all_or_nothing(&files)?;
     let summary = format!(
         "walk -> run: {ctx} context + {n} generated frames at {:.0} fps; last frame {:.2} cm from the target \
-         (edited: {:.2} cm; landed.bvh, warped onto it: {:.2} cm), mean over joints\n",
+         (edited: {:.2} cm; landed.bvh, with the default corrections: {:.2} cm), mean over joints\n",
         plain.clip.fps(),
         plain.target_error_cm,
         edited.target_error_cm,
@@ -319,6 +322,12 @@ mod tests {
             std::fs::read(&w.files[0]).unwrap(),
             std::fs::read(&w.files[1]).unwrap(),
             "the edit changes nothing"
+        );
+        // inbetween.bvh is the network alone, landed.bvh the default corrections: two different files.
+        assert_ne!(
+            std::fs::read(&w.files[0]).unwrap(),
+            std::fs::read(&w.files[4]).unwrap(),
+            "landed.bvh is inbetween.bvh"
         );
         for f in &w.files[2..4] {
             assert!(std::fs::metadata(f).unwrap().len() > 1000, "{}", f.display());
