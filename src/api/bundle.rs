@@ -431,6 +431,7 @@ fn provenance(stage: &str, ck: &Checkpoint, file: &Path, extra: &str) -> String 
         ("long_share", "--long-share"),
         ("hip_rot_weight", "--hip-rot-weight"),
         ("hip_turn_weight", "--hip-turn-weight"),
+        ("first_frame_weight", "--first-frame-weight"),
         ("root_weight", "--root-weight"),
         ("last_frame_weight", "--last-frame-weight"),
     ] {

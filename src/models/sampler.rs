@@ -987,6 +987,14 @@ pub struct LossWeights {
     /// (its previous frame is the last context frame). 0 (the paper's losses) by default.
     #[serde(default)]
     pub hip_turn: f32,
+    /// Weight of the first generated frame's own L1s: its positions (scaled as every position, added to the
+    /// `pos` term), its rotations and the hip rotation alone (added to `rot`), each a mean over that frame
+    /// only, as `last_pos` and `last_rot` weigh the last frame. The per-frame terms weigh the first frame 1/L
+    /// of the rollout, so a sampler that turns the hips at the first frame and takes the turn back later
+    /// pays little for it; this term prices the continuity with the context directly and leaves the later
+    /// frames' hip motion to the paper's losses. 0 (the paper's losses) by default.
+    #[serde(default)]
+    pub first_frame: f32,
 }
 
 impl Default for LossWeights {
@@ -1005,6 +1013,7 @@ impl Default for LossWeights {
             hip_rot: 0.0,
             root_pos: 0.0,
             hip_turn: 0.0,
+            first_frame: 0.0,
         }
     }
 }
@@ -1156,6 +1165,12 @@ pub fn rollout_loss<C>(
                     }
                 }
             }
+        }
+        if j == 0 {
+            l1(&layout.pos, n_pos, w.pos_scale, w.first_frame, &mut lp.pos, &mut gd.state_next, 1);
+            l1(&layout.rot, n_rot, 1.0, w.first_frame, &mut lp.rot, &mut gd.state_next, 1);
+            let hip = std::slice::from_ref(&layout.hip_rot);
+            l1(hip, layout.hip_rot.len(), 1.0, w.first_frame, &mut lp.rot, &mut gd.state_next, 1);
         }
         if last {
             l1(&layout.pos, n_pos, w.pos_scale, w.last_pos, &mut lp.last_pos, &mut gd.state_next, 1);

@@ -97,6 +97,7 @@ fn bundle_names_a_fine_tune_and_its_long_curriculum() {
     let cfg: SamplerConfig = serde_json::from_value(model["config"].clone()).unwrap();
     model["max_len"] = 160.into();
     model["hip_turn_weight"] = 10.0.into();
+    model["first_frame_weight"] = 4.0.into();
     model["detach_hip_rotation"] = true.into();
     model["context_phase"] = s(&dir.join("runs/cp")).into();
     model["init_from"] =
@@ -112,7 +113,10 @@ fn bundle_names_a_fine_tune_and_its_long_curriculum() {
     let toml = std::fs::read_to_string(out.join("model.toml")).unwrap();
     let line = toml.lines().find(|l| l.starts_with("sampler = ")).unwrap();
     assert!(line.contains("--max-len 160"), "{line}");
-    assert!(line.contains("--hip-turn-weight 10 --detach-hip-rotation --context-phase,"), "{line}");
+    assert!(
+        line.contains("--hip-turn-weight 10 --first-frame-weight 4 --detach-hip-rotation --context-phase,"),
+        "{line}"
+    );
     assert!(!line.contains("--root-weight"), "only the options the run set: {line}");
     assert!(line.contains("fine-tuned from d16300/checkpoint.safetensors (step 16300)"), "{line}");
     assert!(!toml.contains(s(&dir)), "{toml}");

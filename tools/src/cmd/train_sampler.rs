@@ -114,6 +114,11 @@ pub struct Args {
     /// the context instead of jumping.
     #[arg(long, value_name = "W")]
     hip_turn_weight: Option<f32>,
+    /// Weight of the first generated frame's own position and rotation L1s, the hip rotation's included
+    /// (default 0, the paper's losses): the first frame continues the context, as `--last-frame-weight` pushes
+    /// the last one onto the keyframe.
+    #[arg(long, value_name = "W")]
+    first_frame_weight: Option<f32>,
 }
 
 pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
@@ -279,6 +284,12 @@ pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
         }
         worker.weights.hip_turn = w;
     }
+    if let Some(w) = args.first_frame_weight {
+        if !(w.is_finite() && w >= 0.0) {
+            bail!("--first-frame-weight must be a finite number >= 0; got {w}");
+        }
+        worker.weights.first_frame = w;
+    }
     if let Some(w) = args.last_frame_weight {
         if !(w.is_finite() && w >= 0.0) {
             bail!("--last-frame-weight must be a finite number >= 0; got {w}");
@@ -323,6 +334,9 @@ pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
     }
     if let Some(w) = args.hip_turn_weight {
         model_json["hip_turn_weight"] = w.into();
+    }
+    if let Some(w) = args.first_frame_weight {
+        model_json["first_frame_weight"] = w.into();
     }
     if let Some(norm) = &style_norm {
         // The motion input's z-score, needed to feed the style encoder at inference.
