@@ -2,7 +2,8 @@
 //! clips: the output starts at the context and ends at the target keyframe; scaling the legs' amplitude
 //! changes the leg lift monotonically while the arms change little; scaling a part's frequency changes its
 //! number of cycles; the written BVH reloads with the right frame count and frame time; the same seed gives
-//! the same output.
+//! the same output. The leg edits are also measured over twelve walk transitions, where one transition's
+//! count can tie or swap by where its context ends in the gait.
 //!
 //! The transition is the walk of `assets/clips/dataset-2_walk_normal_013.bvh` continued: context = the 10
 //! frames up to frame 100, target = frame 100 + N of the same clip (where the actor really was N frames later,
@@ -78,10 +79,14 @@ fn landmarks(model: &Model, c: &Clip) -> Landmarks {
 }
 
 fn generate(model: &Model, n: usize, edits: Edits, seed: u64) -> Run {
-    let walk = clip(WALK);
+    generate_from(model, &clip(WALK), FROM, n, edits, seed)
+}
+
+/// [`generate`] from another clip and last context frame `from` (the target `from + n` of the same clip).
+fn generate_from(model: &Model, walk: &Clip, from: usize, n: usize, edits: Edits, seed: u64) -> Run {
     let mut req = Request {
         corrections: Corrections::none(),
-        ..Request::new(walk.clone(), FROM, walk.clone(), FROM + n, n, walk)
+        ..Request::new(walk.clone(), from, walk.clone(), from + n, n, walk.clone())
     };
     req.edits = edits;
     req.seed = seed;
@@ -544,6 +549,63 @@ fn frequency_case(model: &Model, part: &str, what: &str, signal: &dyn Fn(&Measur
     assert!(cycles[0] < cycles[1] && cycles[1] < cycles[2], "phase cycles do not follow the scale: {cycles:?}");
     // What a viewer sees: the part goes up and down more often.
     assert!(counts[0] <= counts[1] && counts[1] < counts[2], "{what} cycles do not follow the scale: {counts:?}");
+}
+
+/// The leg edits over many transitions, not one: a single transition's count of knee cycles moves by one
+/// with where in the gait its context ends, so the tests above on one walk can pass or fail by that alone.
+/// Twelve walk transitions (both shipped walks, the context ending at frames 50, 70, ..., 150):
+/// - a doubled leg frequency makes the left knee cross its mean more often than the unedited walk over 40
+///   frames (band: 10% of the knee's range in the 40 source frames before the transition);
+/// - the leg amplitude x0.5 / x1 / x2.5 makes the knees' height range grow, over 30 frames.
+///
+/// Each must hold in at least 10 of the 12 (five in six: two transitions may tie or swap by the count's
+/// granularity). x0.5 leg frequency is printed, not tested: over 40 frames it and x1 both give about two
+/// crossings. Measured on the shipped bundle: 12 and 12 of 12; a sampler fine-tuned with a strong first-frame
+/// loss kept the frequency (11) and lost the amplitude (3); one fine-tuned with the hip-rotation and
+/// hip-turn losses the reverse (8 and 11).
+#[test]
+fn leg_edits_hold_over_twelve_walk_transitions() {
+    let Some(model) = model() else { return };
+    let ctx = model.context_frames();
+    let mut rows = Vec::new();
+    for name in [WALK, "dataset-1_walk_normal_001.bvh"] {
+        let walk = clip(name);
+        let lm = landmarks(model, &walk);
+        let legs = part_of(model, lm.knees[0]);
+        let source = Measures::of(&points(&kinematics::forward_all(&walk).1), walk.joints(), &lm);
+        for from in (50..=150).step_by(20) {
+            let band = 0.1 * range_of(&source.knee_height[0], from - 40..from + 1);
+            let crossings: Vec<usize> = [0.5f32, 1.0, 2.0]
+                .iter()
+                .map(|&f| {
+                    let r = generate_from(model, &walk, from, 40, Edits::none().frequency(&legs, f), 0);
+                    mean_crossings(&r.m.knee_height[0][ctx..ctx + 40], band)
+                })
+                .collect();
+            let lift: Vec<f64> = [0.5f32, 1.0, 2.5]
+                .iter()
+                .map(|&a| {
+                    let r = generate_from(model, &walk, from, N, Edits::none().amplitude(&legs, a), 0);
+                    let gen = ctx..ctx + N;
+                    (range_of(&r.m.knee_height[0], gen.clone()) + range_of(&r.m.knee_height[1], gen)) / 2.0
+                })
+                .collect();
+            eprintln!(
+                "{name} from frame {from}: left knee crossings at leg freq x0.5/x1/x2 {crossings:?}; knee-height \
+                 range at leg amp x0.5/x1/x2.5 {:.2} / {:.2} / {:.2} cm",
+                lift[0], lift[1], lift[2]
+            );
+            rows.push((crossings, lift));
+        }
+    }
+    let faster = rows.iter().filter(|(c, _)| c[2] > c[1]).count();
+    let higher = rows.iter().filter(|(_, l)| l[0] < l[1] && l[1] < l[2]).count();
+    eprintln!(
+        "of {}: x2 frequency cycles the knee more in {faster}; the amplitude lifts it monotonically in {higher}",
+        rows.len()
+    );
+    assert!(faster >= 10, "a doubled leg frequency cycles the knee more in only {faster} of {}", rows.len());
+    assert!(higher >= 10, "the leg amplitude lifts the knee monotonically in only {higher} of {}", rows.len());
 }
 
 #[test]
