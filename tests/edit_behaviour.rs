@@ -435,16 +435,20 @@ fn leg_frequency_scale_changes_the_number_of_foot_cycles() {
     let Some(model) = model() else { return };
     let lm = landmarks(model, &clip(WALK));
     let legs = part_of(model, lm.knees[0]);
-    frequency_case(model, &legs, "left ankle height", &|m: &Measures| &m.ankle_height[0]);
+    frequency_case(model, &legs, "left ankle height", &|m: &Measures| &m.ankle_height[0], true);
 }
 
 /// The legs' frequency scales how often the knee goes up and down (the lift the paper plots in Fig. 5 (g)).
+/// The slowed walk's knee count is printed, not compared: over 40 frames x0.5 and x1 differ by about half a
+/// phase cycle, one crossing, and on the shipped bundle the x0.5 count exceeds the x1 one in 4 of the 12
+/// transitions of [`leg_edits_hold_over_twelve_walk_transitions`]. That the knee slows down is tested by
+/// [`leg_frequency_scale_brings_the_knee_peak_sooner`] (its first lift peak comes later at x0.5).
 #[test]
 fn leg_frequency_scale_changes_the_number_of_knee_cycles() {
     let Some(model) = model() else { return };
     let lm = landmarks(model, &clip(WALK));
     let legs = part_of(model, lm.knees[0]);
-    frequency_case(model, &legs, "left knee height", &|m: &Measures| &m.knee_height[0]);
+    frequency_case(model, &legs, "left knee height", &|m: &Measures| &m.knee_height[0], false);
 }
 
 /// The paper's Fig. 5 (g) in its own words: a higher leg frequency "results in the knee reaching its peak
@@ -517,12 +521,13 @@ fn arm_frequency_scale_changes_the_number_of_hand_cycles() {
     let Some(model) = model() else { return };
     let lm = landmarks(model, &clip(WALK));
     let arms = part_of(model, lm.hands[0]);
-    frequency_case(model, &arms, "left hand height", &|m: &Measures| &m.hand_height[0]);
+    frequency_case(model, &arms, "left hand height", &|m: &Measures| &m.hand_height[0], true);
 }
 
 /// Scales `part`'s frequency x0.5 / x1 / x2 over a 40-frame walk; the part's phase must turn faster with
-/// the scale, and `signal` must cross its mean no less often at x1 than at x0.5 and more often at x2.
-fn frequency_case(model: &Model, part: &str, what: &str, signal: &dyn Fn(&Measures) -> &Vec<f64>) {
+/// the scale, and `signal` must cross its mean more often at x2 than at x1 and, with `count_slower`, no
+/// less often at x1 than at x0.5.
+fn frequency_case(model: &Model, part: &str, what: &str, signal: &dyn Fn(&Measures) -> &Vec<f64>, count_slower: bool) {
     let ctx = model.context_frames();
     let walk = clip(WALK);
     let lm = landmarks(model, &walk);
@@ -548,7 +553,8 @@ fn frequency_case(model: &Model, part: &str, what: &str, signal: &dyn Fn(&Measur
     // The mechanism: the part's phase turns faster with the scale.
     assert!(cycles[0] < cycles[1] && cycles[1] < cycles[2], "phase cycles do not follow the scale: {cycles:?}");
     // What a viewer sees: the part goes up and down more often.
-    assert!(counts[0] <= counts[1] && counts[1] < counts[2], "{what} cycles do not follow the scale: {counts:?}");
+    assert!(counts[1] < counts[2], "{what} cycles do not follow the scale: {counts:?}");
+    assert!(!count_slower || counts[0] <= counts[1], "{what} cycles do not slow with the scale: {counts:?}");
 }
 
 /// The leg edits over many transitions, not one: a single transition's count of knee cycles moves by one
