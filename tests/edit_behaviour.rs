@@ -220,10 +220,16 @@ struct Sweep {
 }
 
 fn amplitude_sweep(model: &Model, part: &str, scales: &[f32], isolate: bool) -> Vec<Sweep> {
+    amplitude_sweep_at(model, &clip(WALK), FROM, part, scales, isolate)
+}
+
+/// [`amplitude_sweep`] on another clip, its context ending at frame `from`.
+fn amplitude_sweep_at(
+    model: &Model, walk: &Clip, from: usize, part: &str, scales: &[f32], isolate: bool,
+) -> Vec<Sweep> {
     let ctx = model.context_frames();
     let gen = ctx..ctx + N;
-    let walk = clip(WALK);
-    let lm = landmarks(model, &walk);
+    let lm = landmarks(model, walk);
     let arm_joints = joints_of(model, &part_of(model, lm.hands[0]));
     // The leg joints: the knees, the ankles and the knees' parents (the thighs), whatever part holds them.
     let mut leg_joints: Vec<usize> = lm.knees.iter().chain(&lm.ankles).copied().collect();
@@ -231,7 +237,7 @@ fn amplitude_sweep(model: &Model, part: &str, scales: &[f32], isolate: bool) -> 
     scales
         .iter()
         .map(|&s| {
-            let r = generate(model, N, Edits::none().amplitude(part, s).isolated(isolate), 0);
+            let r = generate_from(model, walk, from, N, Edits::none().amplitude(part, s).isolated(isolate), 0);
             let knee = (range_of(&r.m.knee_height[0], gen.clone()) + range_of(&r.m.knee_height[1], gen.clone())) / 2.0;
             let hands = range_of(&r.m.hand_distance, gen.clone());
             let arm_turn = local_rotation_range_deg(&r.clip, &arm_joints, gen.clone());
@@ -263,13 +269,39 @@ fn leg_amplitude_scales_the_leg_lift_monotonically_and_the_arms_change_little() 
 }
 
 /// The same on the paper's single chain (`Edits::coupled`): the edited phases reach the whole body through
-/// the sampler, so how little the arms move is the network's doing.
-// Ignored on every sampler shipped before the 20-160-frame fine-tune (step 16300: the arm joints' rotation range changed
-// 0.31 relative against the knees' 0.57; step 7000: 1.16 against 0.62). The shipped fine-tune: knee-height
-// range 7.73 < 8.82 < 11.91 cm, arms 0.17 against the knees' 0.47.
+/// the sampler, so how little the arms move is the network's doing. Over the twelve walk transitions of
+/// [`leg_edits_hold_over_twelve_walk_transitions`], the arms' own joints' rotation range changes from leg
+/// amplitude x0.5 to x2.5, relative to the unedited one, by less than half as much as the knees' height range
+/// does (means over the twelve). One transition alone decides by its own noise: the bundle shipped before this
+/// one passed that bound at frame 100 of the walk and in 9 of the 12 transitions.
 #[test]
 fn coupled_leg_amplitude_leaves_the_arms_little_changed() {
-    leg_amplitude_case(false);
+    let Some(model) = model() else { return };
+    let (mut knees, mut arms) = (Vec::new(), Vec::new());
+    for name in [WALK, "dataset-1_walk_normal_001.bvh"] {
+        let walk = clip(name);
+        let lm = landmarks(model, &walk);
+        let legs = part_of(model, lm.knees[0]);
+        assert_ne!(
+            legs,
+            part_of(model, lm.hands[0]),
+            "this test needs a model whose legs and arms are different parts"
+        );
+        for from in (50..=150).step_by(20) {
+            let sweep = amplitude_sweep_at(model, &walk, from, &legs, &[0.5, 1.0, 2.5], false);
+            let rk = relative_change(&sweep.iter().map(|s| s.knee).collect::<Vec<_>>());
+            let ra = relative_change(&sweep.iter().map(|s| s.arm_turn).collect::<Vec<_>>());
+            eprintln!(
+                "{name} from frame {from}: relative change x0.5 -> x2.5, knee height {rk:.2}, arm joints {ra:.2}"
+            );
+            knees.push(rk);
+            arms.push(ra);
+        }
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len() as f64;
+    let (rk, ra) = (mean(&knees), mean(&arms));
+    eprintln!("mean of {}: knee height {rk:.3}, arm joints' rotation {ra:.3}", knees.len());
+    assert!(ra < rk / 2.0, "the arms change as much as the legs: knees {knees:?}, arm joints {arms:?}");
 }
 
 fn leg_amplitude_case(isolate: bool) {
