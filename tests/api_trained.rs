@@ -97,7 +97,8 @@ fn transitions_start_at_the_context_and_end_on_the_target() {
     // and 1.2, and a frame-convention bug (a turned or shifted window frame) puts frames tens of cm off from
     // the first step on. The step-5000 checkpoint (limb IK on): worst first frame 7.4 cm, last frame 13.0 cm,
     // 0.078 of a walk's distance; the step-7000 one: 6.2 cm, 9.5 cm, 0.068; the step-16300 one: 5.6 cm,
-    // 3.8 cm, 0.046; the shipped fine-tune of it: 5.1 cm, 5.9 cm, 0.039. The bounds are about
+    // 3.8 cm, 0.046; its fine-tune on 20-160 frames: 5.1 cm, 5.9 cm, 0.039; the shipped fine-tune of that
+    // (first-frame, last-frame and root-path losses): 4.5 cm, 5.1 cm, 0.030. The bounds are about
     // 1.5-2.5x the measured worst of those (a retrained bundle that lands worse than this fails).
     assert!(worst_first < FIRST_MAX_CM, "a first frame jumps {worst_first:.2} cm from the context");
     assert!(worst_target < TARGET_MAX_CM, "a last frame misses the target by {worst_target:.2} cm");
@@ -163,7 +164,7 @@ fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
     eprintln!("low-foot slide: {plain_sum:.1} cm plain, {locked_sum:.1} cm locked");
     // Measured on the step-5000 sampler: 642.4 cm plain, 581.3 locked (0.90); on the step-7000 one 558.3 and
     // 469.2 (0.84); on the step-16300 one 374.2 and 294.6 (0.79); on the shipped fine-tune of it 350.0 and
-    // 282.0 (0.81). The lock zeroes the slide only on
+    // 282.0 (0.81); on the shipped fine-tune of that 382.0 and 310.1 (0.81). The lock zeroes the slide only on
     // the frames it holds; most of what is left is the network moving low feet faster than the contact speed
     // (a dragged swing, which no lock should pin) and feet the legs cannot reach once the hip has moved on.
     // The bound is what the lock must at least do on these clips: remove 5%.
@@ -172,7 +173,7 @@ fn the_foot_lock_stops_low_feet_sliding_and_keeps_the_last_frame() {
 
 /// The pelvis option (`Corrections::pelvis_from_spine`, `api::bridge::LimbIk`, "The pelvis") on the shipped
 /// model: the first generated frame of transitions cut from one clip lies nearer the clip's own next frame
-/// than the network's, whose hip rotation is about 30 degrees off there (docs/EVALUATION.md),
+/// than the network's (1.11 cm against 0.77 rebuilt on the shipped bundle; the hips there: the next test),
 /// and the last frame still ends near the target (the relation is blended to the target's).
 #[test]
 fn rebuilding_the_pelvis_from_the_spine_brings_the_first_frame_nearer_the_ground_truth() {
@@ -252,9 +253,11 @@ fn the_first_generated_frame_continues_the_context() {
     assert!(first_mean < FIRST_NEXT_MAX_CM, "the first frame lies {first_mean:.2} cm from the clip's next frame");
 }
 
-// The shipped bundle measures 9.3 degrees and 1.77 cm here (`-- --nocapture`); the bounds sit about 1.3x
-// above, so a bundle whose pelvis snaps further fails. The network's aim is 3 degrees and 1 cm: with its
-// predicted hip turn of the first frame set to zero, the same bundle scores 1.3 degrees and 1.2 cm on the
-// test split (docs/API.md, "The pelvis"), so the rest of the first frame already continues the context.
-const HIP_FIRST_MAX_DEG: f64 = 12.0;
-const FIRST_NEXT_MAX_CM: f64 = 2.3;
+// The shipped bundle (its sampler fine-tuned with the first-frame loss) measures 5.16 degrees and 0.98 cm
+// here (`-- --nocapture`); the sampler before it 9.3 degrees and 1.77 cm. The bounds sit about 1.3x above
+// the shipped figures, so a bundle whose pelvis snaps further fails. The network's aim is 3 degrees and 1 cm:
+// with the predicted hip turn of the first frame set to zero, the sampler before this one scored 1.3 degrees
+// and 1.2 cm on the test split (docs/API.md, "The pelvis"), so the rest of the first frame continued the
+// context already.
+const HIP_FIRST_MAX_DEG: f64 = 6.8;
+const FIRST_NEXT_MAX_CM: f64 = 1.3;

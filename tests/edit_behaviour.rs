@@ -16,13 +16,12 @@
 //!
 //! Edits are isolated by default (the parts not edited keep their unedited motion exactly; docs/API.md,
 //! Edits); the tests say where they measure the paper's single chain (`Edits::coupled`) instead. One
-//! behaviour does not hold on the shipped sampler (the step-16300 sampler fine-tuned on
-//! transitions of 20-160 frames): the feet's steps following the legs' frequency scale (the knees' lift
+//! behaviour does not hold on the shipped sampler: the feet's steps following the legs' frequency scale (the knees' lift
 //! does, as in the paper's Fig. 5 (g), and the hands follow the arms'). Its test is `#[ignore]`d with the
 //! measured numbers as the reason and its assertions unchanged; `cargo test --release --test
 //! edit_behaviour -- --ignored --nocapture` runs it (and prints what it measures). The arms staying put
-//! when the legs' amplitude is scaled on the single chain failed on every sampler shipped before this one
-//! and passes on it, so its test runs again. `cargo test --release --test edit_behaviour --
+//! when the legs' amplitude is scaled on the single chain failed on the samplers shipped before the
+//! 20-160-frame fine-tunes and passes on them (as a mean over twelve walk transitions). `cargo test --release --test edit_behaviour --
 //! --ignored write_edit_figures` writes the edit
 //! pictures into `docs/figures/edits/` (the paper's Fig. 4-5 (g-i) on this model).
 
@@ -149,8 +148,8 @@ fn the_output_starts_at_the_context_and_continues_from_it() {
 /// comes from: the sampler's own held-out last-frame position loss (`val_last_pos` in
 /// `assets/models/phasewise-2part/sampler-loss.csv`, an L1 over root-relative joint coordinates divided by
 /// 21) was 0.156 at step 1200 (3.3 cm mean absolute error per coordinate, up to 5.7 cm per joint, x sqrt 3)
-/// was 0.094 at step 5000, 0.088 at step 7000, 0.060 at step 16300 and is 0.062 on the shipped fine-tune
-/// of it. 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
+/// was 0.094 at step 5000, 0.088 at step 7000, 0.060 at step 16300 and 0.062 on its first long fine-tune (the
+/// shipped sampler's last fine-tune validates on another split and lengths, not comparable). 15 cm allows the step-1200 pose error, about as much again for the root's position (which that loss
 /// does not see), and margin; it is 12% of the 122 cm the actor covers in these 30 frames, where holding
 /// the last context pose would be 122 cm off. The run is deterministic (seed 0), so no margin is needed for
 /// noise.
@@ -455,10 +454,10 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 }
 
 #[test]
-#[ignore = "fails on the shipped sampler (step 16300 fine-tuned on 20-160 frames): the leg part's phase turns \
-            1.47, 1.95, 3.30 cycles at x0.5, x1, x2 and the knee follows (3, 3, 7 mean crossings, its first \
-            lift peak at frame 27, 16, 11: the two knee tests below), but the left ankle crosses its mean 2, 3, \
-            2 times: the feet do not step faster (the same at steps 7000 and 16300). The step rate of a walk \
+#[ignore = "fails on the shipped sampler: the leg part's phase turns 1.49, 1.95, 3.27 cycles at x0.5, x1, \
+            x2 and the knee follows (3, 2, 7 mean crossings, its first lift peak at frame 21, 16, 7: the two \
+            knee tests below), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step faster \
+            (the same on every sampler shipped before, steps 7000 and 16300 included). The step rate of a walk \
             between two keyframes is held by the distance and the time between \
             them: the style clip's part phases swapped for the walk's own played x0.5 or x1.6 left the ankle at \
             3 crossings, and whole transitions of 20 or 80 frames (the walk retimed) missed the 40-frame target \
