@@ -237,7 +237,8 @@ fn the_tracked_method_keeps_the_root_on_the_straight_line() {
     let mut line = method::create(&MethodSpec::baseline(Kind::Interpolation), None).unwrap();
     let (body, poses, parts) = eval_view(&walk);
     let style = walk_style(&walk, &body, &poses);
-    let l = 30;
+    // 120 frames: the default tracking at its full gain (`Tracking::ramp_frames`; shorter transitions get less).
+    let l = 120;
     let q = walk_query(&body, &parts, &poses, &style, l);
     let (a, b, straight) = (plain.infill(&q), tracked.infill(&q), line.infill(&q));
     let off = |p: &Pose, k: usize| (p.root.x - straight[k].root.x).hypot(p.root.z - straight[k].root.z);

@@ -44,7 +44,7 @@ fn tracking_puts_the_root_on_the_line_and_moves_the_height_by_the_window_means()
 
     // Gain 1 and a clamp that never binds: every frame's root is on the line's point on the ground plane.
     let mut on = req();
-    on.corrections.tracking = Some(Tracking { gain: 1.0, max_cm_per_frame: 1e6, height: false });
+    on.corrections.tracking = Some(Tracking { gain: 1.0, max_cm_per_frame: 1e6, height: false, ramp_frames: (0, 0) });
     let tracked = run(&model, on);
     for k in 1..=n {
         let d = (root(&tracked[k - 1]) - line(k)).xz().norm();
@@ -54,14 +54,15 @@ fn tracking_puts_the_root_on_the_line_and_moves_the_height_by_the_window_means()
 
     // Gain 0 without height: the network's frames exactly.
     let mut zero = req();
-    zero.corrections.tracking = Some(Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: false });
+    zero.corrections.tracking = Some(Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: false, ramp_frames: (0, 0) });
     assert_eq!(run(&model, zero), plain, "gain 0 without height must give the network's frames exactly");
 
     // Height only: the ground path and the network's own state are untouched, so each frame's root height is
     // the plain one's plus the line's mean height over the last 30 frames less the network's (the 10 context
     // frames' heights fill both windows at first).
     let mut height = req();
-    height.corrections.tracking = Some(Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: true });
+    height.corrections.tracking =
+        Some(Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: true, ramp_frames: (0, 0) });
     let lifted = run(&model, height);
     let mut own: Vec<f64> = (last - 9..=last).map(|f| root(&Frame::of_clip(&walk, f)).y).collect();
     let mut straight = own.clone();
@@ -89,12 +90,23 @@ fn bad_tracking_settings_are_refused_with_an_error() {
             corrections: Corrections::none(),
             ..Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone())
         };
-        req.corrections.tracking = Some(Tracking { gain, max_cm_per_frame: max, height: true });
+        req.corrections.tracking = Some(Tracking { gain, max_cm_per_frame: max, height: true, ramp_frames: (0, 0) });
         match Transition::start(&model, req) {
             Err(e @ ApiError::BadTracking { .. }) => assert!(e.to_string().contains("gain"), "{e}"),
             Err(e) => panic!("gain {gain}, max {max}: another error: {e}"),
             Ok(_) => panic!("gain {gain}, max {max} was accepted"),
         }
+    }
+    // A ramp that ends before it starts.
+    let mut req = Request {
+        corrections: Corrections::none(),
+        ..Request::new(walk.clone(), 100, walk.clone(), 140, 30, walk.clone())
+    };
+    req.corrections.tracking = Some(Tracking { ramp_frames: (60, 20), ..Tracking::default() });
+    match Transition::start(&model, req) {
+        Err(e @ ApiError::BadTracking { .. }) => assert!(e.to_string().contains("ramp"), "{e}"),
+        Err(e) => panic!("ramp (60, 20): another error: {e}"),
+        Ok(_) => panic!("ramp (60, 20) was accepted"),
     }
 }
 

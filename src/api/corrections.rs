@@ -65,8 +65,9 @@ impl Default for Corrections {
     /// C ABI's defaults are: this is the one place to change them. `track+land`: the root held near
     /// interpolation's line to the target and the last frame warped onto the keyframe exactly, with limb IK.
     /// Of the lists docs/EVALUATION.md measures on the held-out style (online context phases), it scores
-    /// best overall: level with `land` alone at 10-40 frames and far ahead at 120-160, where the network's
-    /// own root drifts. The network alone is [`Corrections::none`].
+    /// best overall: the tracking's length ramp ([`Tracking::ramp_frames`]) leaves transitions of up to 40
+    /// frames to `land` alone, which is best there, and tracks the long ones, where the network's own root
+    /// drifts. The network alone is [`Corrections::none`].
     fn default() -> Self {
         Corrections { tracking: Some(Tracking::default()), land: true, ..Corrections::none() }
     }
@@ -155,7 +156,12 @@ impl Corrections {
             return Err(ApiError::BadSteering { gain: st.gain, max_cm_per_frame: st.max_cm_per_frame });
         }
         if let Some(t) = self.tracking.filter(|t| !t.is_valid()) {
-            return Err(ApiError::BadTracking { gain: t.gain, max_cm_per_frame: t.max_cm_per_frame });
+            return Err(ApiError::BadTracking {
+                gain: t.gain,
+                max_cm_per_frame: t.max_cm_per_frame,
+                ramp_from: t.ramp_frames.0,
+                ramp_full: t.ramp_frames.1,
+            });
         }
         Ok(())
     }

@@ -94,8 +94,8 @@ pub enum ApiError {
     BadEdit { part: String, what: String },
     #[error("bad steering (gain {gain}, max {max_cm_per_frame} cm per frame): the gain must be from 0 to 1 and the largest correction per frame a positive finite number of cm")]
     BadSteering { gain: f32, max_cm_per_frame: f32 },
-    #[error("bad line tracking (gain {gain}, max {max_cm_per_frame} cm per frame): the gain must be from 0 to 1 and the largest correction per frame a positive finite number of cm")]
-    BadTracking { gain: f32, max_cm_per_frame: f32 },
+    #[error("bad line tracking (gain {gain}, max {max_cm_per_frame} cm per frame, ramp from {ramp_from} to {ramp_full} frames): the gain must be from 0 to 1, the largest correction per frame a positive finite number of cm, and the ramp's start no later than its end")]
+    BadTracking { gain: f32, max_cm_per_frame: f32, ramp_from: usize, ramp_full: usize },
     #[error("bad corrections `{list}`: {what}; the corrections are none, no-ik, pelvis, steer, track, land, foot-lock, joined with + (e.g. track+land)")]
     BadCorrections { list: String, what: String },
     #[error("{what}")]

@@ -141,18 +141,37 @@ pub struct Tracking {
     pub max_cm_per_frame: f32,
     /// Whether the root's mean height follows the line's too.
     pub height: bool,
+    /// The transition lengths over which tracking comes in, `(from, full)`: a transition of `from` frames or
+    /// fewer is not tracked, one of `full` or more is tracked at `gain`, and between the two both the gain
+    /// and the height shift grow linearly with the length. `(0, 0)`: every length at `gain`. The network's
+    /// root stays as near the ground truth's as the line does over short transitions and strays over long
+    /// ones (docs/EVALUATION.md, "The current tables"), so by default only long transitions follow the line.
+    pub ramp_frames: (usize, usize),
 }
 
 impl Default for Tracking {
     fn default() -> Self {
-        Tracking { gain: 0.25, max_cm_per_frame: 3.0, height: true }
+        Tracking { gain: 0.25, max_cm_per_frame: 3.0, height: true, ramp_frames: (40, 120) }
     }
 }
 
 impl Tracking {
-    /// Whether both numbers are finite and in range (gain 0..=1, the clamp positive); the API refuses others.
+    /// Whether both numbers are finite and in range (gain 0..=1, the clamp positive) and the ramp is ordered;
+    /// the API refuses others.
     pub fn is_valid(&self) -> bool {
-        valid_gain_and_clamp(self.gain, self.max_cm_per_frame)
+        valid_gain_and_clamp(self.gain, self.max_cm_per_frame) && self.ramp_frames.0 <= self.ramp_frames.1
+    }
+
+    /// The share of the setting that applies to a transition of `frames` frames (`ramp_frames`).
+    pub fn strength(&self, frames: usize) -> f32 {
+        let (from, full) = self.ramp_frames;
+        if frames >= full {
+            1.0
+        } else if frames <= from {
+            0.0
+        } else {
+            (frames - from) as f32 / (full - from) as f32
+        }
     }
 }
 
@@ -169,6 +188,8 @@ pub(crate) struct RootTrack {
     /// N, and the frames generated so far.
     frames: usize,
     step: usize,
+    /// [`Tracking::strength`] for this transition's length: it scales the ground shift and the height shift.
+    strength: f32,
 }
 
 impl RootTrack {
@@ -176,6 +197,7 @@ impl RootTrack {
     pub fn new(setting: Tracking, start: [f32; 3], target: [f32; 3], context_heights: &[f32], frames: usize) -> Self {
         let recent: Vec<f32> = context_heights.iter().rev().take(VELOCITY_WINDOW).rev().copied().collect();
         RootTrack {
+            strength: setting.strength(frames),
             setting,
             start,
             target,
@@ -194,7 +216,8 @@ impl RootTrack {
         // Past the last frame (a caller stepping on) the line stays at the target.
         let a = self.step.min(self.frames) as f32 / self.frames as f32;
         let line: Vec<f32> = (0..3).map(|i| self.start[i] + (self.target[i] - self.start[i]) * a).collect();
-        let c = [self.setting.gain * (line[0] - root[0]), self.setting.gain * (line[2] - root[2])];
+        let gain = self.setting.gain * self.strength;
+        let c = [gain * (line[0] - root[0]), gain * (line[2] - root[2])];
         let c = clamp_length(c, self.setting.max_cm_per_frame);
         for (window, y) in [(&mut self.heights, root[1]), (&mut self.line_heights, line[1])] {
             if window.len() == VELOCITY_WINDOW {
@@ -203,7 +226,8 @@ impl RootTrack {
             window.push_back(y);
         }
         let mean = |w: &std::collections::VecDeque<f32>| w.iter().sum::<f32>() / w.len() as f32;
-        let dy = if self.setting.height { mean(&self.line_heights) - mean(&self.heights) } else { 0.0 };
+        let dy =
+            if self.setting.height { self.strength * (mean(&self.line_heights) - mean(&self.heights)) } else { 0.0 };
         (c, dy)
     }
 }
@@ -211,6 +235,28 @@ impl RootTrack {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The ramp: nothing up to its start, the full setting from its end, linear between; (0, 0) always full.
+    #[test]
+    fn tracking_strength_ramps_with_the_length() {
+        let t = Tracking::default();
+        assert_eq!(t.ramp_frames, (40, 120));
+        let at: Vec<f32> = [10, 40, 60, 80, 120, 160].iter().map(|&n| t.strength(n)).collect();
+        assert_eq!(at, vec![0.0, 0.0, 0.25, 0.5, 1.0, 1.0]);
+        let always = Tracking { ramp_frames: (0, 0), ..t };
+        assert!([0usize, 1, 40, 500].iter().all(|&n| always.strength(n) == 1.0));
+    }
+
+    /// Below the ramp's start the tracker moves nothing, ground or height.
+    #[test]
+    fn a_short_transition_is_not_tracked() {
+        let (start, target) = ([0.0, 90.0, 0.0], [0.0, 95.0, 300.0]);
+        let mut t = RootTrack::new(Tracking::default(), start, target, &[90.0; 10], 30);
+        for k in 0..30 {
+            let (c, dy) = t.correction([20.0, 80.0, k as f32]);
+            assert_eq!((c, dy), ([0.0, 0.0], 0.0));
+        }
+    }
 
     /// A root that walks at a constant velocity toward a point beside the target is steered onto the target
     /// at the last frame exactly (gain 1, no clamp in the way), with an even correction per frame.
@@ -253,7 +299,7 @@ mod tests {
         let (n, side) = (40usize, 12.0f32);
         let (start, target) = ([0.0f32, 90.0, 0.0], [120.0f32, 90.0, 0.0]);
         for (gain, clamp) in [(0.25f32, 100.0f32), (1.0, 100.0), (1.0, 0.5)] {
-            let setting = Tracking { gain, max_cm_per_frame: clamp, height: false };
+            let setting = Tracking { gain, max_cm_per_frame: clamp, height: false, ramp_frames: (0, 0) };
             let mut t = RootTrack::new(setting, start, target, &[90.0; 10], n);
             let mut off = side;
             for k in 1..=n {
@@ -269,7 +315,7 @@ mod tests {
             let left = if clamp < 100.0 { side - clamp * n as f32 } else { side * (1.0 - gain).powi(n as i32) };
             assert!((off - left.max(0.0)).abs() < 1e-3, "gain {gain}, clamp {clamp}: {off} left, want {left}");
         }
-        let off = Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: false };
+        let off = Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: false, ramp_frames: (0, 0) };
         let mut t = RootTrack::new(off, start, target, &[], n);
         assert_eq!(t.correction([5.0, 80.0, 7.0]), ([0.0, 0.0], 0.0));
     }
@@ -283,7 +329,7 @@ mod tests {
         let bob = |k: usize| 1.2 * (2.0 * std::f32::consts::PI * k as f32 / w as f32).sin();
         let n = 4 * w;
         let context: Vec<f32> = (0..w).map(|k| 90.0 + bob(k)).collect();
-        let setting = Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: true };
+        let setting = Tracking { gain: 0.0, max_cm_per_frame: 1.0, height: true, ramp_frames: (0, 0) };
         let mut t = RootTrack::new(setting, [0.0, 90.0, 0.0], [0.0, 90.0, 300.0], &context, n);
         for k in 1..=n {
             let y = 90.0 + bob(w + k) - 0.05 * k as f32;

@@ -167,11 +167,18 @@ fn infill_land_ends_on_the_target_keyframe() {
 fn infill_track_pulls_the_root_onto_the_line_to_the_target() {
     let d = temp_dir("track");
     let (plain_out, tracked_out) = (d.join("plain.bvh"), d.join("tracked.bvh"));
-    let o = run(&strs(&infill(&plain_out, &["--json", "--corrections", "none"])));
+    // 120 frames: the default tracking at its full gain (`Tracking::ramp_frames`; shorter transitions get less).
+    let long = |out: &Path, extra: &[&str]| {
+        let mut a = infill(out, extra);
+        let at = a.iter().position(|x| x == "--frames").unwrap() + 1;
+        a[at] = "120".into();
+        a
+    };
+    let o = run(&strs(&long(&plain_out, &["--json", "--corrections", "none"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let plain: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(plain["corrections"], serde_json::json!([]));
-    let o = run(&strs(&infill(&tracked_out, &["--json", "--corrections", "track"])));
+    let o = run(&strs(&long(&tracked_out, &["--json", "--corrections", "track"])));
     assert!(o.status.success(), "{}", text(&o.stderr));
     let tracked: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(tracked["corrections"], serde_json::json!(["track"]));

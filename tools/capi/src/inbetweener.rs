@@ -1005,8 +1005,9 @@ pub unsafe extern "C" fn pw_inbetweener_set_steering(
 /// (`enabled` non-zero: the `track` correction, `phasewise::api::steering::Tracking` at its default
 /// setting): each frame the root is
 /// pulled a quarter of the way onto the line, at most 3 cm, and its mean height over the last 30 frames
-/// follows the line's, while the body stays the network's. For long transitions, where the network's own
-/// path strays (`docs/EVALUATION.md`). 0, the default, turns it off. It takes effect at the next
+/// follows the line's, while the body stays the network's. Both scale with the transition's length: nothing
+/// up to 40 frames, fully from 120, where the network's own path strays (`docs/EVALUATION.md`). On by
+/// default (the default corrections, `track+land`); 0 turns it off. It takes effect at the next
 /// `pw_inbetweener_start`.
 ///
 /// # Safety

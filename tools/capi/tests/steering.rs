@@ -29,13 +29,14 @@ fn steering_and_tracking_through_c_match_the_rust_api_and_bad_clamps_are_refused
     let mut err = [0 as c_char; 512];
     let s = unsafe { pw_model_load(cpath(&dir).as_ptr(), &mut model, err.as_mut_ptr(), err.len()) };
     assert_eq!(s, PwStatus::Ok, "{:?}", unsafe { CStr::from_ptr(err.as_ptr()) });
-    let len = 20usize;
+    // 120 frames: the default tracking at its full gain (`Tracking::ramp_frames`; shorter transitions get less).
+    let len = 120usize;
     let w = cpath(&walk_path);
     let mut ib = ptr::null_mut();
     assert_eq!(unsafe { pw_inbetweener_new_file(model, w.as_ptr(), 1, &mut ib, ptr::null_mut(), 0) }, PwStatus::Ok);
     unsafe {
         ok(ib, pw_inbetweener_set_context_bvh_file(ib, 0, w.as_ptr(), 60));
-        ok(ib, pw_inbetweener_set_target_bvh_file(ib, 0, w.as_ptr(), 90));
+        ok(ib, pw_inbetweener_set_target_bvh_file(ib, 0, w.as_ptr(), 180));
         ok(ib, pw_inbetweener_set_style_bvh_file(ib, 0, w.as_ptr(), 0));
         ok(ib, pw_inbetweener_set_length(ib, len));
         // From the network alone, so each single setter below adds one correction (the default,
@@ -76,13 +77,13 @@ fn steering_and_tracking_through_c_match_the_rust_api_and_bad_clamps_are_refused
     unsafe { pw_model_free(model) };
 
     let rust_tracked = {
-        let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
+        let mut r = Request::new(walk.clone(), 60, walk.clone(), 180, len, walk.clone());
         r.corrections = Corrections::none();
         r.corrections.tracking = Some(Tracking::default());
         Transition::start(&rust_model, r).unwrap().run()
     };
     let rust = |steering: Option<Steering>, pelvis: bool| {
-        let mut r = Request::new(walk.clone(), 60, walk.clone(), 90, len, walk.clone());
+        let mut r = Request::new(walk.clone(), 60, walk.clone(), 180, len, walk.clone());
         r.corrections = Corrections::none();
         r.corrections.steering = steering;
         r.corrections.pelvis_from_spine = pelvis;

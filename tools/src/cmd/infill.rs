@@ -99,7 +99,8 @@ pub struct RawArgs {
     pub coupled: bool,
     /// What runs on the network's frames: `none` (the network alone) or names joined by + (no-ik, pelvis,
     /// steer, track, land, foot-lock), e.g. track+land. land: the last frame onto the keyframe exactly (a warp
-    /// over the whole transition); track: the root held near the straight line to the target; steer: the
+    /// over the whole transition); track: the root held near the straight line to the target (transitions
+    /// over 40 frames, fully from 120); steer: the
     /// root steered toward the target; foot-lock: planted feet pinned; pelvis: the pelvis rebuilt from the
     /// spine; no-ik: FK of the predicted rotations alone. Default: the library's default corrections,
     /// track+land (the last frame on the keyframe); `none` gives the paper's method.
