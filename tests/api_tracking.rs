@@ -112,8 +112,8 @@ fn bad_tracking_settings_are_refused_with_an_error() {
 
 /// The shipped model on a long transition cut from one walk (120 frames, so the ground truth is the clip's own
 /// frames): tracked, the root's ground position stays nearer the ground truth's over the transition than the
-/// network's own. Measured: 5.70 cm on average for the network alone (the sampler trained with the root-path
-/// loss; the one before it 16.2), 3.23 tracked. The bound: tracking removes at least a quarter of the
+/// network's own. Measured: 4.39 cm on average for the network alone (the sampler trained with the root-path
+/// loss at weight 2; the ones before it 5.70 and 16.2), 3.13 tracked. The bound: tracking removes at least a quarter of the
 /// network's own distance (with tracking off the two are equal).
 #[test]
 fn on_the_shipped_model_tracking_keeps_a_long_transition_nearer_the_ground_truths_path() {

@@ -97,8 +97,9 @@ fn transitions_start_at_the_context_and_end_on_the_target() {
     // and 1.2, and a frame-convention bug (a turned or shifted window frame) puts frames tens of cm off from
     // the first step on. The step-5000 checkpoint (limb IK on): worst first frame 7.4 cm, last frame 13.0 cm,
     // 0.078 of a walk's distance; the step-7000 one: 6.2 cm, 9.5 cm, 0.068; the step-16300 one: 5.6 cm,
-    // 3.8 cm, 0.046; its fine-tune on 20-160 frames: 5.1 cm, 5.9 cm, 0.039; the shipped fine-tune of that
-    // (first-frame, last-frame and root-path losses): 4.5 cm, 5.1 cm, 0.030. The bounds are about
+    // 3.8 cm, 0.046; its fine-tune on 20-160 frames: 5.1 cm, 5.9 cm, 0.039; its fine-tune with
+    // first-frame, last-frame and root-path losses: 4.5 cm, 5.1 cm, 0.030; the shipped one, that fine-tune
+    // continued with the last-frame and root-path losses doubled: 4.5 cm, 4.4 cm, 0.026. The bounds are about
     // 1.5-2.5x the measured worst of those (a retrained bundle that lands worse than this fails).
     assert!(worst_first < FIRST_MAX_CM, "a first frame jumps {worst_first:.2} cm from the context");
     assert!(worst_target < TARGET_MAX_CM, "a last frame misses the target by {worst_target:.2} cm");
@@ -253,11 +254,11 @@ fn the_first_generated_frame_continues_the_context() {
     assert!(first_mean < FIRST_NEXT_MAX_CM, "the first frame lies {first_mean:.2} cm from the clip's next frame");
 }
 
-// The shipped bundle (its sampler fine-tuned with the first-frame loss) measures 5.16 degrees and 0.98 cm
-// here (`-- --nocapture`); the sampler before it 9.3 degrees and 1.77 cm. The bounds sit about 1.3x above
+// The shipped bundle (its sampler fine-tuned with the first-frame loss) measures 4.56 degrees and 0.88 cm
+// here (`-- --nocapture`); the samplers before it 5.16 degrees and 0.98 cm, and 9.3 degrees and 1.77 cm. The bounds sit about 1.3x above
 // the shipped figures, so a bundle whose pelvis snaps further fails. The network's aim is 3 degrees and 1 cm:
 // with the predicted hip turn of the first frame set to zero, the sampler before this one scored 1.3 degrees
 // and 1.2 cm on the test split (docs/API.md, "The pelvis"), so the rest of the first frame continued the
 // context already.
-const HIP_FIRST_MAX_DEG: f64 = 6.8;
-const FIRST_NEXT_MAX_CM: f64 = 1.3;
+const HIP_FIRST_MAX_DEG: f64 = 6.0;
+const FIRST_NEXT_MAX_CM: f64 = 1.15;

@@ -454,9 +454,9 @@ fn phase_cycles(model: &Model, n: usize, edits: Edits, part: &str) -> f64 {
 }
 
 #[test]
-#[ignore = "fails on the shipped sampler: the leg part's phase turns 1.49, 1.95, 3.27 cycles at x0.5, x1, \
-            x2 and the knee follows (3, 2, 7 mean crossings, its first lift peak at frame 21, 16, 7: the two \
-            knee tests below), but the left ankle crosses its mean 2, 3, 2 times: the feet do not step faster \
+#[ignore = "fails on the shipped sampler: the leg part's phase turns 1.48, 1.95, 3.26 cycles at x0.5, x1, \
+            x2 and the knee follows (3, 2, 7 mean crossings, its first lift peak at frame 21, 16, 8: the two \
+            knee tests below), but the left ankle crosses its mean 2, 2, 2 times: the feet do not step faster \
             (the same on every sampler shipped before, steps 7000 and 16300 included). The step rate of a walk \
             between two keyframes is held by the distance and the time between \
             them: the style clip's part phases swapped for the walk's own played x0.5 or x1.6 left the ankle at \
