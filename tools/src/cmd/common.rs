@@ -145,7 +145,8 @@ pub fn print_outcome(outcome: &common::Outcome, out: &Path, world: &World) {
     }
     let steps = outcome.steps_run.max(1) as f64;
     let per_step = outcome.step_seconds / steps;
-    if world.comm().size() > 1 {
+    // A resumed run that had already finished timed no step: it prints only the outcome.
+    if outcome.steps_run > 0 && world.comm().size() > 1 {
         eprintln!(
             "{} processes: {per_step:.4} s per step ({:.2} steps/s), of which {:.1} ms waiting for the slowest \
              rank and {:.1} ms moving and adding gradients and losses (rank 0)",
@@ -154,7 +155,7 @@ pub fn print_outcome(outcome: &common::Outcome, out: &Path, world: &World) {
             1e3 * outcome.comm_wait_seconds / steps,
             1e3 * outcome.comm_seconds / steps
         );
-    } else {
+    } else if outcome.steps_run > 0 {
         eprintln!("{per_step:.4} s per step ({:.2} steps/s)", 1.0 / per_step);
     }
     eprintln!(
