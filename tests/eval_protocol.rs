@@ -215,6 +215,20 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
     );
     assert!(md.contains(&format!("**{:.3}**", ip[0].metrics.l2p.unwrap())), "the best L2P is bold");
     assert!(md.lines().any(|l| l.starts_with("| GT | – | – | – | – | – | – |")), "{md}");
+    // The ratio section: zero-velocity against interpolation, every length in one cell, skating against the
+    // ground truth's (zero-velocity's is 0); no row for the baseline or the ground truth themselves.
+    let ratio = |f: fn(&run::Row) -> Option<f64>| {
+        zv.iter().zip(&ip).map(|(z, i)| format!("{:.2}", f(z).unwrap() / f(i).unwrap())).collect::<Vec<_>>().join(" / ")
+    };
+    let want = format!(
+        "| seen | zero_velocity | {} | {} | {} | {} | 0.00 / 0.00 | – / – |",
+        ratio(|r| r.metrics.l2p),
+        ratio(|r| r.metrics.mpjpe_cm),
+        ratio(|r| r.metrics.npss),
+        ratio(|r| r.metrics.root_cm)
+    );
+    assert!(md.lines().any(|l| l.starts_with(&want)), "want {want} in:\n{md}");
+    assert!(!md.lines().any(|l| l.starts_with("| seen | interpolation |")), "{md}");
     // One PNG per set: a real PNG file (magic bytes) of a 2 x 2 figure.
     let png = std::env::temp_dir().join(format!("phasewise-eval-plot-{}.png", std::process::id()));
     report::plot_set(&rows, &names, "seen", &png).unwrap_or_else(|e| panic!("{e}"));

@@ -129,6 +129,62 @@ fn table1(out: &mut String, rows: &[Row], methods: &[String], set: &str, lengths
     }
 }
 
+/// The method the ratios are taken against.
+const BASELINE: &str = "interpolation";
+
+/// One row per (set, method other than the baseline and the ground truth): the ratio cells of the section
+/// "Against interpolation and the ground truth", every length in one cell.
+fn ratios(out: &mut String, rows: &[Row], methods: &[String], sets: &[&str], lengths: &[usize]) {
+    let joined = |cells: Vec<Option<String>>| -> String {
+        cells.into_iter().map(|c| c.unwrap_or_else(|| "–".into())).collect::<Vec<_>>().join(" / ")
+    };
+    let _ = writeln!(
+        out,
+        "| set | method | L2P | MPJPE | NPSS | root-cm | skating | land cm | first frame deg | first frame cm |"
+    );
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|");
+    for set in sets {
+        for name in methods.iter().filter(|n| *n != GROUND_TRUTH && *n != BASELINE) {
+            if lengths.iter().all(|&l| find(rows, name, set, l).is_none()) {
+                continue;
+            }
+            let against = |m: Metric, to: &str| {
+                joined(
+                    lengths
+                        .iter()
+                        .map(|&l| {
+                            let v = m.of(find(rows, name, set, l)?)?;
+                            let b = m.of(find(rows, to, set, l)?)?;
+                            (b > 0.0).then(|| format!("{:.2}", v / b))
+                        })
+                        .collect(),
+                )
+            };
+            let own = |f: &dyn Fn(&Row) -> Option<f64>, digits: usize| {
+                joined(
+                    lengths
+                        .iter()
+                        .map(|&l| find(rows, name, set, l).and_then(f).map(|v| format!("{v:.digits$}")))
+                        .collect(),
+                )
+            };
+            let _ = writeln!(
+                out,
+                "| {set} | {name} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                against(Metric::L2p, BASELINE),
+                against(Metric::Mpjpe, BASELINE),
+                against(Metric::Npss, BASELINE),
+                against(Metric::Root, BASELINE),
+                against(Metric::Skating, GROUND_TRUTH),
+                own(&|r| r.metrics.land_cm, 1),
+                own(&|r| r.metrics.first_root_deg, 1),
+                own(&|r| r.metrics.first_frame_cm, 2),
+            );
+        }
+    }
+    out.push('\n');
+}
+
 /// The whole report. `methods`: row labels ([`Row::label`]) in report order (the ground truth,
 /// [`GROUND_TRUTH`], included when it was scored); the sets
 /// come in `meta.sets` order, those named `mod_*` going to the Table 2 layout.
@@ -172,6 +228,19 @@ pub fn markdown(meta: &ReportMeta, rows: &[Row], methods: &[String], lengths: &[
              and height):\n"
         );
         table1(&mut out, rows, methods, set, lengths, &[Metric::Root, Metric::Local, Metric::L2pLocal]);
+    }
+    if plain.iter().any(|s| methods.iter().any(|n| n == BASELINE && find(rows, n, s, lengths[0]).is_some())) {
+        let _ = writeln!(out, "## Against interpolation and the ground truth\n");
+        let _ = writeln!(
+            out,
+            "Each cell lists the lengths {} in order. L2P, MPJPE, NPSS and root-cm as multiples of `{BASELINE}`'s on \
+             the same windows, skating as a multiple of the ground truth's (lower is better); `land cm`: the \
+             method's own landing frame's mean joint distance to the keyframe (0 with the landing warp); `first \
+             frame`: the first generated frame's root rotation error (degrees, median) and mean joint distance \
+             to the clip's next frame (cm):\n",
+            lengths.iter().map(|l| l.to_string()).collect::<Vec<_>>().join(" / ")
+        );
+        ratios(&mut out, rows, methods, &plain, lengths);
     }
     if !modified.is_empty() {
         let _ = writeln!(out, "## Table 2 layout: style clips with body parts from another style\n");
