@@ -434,6 +434,7 @@ fn provenance(stage: &str, ck: &Checkpoint, file: &Path, extra: &str) -> String 
         ("first_frame_weight", "--first-frame-weight"),
         ("root_weight", "--root-weight"),
         ("last_frame_weight", "--last-frame-weight"),
+        ("last_root_weight", "--last-root-weight"),
     ] {
         // As the flag was given: the run config holds f32 options widened to f64 (0.1 as 0.10000000149).
         if let Some(x) = model.and_then(|m| m.get(key)).and_then(|x| x.as_f64()) {

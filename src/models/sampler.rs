@@ -995,6 +995,13 @@ pub struct LossWeights {
     /// frames' hip motion to the paper's losses. 0 (the paper's losses) by default.
     #[serde(default)]
     pub first_frame: f32,
+    /// An extra L1 on the hip's position at the last frame alone (a mean over its 3 entries, scaled as every
+    /// position, added to the `last_pos` term). The positions `last_pos` averages over are the hip's and the
+    /// other joints' relative to it, so the hip's 3 entries are a small share of that mean, while a landing
+    /// that misses the keyframe's root position misses it with every joint: the landing metric (mean joint
+    /// distance in the world) counts the root error in full. 0 (the paper's losses) by default.
+    #[serde(default)]
+    pub last_root: f32,
 }
 
 impl Default for LossWeights {
@@ -1014,6 +1021,7 @@ impl Default for LossWeights {
             root_pos: 0.0,
             hip_turn: 0.0,
             first_frame: 0.0,
+            last_root: 0.0,
         }
     }
 }
@@ -1175,6 +1183,8 @@ pub fn rollout_loss<C>(
         if last {
             l1(&layout.pos, n_pos, w.pos_scale, w.last_pos, &mut lp.last_pos, &mut gd.state_next, 1);
             l1(&layout.rot, n_rot, 1.0, w.last_rot, &mut lp.last_rot, &mut gd.state_next, 1);
+            let hip = std::slice::from_ref(&layout.hip_pos);
+            l1(hip, layout.hip_pos.len(), w.pos_scale, w.last_root, &mut lp.last_pos, &mut gd.state_next, 1);
         }
         // Phase terms: the GT of frame f.
         let gt_p = &tr.phases[f * b * 2 * pch..(f + 1) * b * 2 * pch];

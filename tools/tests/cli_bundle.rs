@@ -98,6 +98,7 @@ fn bundle_names_a_fine_tune_and_its_long_curriculum() {
     model["max_len"] = 160.into();
     model["hip_turn_weight"] = 10.0.into();
     model["first_frame_weight"] = 4.0.into();
+    model["last_root_weight"] = 8.0.into();
     model["detach_hip_rotation"] = true.into();
     model["context_phase"] = s(&dir.join("runs/cp")).into();
     model["init_from"] =
@@ -114,7 +115,9 @@ fn bundle_names_a_fine_tune_and_its_long_curriculum() {
     let line = toml.lines().find(|l| l.starts_with("sampler = ")).unwrap();
     assert!(line.contains("--max-len 160"), "{line}");
     assert!(
-        line.contains("--hip-turn-weight 10 --first-frame-weight 4 --detach-hip-rotation --context-phase,"),
+        line.contains(
+            "--hip-turn-weight 10 --first-frame-weight 4 --last-root-weight 8 --detach-hip-rotation --context-phase,"
+        ),
         "{line}"
     );
     assert!(!line.contains("--root-weight"), "only the options the run set: {line}");

@@ -304,10 +304,16 @@ fn rollout_fwd(s: &mut RolloutState, p: &Params, _x: &[Vec<f32>]) -> Vec<f32> {
     w.sampler.rollout_forward(p, &w.dec, &w.pd, &tr, &mut s.seq);
     if s.with_loss {
         let gt = PhaseTargets { amps: &w.amps, freqs: &w.freqs };
-        // The extra hip-rotation, root-path, hip-turn and first-frame L1s on (off by default) so the check
-        // covers them too.
-        let weights =
-            LossWeights { hip_rot: 0.5, root_pos: 0.7, hip_turn: 0.6, first_frame: 0.8, ..LossWeights::default() };
+        // The extra hip-rotation, root-path, hip-turn, first-frame and last-frame root L1s on (off by
+        // default) so the check covers them too.
+        let weights = LossWeights {
+            hip_rot: 0.5,
+            root_pos: 0.7,
+            hip_turn: 0.6,
+            first_frame: 0.8,
+            last_root: 0.9,
+            ..LossWeights::default()
+        };
         let lp = rollout_loss(&w.sampler.config, &w.dec.layout, &weights, &tr, &gt, &s.seq, &mut s.dout);
         return vec![lp.total() as f32];
     }

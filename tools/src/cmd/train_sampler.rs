@@ -119,6 +119,11 @@ pub struct Args {
     /// the last one onto the keyframe.
     #[arg(long, value_name = "W")]
     first_frame_weight: Option<f32>,
+    /// Weight of an extra L1 on the hip's position at the last frame (default 0, the paper's losses): the
+    /// landing's root, which the last frame's position loss weighs as one joint of many although a missed
+    /// root moves every joint off the keyframe.
+    #[arg(long, value_name = "W")]
+    last_root_weight: Option<f32>,
 }
 
 pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
@@ -290,6 +295,12 @@ pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
         }
         worker.weights.first_frame = w;
     }
+    if let Some(w) = args.last_root_weight {
+        if !(w.is_finite() && w >= 0.0) {
+            bail!("--last-root-weight must be a finite number >= 0; got {w}");
+        }
+        worker.weights.last_root = w;
+    }
     if let Some(w) = args.last_frame_weight {
         if !(w.is_finite() && w >= 0.0) {
             bail!("--last-frame-weight must be a finite number >= 0; got {w}");
@@ -337,6 +348,9 @@ pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
     }
     if let Some(w) = args.first_frame_weight {
         model_json["first_frame_weight"] = w.into();
+    }
+    if let Some(w) = args.last_root_weight {
+        model_json["last_root_weight"] = w.into();
     }
     if let Some(norm) = &style_norm {
         // The motion input's z-score, needed to feed the style encoder at inference.
