@@ -128,6 +128,28 @@ fn part_modified_style_clips_take_exactly_those_joints_from_another_style() {
     }
 }
 
+/// The landing metrics on hand-made landings: the keyframe itself scores 0; the keyframe moved by (3, 0, 4) cm
+/// misses by 5 cm with every joint and with the root; the keyframe's root turned 90 degrees about the vertical
+/// in place leaves the root on the keyframe's and moves the other joints.
+#[test]
+fn landing_sums_split_the_miss_into_the_root_and_the_rest() {
+    let set = seen(&[10]);
+    let s = &set.samples[&10][0];
+    let on = run::landing_sums(s, s.target());
+    assert_eq!((on.0 .1, on.1 .1), (1, 1));
+    assert!(on.0 .0 < 1e-9 && on.1 .0 < 1e-9, "{on:?}");
+    let mut moved = s.target().clone();
+    moved.root += nalgebra::Vector3::new(3.0, 0.0, 4.0);
+    let m = run::landing_sums(s, &moved);
+    assert!((m.0 .0 - 5.0).abs() < 1e-9 && (m.1 .0 - 5.0).abs() < 1e-9, "{m:?}");
+    let mut turned = s.target().clone();
+    let r = s.body.rig.root;
+    let quarter = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::y_axis(), std::f64::consts::FRAC_PI_2);
+    turned.local[r] = quarter * turned.local[r];
+    let t = run::landing_sums(s, &turned);
+    assert!(t.1 .0 < 1e-9 && t.0 .0 > 1.0, "{t:?}");
+}
+
 #[test]
 fn baselines_hold_or_interpolate() {
     let set = seen(&[10]);
@@ -179,7 +201,7 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
         // The angle of a rotation to itself: 0 up to acos's rounding near 1.
         assert!(r.metrics.first_root_deg.unwrap() < 1e-6, "{r:?}");
         // Only a method that generates the keyframe's frame has a landing.
-        assert_eq!(r.metrics.land_cm, None, "{r:?}");
+        assert_eq!((r.metrics.land_cm, r.metrics.land_root_cm), (None, None), "{r:?}");
         assert!(r.metrics.windows > 0);
     }
     let mut zv = method::create(&MethodSpec::baseline(Kind::ZeroVelocity), None).unwrap();
@@ -221,7 +243,7 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
         zv.iter().zip(&ip).map(|(z, i)| format!("{:.2}", f(z).unwrap() / f(i).unwrap())).collect::<Vec<_>>().join(" / ")
     };
     let want = format!(
-        "| seen | zero_velocity | {} | {} | {} | {} | 0.00 / 0.00 | – / – |",
+        "| seen | zero_velocity | {} | {} | {} | {} | 0.00 / 0.00 | – / – | – / – |",
         ratio(|r| r.metrics.l2p),
         ratio(|r| r.metrics.mpjpe_cm),
         ratio(|r| r.metrics.npss),
@@ -252,6 +274,7 @@ fn ground_truth_scores_zero_and_interpolation_beats_holding_on_short_transitions
         "first_frame_cm",
         "first_root_deg",
         "land_cm",
+        "land_root_cm",
     ] {
         assert!(first.get(key).is_some(), "JSON has `{key}`: {first}");
     }

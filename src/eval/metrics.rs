@@ -250,6 +250,8 @@ pub struct MetricSums {
     /// The network's own landing frame (the one it generates onto the target, not scored with the L frames):
     /// its mean joint distance to the target keyframe, cm (sum, samples). Only methods that generate one.
     pub land: (f64, usize),
+    /// The root joint's distance to the keyframe's at the landing frame, cm (sum, samples).
+    pub land_root: (f64, usize),
 }
 
 /// The median of `v` (None when empty).
@@ -300,6 +302,8 @@ pub struct Metrics {
     /// The network's own landing frame's mean joint distance to the target keyframe, cm (methods that
     /// generate it; with the landing warp it is 0).
     pub land_cm: Option<f64>,
+    /// Of that landing frame, the root joint's distance to the keyframe's, cm.
+    pub land_root_cm: Option<f64>,
 }
 
 impl MetricSums {
@@ -326,6 +330,8 @@ impl MetricSums {
         self.first_root_deg.extend_from_slice(&o.first_root_deg);
         self.land.0 += o.land.0;
         self.land.1 += o.land.1;
+        self.land_root.0 += o.land_root.0;
+        self.land_root.1 += o.land_root.1;
     }
 
     pub fn finish(&self) -> Metrics {
@@ -343,6 +349,7 @@ impl MetricSums {
             first_frame_cm: ratio(self.first.0, self.first.1 as f64),
             first_root_deg: median(&self.first_root_deg),
             land_cm: ratio(self.land.0, self.land.1 as f64),
+            land_root_cm: ratio(self.land_root.0, self.land_root.1 as f64),
         }
     }
 }

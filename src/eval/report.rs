@@ -140,9 +140,10 @@ fn ratios(out: &mut String, rows: &[Row], methods: &[String], sets: &[&str], len
     };
     let _ = writeln!(
         out,
-        "| set | method | L2P | MPJPE | NPSS | root-cm | skating | land cm | first frame deg | first frame cm |"
+        "| set | method | L2P | MPJPE | NPSS | root-cm | skating | land cm | land root cm | first frame deg | \
+         first frame cm |"
     );
-    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|");
+    let _ = writeln!(out, "|---|---|---|---|---|---|---|---|---|---|---|");
     for set in sets {
         for name in methods.iter().filter(|n| *n != GROUND_TRUTH && *n != BASELINE) {
             if lengths.iter().all(|&l| find(rows, name, set, l).is_none()) {
@@ -170,13 +171,14 @@ fn ratios(out: &mut String, rows: &[Row], methods: &[String], sets: &[&str], len
             };
             let _ = writeln!(
                 out,
-                "| {set} | {name} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {set} | {name} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 against(Metric::L2p, BASELINE),
                 against(Metric::Mpjpe, BASELINE),
                 against(Metric::Npss, BASELINE),
                 against(Metric::Root, BASELINE),
                 against(Metric::Skating, GROUND_TRUTH),
                 own(&|r| r.metrics.land_cm, 1),
+                own(&|r| r.metrics.land_root_cm, 1),
                 own(&|r| r.metrics.first_root_deg, 1),
                 own(&|r| r.metrics.first_frame_cm, 2),
             );
@@ -235,7 +237,8 @@ pub fn markdown(meta: &ReportMeta, rows: &[Row], methods: &[String], lengths: &[
             out,
             "Each cell lists the lengths {} in order. L2P, MPJPE, NPSS and root-cm as multiples of `{BASELINE}`'s on \
              the same windows, skating as a multiple of the ground truth's (lower is better); `land cm`: the \
-             method's own landing frame's mean joint distance to the keyframe (0 with the landing warp); `first \
+             method's own landing frame's mean joint distance to the keyframe (0 with the landing warp), `land \
+             root cm` its root joint's distance alone; `first \
              frame`: the first generated frame's root rotation error (degrees, median) and mean joint distance \
              to the clip's next frame (cm):\n",
             lengths.iter().map(|l| l.to_string()).collect::<Vec<_>>().join(" / ")

@@ -74,14 +74,18 @@ pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> Met
             pred[0].local[r].angle_to(&sample.truth()[0].local[r]).to_degrees()
         }],
         land: (0.0, 0),
+        land_root: (0.0, 0),
     }
 }
 
-/// The landing metric of one sample: the mean joint distance (cm) of the pose a method generated onto the
-/// target keyframe from the keyframe itself.
-pub fn landing_sums(sample: &Sample, landing: &Pose) -> (f64, usize) {
-    let flat = |p: &Pose| sample.body.fk(p).pos.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
-    (metrics::mean_joint_distance(&flat(landing), &flat(sample.target())), 1)
+/// The landing metrics of one sample, as (sum, samples) pairs: the mean joint distance (cm) of the pose a
+/// method generated onto the target keyframe from the keyframe itself, and its root joint's distance alone
+/// (how much of the miss is the root's path rather than the pose).
+pub fn landing_sums(sample: &Sample, landing: &Pose) -> ((f64, usize), (f64, usize)) {
+    let (got, want) = (sample.body.fk(landing).pos, sample.body.fk(sample.target()).pos);
+    let flat = |p: &[nalgebra::Vector3<f64>]| p.iter().flat_map(|x| [x.x, x.y, x.z]).collect::<Vec<f64>>();
+    let r = sample.body.rig.root;
+    ((metrics::mean_joint_distance(&flat(&got), &flat(&want)), 1), ((got[r] - want[r]).norm(), 1))
 }
 
 /// One line of the results (one JSON object of `phasewise eval --json`).
@@ -203,7 +207,7 @@ pub fn evaluate_workers(
                                     let pred = m.infill(&q);
                                     let mut sums = score(s, &pred, norm, cos);
                                     if let Some(land) = m.landing() {
-                                        sums.land = landing_sums(s, &land);
+                                        (sums.land, sums.land_root) = landing_sums(s, &land);
                                     }
                                     tick();
                                     (i, sums)
