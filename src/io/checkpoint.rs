@@ -400,6 +400,20 @@ impl Checkpoint {
         &self.header.config
     }
 
+    /// The same checkpoint with another config string: the tensors and training state as they are, the
+    /// checksum recomputed. For rewriting provenance (the paths a config names) without loading the model;
+    /// the caller checks that the new config still describes the same model.
+    pub fn with_config(&self, config: &str) -> Result<Vec<u8>, CheckpointError> {
+        let st = parse(&self.bytes).expect("verified at open").0;
+        let views = st.tensors();
+        let mut header = Header { config: config.into(), checksum: String::new(), ..self.header.clone() };
+        header.checksum = checksum(&header, views.iter().map(|(n, v)| (n.as_str(), v.dtype(), v.shape(), v.data())))?;
+        let json = serde_json::to_string(&header).map_err(|e| CheckpointError::BadHeader(e.to_string()))?;
+        let metadata = HashMap::from([(META_KEY.to_string(), json)]);
+        safetensors::serialize(views, Some(metadata))
+            .map_err(|e| CheckpointError::BadHeader(format!("safetensors refused to serialise it: {e}")))
+    }
+
     /// The training step, if a training state was saved.
     pub fn step(&self) -> Option<u64> {
         self.header.train.as_ref().map(|t| t.step)
@@ -626,6 +640,27 @@ mod tests {
         let mut p = Params::new();
         p.add("w", &[3], crate::params::Init::Normal(1.0), &mut rng);
         p
+    }
+
+    /// A new config keeps the weights and the training state, and the file verifies; the old config gives
+    /// back the very bytes `save` wrote.
+    #[test]
+    fn with_config_keeps_tensors_and_state_and_verifies() {
+        let p = tiny();
+        let mut state = TrainState::new(7);
+        state.optim = Some(OptimState::zeros(p.len(), false));
+        state.rngs.insert("sampler".into(), [1, 2, 3, 4]);
+        let bytes = to_bytes(&p, r#"{"data":"/abs/run/x.cache"}"#, Some(&state)).unwrap();
+        let ck = Checkpoint::from_bytes(bytes.clone()).unwrap();
+        assert_eq!(ck.with_config(ck.config()).unwrap(), bytes);
+        let moved = Checkpoint::from_bytes(ck.with_config(r#"{"data":"run/x.cache"}"#).unwrap()).unwrap();
+        assert_eq!(moved.config(), r#"{"data":"run/x.cache"}"#);
+        assert_eq!(moved.tensors(), ck.tensors());
+        let mut q = tiny();
+        q.as_mut_slice().fill(0.0);
+        let got = moved.load_into(&mut q, |_| Ok(())).unwrap().unwrap();
+        assert_eq!(q.as_slice(), p.as_slice());
+        assert_eq!((got.step, got.rngs, got.optim.map(|o| o.m.len())), (7, state.rngs, Some(p.len())));
     }
 
     /// A file whose checksum is right but which holds a NaN (saving refuses to write one, so build it by hand)

@@ -2,6 +2,10 @@
 //! directories) are, slot by slot: the largest absolute and relative difference of each weight slot, and over
 //! all slots. For checking that two runs that should agree (the same seed on 1 and on N processes, a run and
 //! its resumed twin) do.
+//!
+//! `phasewise checkpoint relocate FILE... --from PREFIX --to PREFIX`: rewrite the paths a checkpoint's config
+//! names (the data, the BPMoE, the estimator a run was trained with) after the run directory moved, or before a
+//! model is shared, so that its provenance does not carry one machine's folders. The weights are untouched.
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +22,22 @@ pub struct Args {
 enum Sub {
     /// The per-slot largest absolute and relative difference of two checkpoints, run directories or bundles.
     Diff(DiffArgs),
+    /// Rewrite a path prefix in the config of .safetensors checkpoints (the weights are untouched). Run it on
+    /// a run's files before `phasewise bundle`: a bundle's model.toml records each file's digest.
+    Relocate(RelocateArgs),
+}
+
+#[derive(clap::Args)]
+pub struct RelocateArgs {
+    /// The .safetensors files to rewrite in place (atomically).
+    #[arg(required = true)]
+    files: Vec<PathBuf>,
+    /// The prefix to replace, e.g. `/home/me/runs/`.
+    #[arg(long)]
+    from: String,
+    /// What it becomes, e.g. `runs/`.
+    #[arg(long)]
+    to: String,
 }
 
 #[derive(clap::Args)]
@@ -146,15 +166,75 @@ fn diff(a: DiffArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Replace every `"PREFIX` at the start of a JSON string in `config` (also inside JSON nested as an escaped
+/// string) by `"TO`; returns the new config and the count. A prefix is only matched where a string starts, so a
+/// path that merely contains it elsewhere is left alone.
+fn relocate_config(config: &str, from: &str, to: &str) -> (String, usize) {
+    let mut out = String::with_capacity(config.len());
+    let mut count = 0;
+    let mut rest = config;
+    while let Some(i) = rest.find(from) {
+        let (head, tail) = rest.split_at(i);
+        out.push_str(head);
+        if head.ends_with('"') {
+            out.push_str(to);
+            count += 1;
+        } else {
+            out.push_str(from);
+        }
+        rest = &tail[from.len()..];
+    }
+    out.push_str(rest);
+    (out, count)
+}
+
+fn relocate(a: RelocateArgs) -> anyhow::Result<()> {
+    for (name, s) in [("--from", &a.from), ("--to", &a.to)] {
+        if s.contains(['"', '\\']) || s.chars().any(char::is_control) {
+            bail!("{name} {s:?} holds a quote, a backslash or a control character; pass a plain path prefix");
+        }
+    }
+    if a.from.is_empty() {
+        bail!("--from is empty; pass the prefix to replace, e.g. --from /home/me/runs/");
+    }
+    for f in &a.files {
+        let ck = Checkpoint::open(f).with_context(|| format!("cannot read the checkpoint {}", f.display()))?;
+        let (config, n) = relocate_config(ck.config(), &a.from, &a.to);
+        if n == 0 {
+            println!("{}: no path starts with {:?}; unchanged", f.display(), a.from);
+            continue;
+        }
+        // A config that was JSON stays JSON (the prefixes hold no character that JSON escapes).
+        if serde_json::from_str::<serde_json::Value>(ck.config()).is_ok() {
+            serde_json::from_str::<serde_json::Value>(&config)
+                .with_context(|| format!("{}: the rewritten config is not JSON; nothing was written", f.display()))?;
+        }
+        let bytes = ck.with_config(&config)?;
+        phasewise::io::checkpoint::write_atomic(f, &bytes)?;
+        println!("{}: {n} path(s) rewritten", f.display());
+    }
+    Ok(())
+}
+
 pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Sub::Diff(a) => diff(a),
+        Sub::Relocate(a) => relocate(a),
     }
 }
 
 #[cfg(test)]
 mod tests {
-    use super::slot_diff;
+    use super::{relocate_config, slot_diff};
+
+    #[test]
+    fn relocation_rewrites_only_where_a_string_starts() {
+        let c = r#"{"data":"/w/runs/a.cache","note":"see /w/runs/x","m":"{\"moe\":\"/w/runs/moe\"}"}"#;
+        let (out, n) = relocate_config(c, "/w/runs/", "runs/");
+        assert_eq!(n, 2);
+        assert_eq!(out, r#"{"data":"runs/a.cache","note":"see /w/runs/x","m":"{\"moe\":\"runs/moe\"}"}"#);
+        assert_eq!(relocate_config(c, "/elsewhere/", "x/"), (c.to_string(), 0));
+    }
 
     #[test]
     fn relative_difference_is_over_the_larger_magnitude() {
