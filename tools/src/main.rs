@@ -38,7 +38,7 @@ enum Command {
     Eval(cmd::eval::Args),
     /// Pack a trained phase autoencoder, BPMoE and sampler into one model bundle.
     Bundle(cmd::bundle::Args),
-    /// Compare checkpoints: `checkpoint diff A B` gives each slot's largest absolute and relative difference.
+    /// Compare checkpoints (`checkpoint diff A B`: each slot's largest difference) or rewrite the paths their configs name (`checkpoint relocate`)
     Checkpoint(cmd::checkpoint::Args),
     /// See the motion: write a self-contained HTML page (and optionally a GIF) that plays BVH clips in 3D.
     View(cmd::view::Args),
