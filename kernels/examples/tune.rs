@@ -7,6 +7,7 @@
 //! threads by wall time; `... tune -- prefetch-ab NT 64 4096 1024` times the prepacked product with its B-panel
 //! prefetch on against off.
 use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
+use phasewise_kernels::gemm::prepacked::PanelPrefetch;
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, PackedB, Trans};
 use phasewise_kernels::{Isa, Par};
 
@@ -184,19 +185,27 @@ fn main() {
         return;
     }
     if a[1] == "prefetch-ab" {
-        // `tune prefetch-ab TT M N K`: the prepacked product with the B-panel prefetch on against off
-        // (`prepacked::panel_prefetch`), one thread, thread CPU time, alternating, three rounds.
-        let (isa, s, blk, mut o, bp) = prepacked_case(&a, "prefetch-ab");
-        let run = |o: &mut Operands, on: bool| {
-            phasewise_kernels::gemm::prepacked::set_panel_prefetch_for_tuning(on);
+        // `tune prefetch-ab TT M N K [MODE_A MODE_B]`: the prepacked product with two B-panel prefetch modes
+        // (`prepacked::panel_prefetch`; default spread against off), one thread, thread CPU time, alternating,
+        // three rounds.
+        let mode =
+            |i: usize, d: PanelPrefetch| a.get(i).map_or(d, |s| PanelPrefetch::parse(s).expect("off|burst|spread"));
+        let (ma, mb) = (mode(6, PanelPrefetch::Spread), mode(7, PanelPrefetch::Off));
+        let (isa, s, blk, mut o, bp) = prepacked_case(&a[..6.min(a.len())], "prefetch-ab");
+        let run = |o: &mut Operands, m: PanelPrefetch| {
+            phasewise_kernels::gemm::prepacked::set_panel_prefetch_for_tuning(m);
             run_prepacked(&s, o, &bp)
         };
         for round in 0..3 {
-            let (on, off) = compare(&s, &mut o, thread_cpu, |o| run(o, true), |o| run(o, false));
+            let (ga, gb) = compare(&s, &mut o, thread_cpu, |o| run(o, ma), |o| run(o, mb));
             println!(
-                "{} round {round}: prefetch on {on:.1} GFLOP/s, off {off:.1}: off/on {:.3}",
+                "{} round {round}: {} {ga:.1} GFLOP/s, {} {gb:.1}: {}/{} {:.3}",
                 label(isa, &s, blk),
-                off / on
+                ma.name(),
+                mb.name(),
+                ma.name(),
+                mb.name(),
+                ga / gb
             );
         }
         return;

@@ -552,39 +552,37 @@ fn broadcast_form_follows_the_vendor_policy() {
 }
 
 /// The prepacked product's B-panel prefetch (`prepacked::panel_prefetch`) follows its documented policy (the
-/// override when `PHASEWISE_PREPACKED_PREFETCH` is on|off, else off on AMD and on elsewhere), and it changes no
-/// value: on and off give bit-identical C on every host path, over shapes with several depth blocks, several
-/// column panels, row edges and a depth chunk (k = 4096), one and two threads. No other test flips it, so the
-/// first read here is the policy's.
+/// override when `PHASEWISE_PREPACKED_PREFETCH` is off|burst|spread, else spread), and it changes no value: the
+/// three modes give bit-identical C on every host path, over shapes with several depth blocks, several column
+/// panels, row edges and a depth chunk (k = 4096), one and two threads. No other test flips it, so the first
+/// read here is the policy's.
 #[test]
 fn prepacked_panel_prefetch_follows_its_policy_and_changes_no_value() {
-    use phasewise_kernels::gemm::prepacked::{panel_prefetch, set_panel_prefetch_for_tuning};
-    #[cfg(target_arch = "x86_64")]
-    let default = phasewise_kernels::gemm::cpu_vendor() != "AuthenticAMD";
-    #[cfg(not(target_arch = "x86_64"))]
-    let default = false;
-    let want = match std::env::var("PHASEWISE_PREPACKED_PREFETCH").as_deref().map(str::trim) {
-        Ok("on") => true,
-        Ok("off") => false,
-        _ => default,
-    };
+    use phasewise_kernels::gemm::prepacked::{panel_prefetch, set_panel_prefetch_for_tuning, PanelPrefetch};
+    let want = std::env::var("PHASEWISE_PREPACKED_PREFETCH")
+        .ok()
+        .and_then(|v| PanelPrefetch::parse(&v))
+        .unwrap_or(PanelPrefetch::Spread);
     assert_eq!(panel_prefetch(), want);
     let isas = host_isas("prepacked_panel_prefetch_follows_its_policy_and_changes_no_value");
     let mut rng = Rng::new(907);
     let mut cases = 0;
+    let modes = [PanelPrefetch::Spread, PanelPrefetch::Burst, PanelPrefetch::Off];
     for &(m, n, k) in &[(64usize, 200usize, 700usize), (13, 70, 530), (1, 33, 300), (37, 96, 4096)] {
         let a = rng.vec(m * k, 1.0);
         let b = rng.vec(n * k, 1.0);
         for &isa in &isas {
             let bp = PackedB::pack_isa(isa, Trans::T, k, n, &b, k);
             for par in [Par::Seq, Par::Rayon(2)] {
-                let mut got = [vec![0.0f32; m * n], vec![0.0f32; m * n]];
-                for (g, on) in got.iter_mut().zip([true, false]) {
-                    set_panel_prefetch_for_tuning(on);
+                let mut got = [vec![0.0f32; m * n], vec![0.0f32; m * n], vec![0.0f32; m * n]];
+                for (g, mode) in got.iter_mut().zip(modes) {
+                    set_panel_prefetch_for_tuning(mode);
                     sgemm_packed_isa(isa, par, Trans::N, m, 1.0, &a, k, &bp, 0.0, g, n);
                 }
-                let same = got[0].iter().zip(&got[1]).all(|(x, y)| x.to_bits() == y.to_bits());
-                assert!(same, "{isa:?} {par:?} {m}x{n}x{k}: the prefetch changed C");
+                for (g, mode) in got[1..].iter().zip(&modes[1..]) {
+                    let same = got[0].iter().zip(g).all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(same, "{isa:?} {par:?} {m}x{n}x{k}: {mode:?} gave another C than Spread");
+                }
                 assert!(got[0].iter().any(|x| *x != 0.0), "{isa:?} {m}x{n}x{k}: C was not written");
                 cases += 1;
             }

@@ -377,8 +377,8 @@ pub fn microkernel_variant_avx512(v: u32, k: usize, reps: usize) -> f32 {
                     99 => ukernel::microkernel_generic::<crate::simd::Avx512, MR, NV>(
                         k, pa, pb, cp, NR, 1.0, 1.0, MR, NR, cp,
                     ),
-                    0 => ukernel_avx512::kernel_12x32::<0>(k, pa, pb, cp, NR, 1.0, 1.0, MR, NR, cp),
-                    _ => ukernel_avx512::kernel_12x32::<1>(k, pa, pb, cp, NR, 1.0, 1.0, MR, NR, cp),
+                    0 => ukernel_avx512::kernel_12x32::<0>(k, pa, pb, cp, NR, 1.0, 1.0, MR, NR, cp, std::ptr::null()),
+                    _ => ukernel_avx512::kernel_12x32::<1>(k, pa, pb, cp, NR, 1.0, 1.0, MR, NR, cp, std::ptr::null()),
                 }
             }
         }
@@ -420,8 +420,12 @@ pub fn avx512_tile(
         mr: usize, nr: usize,
     ) {
         match form {
-            BroadcastForm::Folded => ukernel_avx512::kernel_12x32::<1>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c),
-            BroadcastForm::Separate => ukernel_avx512::kernel_12x32::<0>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c),
+            BroadcastForm::Folded => {
+                ukernel_avx512::kernel_12x32::<1>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c, std::ptr::null())
+            }
+            BroadcastForm::Separate => {
+                ukernel_avx512::kernel_12x32::<0>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c, std::ptr::null())
+            }
         }
     }
     // SAFETY: AVX-512F checked; the panels hold 12k and 32k floats and C covers `mr` rows of `nr` columns at

@@ -21,7 +21,7 @@
 //! product over a range of columns, for callers that run their own parallel sections.
 
 use super::pack::{pack_a, pack_b, View};
-use super::{params, scale_c, scratch_region, ukernel::microkernel, SendPtr, Trans};
+use super::{params, scale_c, scratch_region, ukernel::microkernel_pf, SendPtr, Trans};
 use crate::simd::{Scalar, Simd};
 use crate::{par, Isa, Par};
 use std::ops::Range;
@@ -275,7 +275,8 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
     // Depth chunk: whole depth blocks (the panels are laid out per block of `kc`), at least one.
     let chunk = ((params::prepacked_a_block_bytes() / (4 * mc_pad)) / kc).max(1) * kc;
     let pa = scratch_region(mc_pad * chunk.min(k));
-    let prefetch = panel_prefetch();
+    let mode = panel_prefetch();
+    let (prefetch, spread) = (mode != PanelPrefetch::Off, mode == PanelPrefetch::Spread);
     'mc: for ic in (0..m).step_by(mc) {
         let mcb = mc.min(m - ic);
         let mcb_pad = mcb.div_ceil(MR) * MR;
@@ -296,8 +297,9 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
                     let pa_block = pa.add((pc - k0) * mcb_pad);
                     // The panel used next (this column panel's next depth block, else the next column panel's
                     // first of this chunk) is not adjacent in memory, and the hardware prefetchers stop at 4 KiB
-                    // pages: ask for it into L2, a share of its cache lines before each row tile, while this one
-                    // computes. Only where that pays ([`panel_prefetch`]): `lines` is 0 otherwise.
+                    // pages: ask for it into L2 while this one computes, each row tile a share of its cache lines
+                    // ([`panel_prefetch`]: spread through the tile's depth loop, or as a burst before it; `lines`
+                    // is 0 when off).
                     let (next, next_kcb) = if !prefetch {
                         (bp.ptr(), 0)
                     } else if pc + kc < k1 {
@@ -311,21 +313,26 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
                     };
                     let (lines, tiles) = (next_kcb * nr / 16, mcb.div_ceil(MR));
                     'mr: for ir in (0..mcb).step_by(MR) {
+                        let t = ir / MR;
                         #[cfg(target_arch = "x86_64")]
-                        {
+                        if !spread {
                             use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
-                            let t = ir / MR;
                             for l in (t * lines / tiles)..((t + 1) * lines / tiles) {
                                 _mm_prefetch::<_MM_HINT_T1>(next.wrapping_add(l * 16) as *const i8);
                             }
                         }
+                        let pf = if spread && lines > 0 {
+                            next.wrapping_add(t * lines / tiles * 16)
+                        } else {
+                            std::ptr::null()
+                        };
                         let c_tile = c.add((ic + ir) * ldc + jr);
                         let c_next = if ir + MR < mcb {
                             c_tile.wrapping_add(MR * ldc)
                         } else {
                             c.wrapping_add(ic * ldc + jr + if pc + kc < k1 { 0 } else { nr })
                         };
-                        microkernel::<S, MR, NV>(
+                        microkernel_pf::<S, MR, NV>(
                             kcb,
                             pa_block.add(ir * kcb),
                             panel,
@@ -336,6 +343,7 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
                             MR.min(mcb - ir),
                             nr_eff,
                             c_next,
+                            pf,
                         );
                     }
                 }
@@ -344,54 +352,95 @@ unsafe fn packed_blocked<S: Simd, const MR: usize, const NV: usize>(
     }
 }
 
-/// Whether [`sgemm_packed`] software-prefetches the next B panel into L2 while the current one computes
-/// (a share of its cache lines before each row tile).
-///
-/// Added on the Xeon of the first sessions, where the panels of the depth-inside-columns order are not adjacent
-/// and the hardware prefetchers stop at 4 KiB pages. On AMD Zen 5 it costs: `tune` with the prefetch on against
-/// off, prepacked B, one thread, three alternating rounds each, training stopped (docs/BENCHMARKS.md):
-/// off was 1.01-1.03x at 64 x {512 x 222, 1440 x 512, 4096 x 263}, 1.06-1.10x at 64 x 4096 x 1024, 1.06-1.13x at
-/// 64 x 4096 x 544, 1.16-1.19x at the LSTM's `dx` (64 x 1024 x 4096); at batch 256 1.03-1.04x (LSTM forward),
-/// 1.00-1.11x (dec544) and 0.98x (`dx`, the one loss). A burst of up to
-/// 85 prefetches before each of the 6 row tiles of a 64-row block seems to queue behind its own demand loads.
-/// So it is off on AMD and on elsewhere (not re-measured on Intel since). `PHASEWISE_PREPACKED_PREFETCH=on|off`
-/// overrides; chosen on first use and cached; an unknown value falls back to the default with a warning on
-/// stderr. `tune prefetch-ab TT M N K` repeats the A/B. Results do not depend on it (a prefetch changes no value).
-pub fn panel_prefetch() -> bool {
-    use std::sync::atomic::Ordering::Relaxed;
-    match PANEL_PREFETCH.load(Relaxed) {
-        1 => return true,
-        2 => return false,
-        _ => {}
+/// How [`sgemm_packed`] software-prefetches the next B panel into L2 while the current one computes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum PanelPrefetch {
+    /// No software prefetch of B.
+    Off,
+    /// A share of the next panel's cache lines as one run of prefetches before each row tile.
+    Burst,
+    /// The same share, two lines every 4 depth steps inside the microkernel's loop, between the FMAs.
+    Spread,
+}
+
+impl PanelPrefetch {
+    pub fn name(self) -> &'static str {
+        match self {
+            PanelPrefetch::Off => "off",
+            PanelPrefetch::Burst => "burst",
+            PanelPrefetch::Spread => "spread",
+        }
     }
-    #[cfg(target_arch = "x86_64")]
-    let default = super::cpu_vendor() != "AuthenticAMD";
-    #[cfg(not(target_arch = "x86_64"))]
-    let default = false;
-    let on = match std::env::var("PHASEWISE_PREPACKED_PREFETCH") {
-        Ok(v) if !v.is_empty() => match v.trim().to_ascii_lowercase().as_str() {
-            "on" => true,
-            "off" => false,
-            _ => {
-                eprintln!(
-                    "warning: PHASEWISE_PREPACKED_PREFETCH={v:?} is not one of on|off; using {}",
-                    if default { "on" } else { "off" }
-                );
-                default
-            }
-        },
+
+    /// `off`, `burst` (also `on`, its earlier name) or `spread`, any case.
+    pub fn parse(s: &str) -> Option<PanelPrefetch> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "off" => Some(PanelPrefetch::Off),
+            "burst" | "on" => Some(PanelPrefetch::Burst),
+            "spread" => Some(PanelPrefetch::Spread),
+            _ => None,
+        }
+    }
+}
+
+/// The B-panel prefetch of [`sgemm_packed`] ([`PanelPrefetch`]): `PHASEWISE_PREPACKED_PREFETCH=off|burst|spread`
+/// if set, else `Spread`.
+///
+/// The panels of the depth-inside-columns order are not adjacent and the hardware prefetchers stop at 4 KiB
+/// pages, so the next panel is asked for while the current one computes. As a burst (up to 85 prefetches
+/// before each of the 6 row tiles of a 64-row block) it helped on the Xeon of the first sessions but cost on
+/// AMD Zen 5, where the burst seems to queue behind the tile's own demand loads: off was 1.06-1.19x faster on
+/// the LSTM-sized products. Spread through the depth loop, on the same Zen 5 (`tune prefetch-ab TT M N K
+/// spread off`, prepacked B, one thread, thread CPU time, alternating rounds, training stopped), it is faster
+/// than off: 1.54-1.59x at 64 x 4096 x 1024 (the LSTM forward), 1.43-1.49x at the LSTM's `dx` (64 x 1024 x
+/// 4096), 1.18-1.40x at 64 x 4096 x 544, 1.15-1.21x at batch 32 and 1.05-1.10x at batch 256, and 1.00-1.03x
+/// on the small layers whose B stays in cache; the AVX2 kernel on that machine 1.19-1.33x on the large ones.
+/// Spread against burst has not been measured on Intel. Chosen on first use and cached; an unknown value
+/// falls back to the default with a warning on stderr. Results do not depend on it (a prefetch changes no
+/// value).
+pub fn panel_prefetch() -> PanelPrefetch {
+    use std::sync::atomic::Ordering::Relaxed;
+    if let Some(m) = from_code(PANEL_PREFETCH.load(Relaxed)) {
+        return m;
+    }
+    let default = PanelPrefetch::Spread;
+    let mode = match std::env::var("PHASEWISE_PREPACKED_PREFETCH") {
+        Ok(v) if !v.is_empty() => PanelPrefetch::parse(&v).unwrap_or_else(|| {
+            eprintln!(
+                "warning: PHASEWISE_PREPACKED_PREFETCH={v:?} is not one of off|burst|spread; using {}",
+                default.name()
+            );
+            default
+        }),
         _ => default,
     };
     // A race of two first calls stores the same value twice.
-    PANEL_PREFETCH.store(if on { 1 } else { 2 }, Relaxed);
-    on
+    PANEL_PREFETCH.store(code(mode), Relaxed);
+    mode
 }
 
-/// 0: not chosen yet; 1: on; 2: off.
+fn code(m: PanelPrefetch) -> u8 {
+    match m {
+        PanelPrefetch::Off => 1,
+        PanelPrefetch::Burst => 2,
+        PanelPrefetch::Spread => 3,
+    }
+}
+
+fn from_code(c: u8) -> Option<PanelPrefetch> {
+    match c {
+        1 => Some(PanelPrefetch::Off),
+        2 => Some(PanelPrefetch::Burst),
+        3 => Some(PanelPrefetch::Spread),
+        _ => None,
+    }
+}
+
+/// 0: not chosen yet; else [`code`] of the mode.
 static PANEL_PREFETCH: std::sync::atomic::AtomicU8 = std::sync::atomic::AtomicU8::new(0);
 
 /// Sets [`panel_prefetch`] for the rest of the process (the `tune` A/B; not for library users).
 #[doc(hidden)]
-pub fn set_panel_prefetch_for_tuning(on: bool) {
-    PANEL_PREFETCH.store(if on { 1 } else { 2 }, std::sync::atomic::Ordering::Relaxed);
+pub fn set_panel_prefetch_for_tuning(mode: PanelPrefetch) {
+    PANEL_PREFETCH.store(code(mode), std::sync::atomic::Ordering::Relaxed);
 }

@@ -42,15 +42,29 @@ pub(crate) unsafe fn microkernel<S: Simd, const MR: usize, const NV: usize>(
     k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
     c_next: *const f32,
 ) {
+    microkernel_pf::<S, MR, NV>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next, std::ptr::null())
+}
+
+/// [`microkernel`], and on the AVX-512 kernel also a prefetch into L2 of `pf` onward, two cache lines per 4
+/// depth steps (null: none; any other address, since prefetches never fault).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+pub(crate) unsafe fn microkernel_pf<S: Simd, const MR: usize, const NV: usize>(
+    k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
+    c_next: *const f32, pf: *const f32,
+) {
     // AVX-512 12 x 32: the hand-scheduled kernel (`ukernel_avx512`). `S::LANES == 16` is AVX-512 only, and the
     // condition is a constant of the instantiation, so the other paths never see the branch.
     #[cfg(target_arch = "x86_64")]
     if S::LANES == 16 && MR == super::ukernel_avx512::MR && NV * S::LANES == super::ukernel_avx512::NR {
         use super::ukernel_avx512::{broadcast_form, kernel_12x32, BroadcastForm};
         return match broadcast_form() {
-            BroadcastForm::Folded => kernel_12x32::<1>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next),
-            BroadcastForm::Separate => kernel_12x32::<0>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next),
+            BroadcastForm::Folded => kernel_12x32::<1>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next, pf),
+            BroadcastForm::Separate => kernel_12x32::<0>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next, pf),
         };
+    }
+    if !pf.is_null() {
+        return microkernel_generic_pf::<S, MR, NV, true>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next, pf);
     }
     microkernel_generic::<S, MR, NV>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next)
 }
@@ -61,6 +75,16 @@ pub(crate) unsafe fn microkernel<S: Simd, const MR: usize, const NV: usize>(
 pub(crate) unsafe fn microkernel_generic<S: Simd, const MR: usize, const NV: usize>(
     k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
     c_next: *const f32,
+) {
+    microkernel_generic_pf::<S, MR, NV, false>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next, std::ptr::null())
+}
+
+/// The generic body; with `PF` it also prefetches two cache lines at `pf` onward into L2 every 4 depth steps.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn microkernel_generic_pf<S: Simd, const MR: usize, const NV: usize, const PF: bool>(
+    k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
+    c_next: *const f32, pf: *const f32,
 ) {
     let lanes = S::LANES;
     let nr_full = NV * lanes;
@@ -76,7 +100,14 @@ pub(crate) unsafe fn microkernel_generic<S: Simd, const MR: usize, const NV: usi
     }
     let mut acc = [[S::zero(); NV]; MR];
     let (mut pa, mut pb) = (pa, pb);
-    for _ in 0..k {
+    for kk in 0..k {
+        #[cfg(target_arch = "x86_64")]
+        if PF && kk % 4 == 0 {
+            use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T1};
+            let line = pf.wrapping_add(kk / 4 * 32) as *const i8;
+            _mm_prefetch::<_MM_HINT_T1>(line);
+            _mm_prefetch::<_MM_HINT_T1>(line.wrapping_add(64));
+        }
         let mut bv = [S::zero(); NV];
         for (v, b) in bv.iter_mut().enumerate() {
             *b = S::load(pb.add(v * lanes));

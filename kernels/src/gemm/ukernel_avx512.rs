@@ -97,9 +97,19 @@ macro_rules! zero_acc {
 }
 
 // The whole depth loop: zero the 24 accumulators (all of them, so every output register is written), `k4`
-// iterations of 4 steps, then `kr` single steps. Reads memory only.
+// iterations of 4 steps, then `kr` single steps. Reads memory only. The second form also asks for two cache
+// lines at `pf` into L2 in every 4-step iteration (`pf` advancing 128 bytes), spreading the prefetch of the
+// next B panel through the FMAs instead of issuing it as one burst before the tile.
 macro_rules! depth_loop {
     ($row:ident, $rows:tt, $k4:ident, $kr:ident, $pa:ident, $pb:ident, $acc:ident) => {
+        depth_loop!(@asm $row, $rows, $k4, $kr, $pa, $pb, $acc, "", ;)
+    };
+    ($row:ident, $rows:tt, $k4:ident, $kr:ident, $pa:ident, $pb:ident, $acc:ident, $pf:ident) => {
+        depth_loop!(@asm $row, $rows, $k4, $kr, $pa, $pb, $acc,
+            "prefetcht1 byte ptr [{pf}]\nprefetcht1 byte ptr [{pf} + 64]\nadd {pf}, 128\n",
+            ; pf = inout(reg) $pf => _,)
+    };
+    (@asm $row:ident, $rows:tt, $k4:ident, $kr:ident, $pa:ident, $pb:ident, $acc:ident, $pfi:expr, ; $($pfop:tt)*) => {
         asm!(
             zero_acc!(),
             "test {k4}, {k4}",
@@ -108,6 +118,7 @@ macro_rules! depth_loop {
             "2:",
             step!($row, 0, $rows),
             step!($row, 1, $rows),
+            $pfi,
             step!($row, 2, $rows),
             step!($row, 3, $rows),
             "add {pa}, 192",
@@ -128,6 +139,7 @@ macro_rules! depth_loop {
             kr = inout(reg) $kr => _,
             pa = inout(reg) $pa => _,
             pb = inout(reg) $pb => _,
+            $($pfop)*
             out("zmm0") $acc[0], out("zmm1") $acc[1], out("zmm2") $acc[2], out("zmm3") $acc[3],
             out("zmm4") $acc[4], out("zmm5") $acc[5], out("zmm6") $acc[6], out("zmm7") $acc[7],
             out("zmm8") $acc[8], out("zmm9") $acc[9], out("zmm10") $acc[10], out("zmm11") $acc[11],
@@ -208,7 +220,7 @@ pub fn broadcast_form() -> BroadcastForm {
 #[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn kernel_12x32<const VARIANT: u32>(
     k: usize, pa: *const f32, pb: *const f32, c: *mut f32, ldc: usize, alpha: f32, beta: f32, mr: usize, nr: usize,
-    c_next: *const f32,
+    c_next: *const f32, pf: *const f32,
 ) {
     debug_assert!((1..=MR).contains(&mr) && (1..=NR).contains(&nr));
     // Ask for the next tile's C now (see `microkernel_generic`): prefetches never fault.
@@ -219,7 +231,24 @@ pub(crate) unsafe fn kernel_12x32<const VARIANT: u32>(
     }
     let mut acc = [_mm512_setzero_ps(); 24];
     let (k4, kr) = (k / 4, k % 4);
-    if VARIANT == 0 {
+    if !pf.is_null() {
+        let pf = pf as *const i8;
+        if VARIANT == 0 {
+            if mr > 8 {
+                depth_loop!(row_bc, 12, k4, kr, pa, pb, acc, pf);
+            } else if mr > 4 {
+                depth_loop!(row_bc, 8, k4, kr, pa, pb, acc, pf);
+            } else {
+                depth_loop!(row_bc, 4, k4, kr, pa, pb, acc, pf);
+            }
+        } else if mr > 8 {
+            depth_loop!(row_emb, 12, k4, kr, pa, pb, acc, pf);
+        } else if mr > 4 {
+            depth_loop!(row_emb, 8, k4, kr, pa, pb, acc, pf);
+        } else {
+            depth_loop!(row_emb, 4, k4, kr, pa, pb, acc, pf);
+        }
+    } else if VARIANT == 0 {
         if mr > 8 {
             depth_loop!(row_bc, 12, k4, kr, pa, pb, acc);
         } else if mr > 4 {
