@@ -13,7 +13,7 @@
 # Run it again after an interruption and it goes on where it stopped: a stage whose model.safetensors exists
 # is skipped, and one with only a checkpoint continues with --resume (same options, same result). Every
 # stage trains on the cache's train split only, so a style held out with `data build --holdout-style` stays
-# unseen. On 2 cores the default schedule takes about 2 hours, most of it the sampler.
+# unseen. On 2 cores the default schedule takes about 2.5 hours, most of it the sampler.
 # Environment (each optional):
 #   PHASEWISE        the command to run (default: cargo run --release --quiet -p phasewise-tools --)
 #   PARTS            body parts: 1, 2 or 5 (default 2)
