@@ -391,10 +391,13 @@ impl PanelPrefetch {
 /// before each of the 6 row tiles of a 64-row block) it helped on the Xeon of the first sessions but cost on
 /// AMD Zen 5, where the burst seems to queue behind the tile's own demand loads: off was 1.06-1.19x faster on
 /// the LSTM-sized products. Spread through the depth loop, on the same Zen 5 (`tune prefetch-ab TT M N K
-/// spread off`, prepacked B, one thread, thread CPU time, alternating rounds, training stopped), it is faster
-/// than off: 1.54-1.59x at 64 x 4096 x 1024 (the LSTM forward), 1.43-1.49x at the LSTM's `dx` (64 x 1024 x
-/// 4096), 1.18-1.40x at 64 x 4096 x 544, 1.15-1.21x at batch 32 and 1.05-1.10x at batch 256, and 1.00-1.03x
-/// on the small layers whose B stays in cache; the AVX2 kernel on that machine 1.19-1.33x on the large ones.
+/// spread off`, prepacked B, one thread, thread CPU time, 3-6 alternating rounds a shape over two runs, training
+/// stopped, the VM's neighbours not), it is faster than off in nearly every round: 1.14-1.59x at 64 x 4096 x
+/// 1024 (the LSTM forward), 1.12-1.49x at the LSTM's `dx` (64 x 1024 x 4096), 1.18-1.40x at 64 x 4096 x 544,
+/// 1.07-1.59x at batch 32, 1.05-1.15x at 256 x 4096 x 1024 and 0.96-1.10x at 256 x 4096 x 544, 1.00-1.03x on
+/// the small layers whose B stays in cache; the AVX2 kernel on that machine 1.14-1.35x at batch 64 and
+/// 1.00-1.04x at 256. (Limiting the prefetch to the first tiles that cover the panel, so that no tile repeats
+/// another's lines at batch 256, measured no better.)
 /// Spread against burst has not been measured on Intel. Chosen on first use and cached; an unknown value
 /// falls back to the default with a warning on stderr. Results do not depend on it (a prefetch changes no
 /// value).
