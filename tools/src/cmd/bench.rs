@@ -389,9 +389,10 @@ fn model_configs(a: &ModelArgs) -> Result<Vec<String>> {
     Ok(v)
 }
 
-/// `, AuthenticAMD, AVX-512 broadcasts separate, L1d 48 KiB, L2 1024 KiB (cpuid)`: the CPU vendor, the AVX-512
-/// kernel's broadcast form (`phasewise_kernels::gemm::broadcast_form`) and the caches the blocking is sized
-/// from, so a table says which kernel schedule and blocking it timed.
+/// `, AuthenticAMD, AVX-512 broadcasts separate, B-panel prefetch spread, L1d 48 KiB, L2 1024 KiB (cpuid)`: the
+/// CPU vendor, the AVX-512 kernel's broadcast form (`phasewise_kernels::gemm::broadcast_form`), the prepacked
+/// product's B-panel prefetch (`prepacked::panel_prefetch`) and the caches the blocking is sized from, so a
+/// table says which kernel schedule and blocking it timed.
 fn cpu_line() -> String {
     #[cfg(target_arch = "x86_64")]
     {
@@ -401,9 +402,15 @@ fn cpu_line() -> String {
         } else {
             String::new()
         };
+        let pf = phasewise_kernels::gemm::prepacked::panel_prefetch().name();
         let c = phasewise_kernels::gemm::params::caches();
         let src = if c.detected { "cpuid" } else { "not reported: tuned defaults" };
-        format!(", {}{form}, L1d {} KiB, L2 {} KiB ({src})", cpu_vendor(), c.l1d >> 10, c.l2 >> 10)
+        format!(
+            ", {}{form}, B-panel prefetch {pf}, L1d {} KiB, L2 {} KiB ({src})",
+            cpu_vendor(),
+            c.l1d >> 10,
+            c.l2 >> 10
+        )
     }
     #[cfg(not(target_arch = "x86_64"))]
     String::new()
