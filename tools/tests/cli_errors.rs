@@ -442,3 +442,45 @@ fn train_sampler_refuses_bad_rates_lengths_and_schedules() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `checkpoint relocate` rewrites the paths a checkpoint's config names and leaves every weight as it was
+/// (`checkpoint diff` reports 0); a prefix with a quote, or a file that is not a checkpoint, is refused with the
+/// file untouched.
+#[test]
+fn checkpoint_relocate_rewrites_paths_and_keeps_the_weights() {
+    let d = temp_dir("relocate");
+    let shipped = repo().join("assets/models/phasewise-2part/sampler.safetensors");
+    let moved = d.join("sampler.safetensors");
+    std::fs::copy(&shipped, &moved).unwrap();
+    let (p, m) = (shipped.to_str().unwrap(), moved.to_str().unwrap());
+    let o = run(&["checkpoint", "relocate", m, "--from", "assets/models/", "--to", "models/"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    assert!(text(&o.stdout).contains("rewritten"), "{}", text(&o.stdout));
+    let header = |f: &Path| {
+        let b = std::fs::read(f).unwrap();
+        let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+        String::from_utf8_lossy(&b[8..8 + n]).into_owned()
+    };
+    let (before, after) = (header(&shipped), header(&moved));
+    assert!(before.contains("assets/models/phasewise-2part/moe.safetensors"), "the fixture names its BPMoE");
+    assert!(!after.contains("assets/models/") && after.contains("models/phasewise-2part/moe.safetensors"));
+    let o = run(&["checkpoint", "diff", p, m, "--json"]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let last = text(&o.stdout).lines().last().unwrap().to_string();
+    assert_eq!(last, r#"{"max_abs":0.0,"max_rel":0.0}"#, "the weights changed");
+    // Nothing left to rewrite: the file is left as it is.
+    let again = std::fs::read(&moved).unwrap();
+    let o = run(&["checkpoint", "relocate", m, "--from", "assets/models/", "--to", "models/"]);
+    assert!(o.status.success() && text(&o.stdout).contains("unchanged"));
+    assert_eq!(std::fs::read(&moved).unwrap(), again);
+    mistake(&["checkpoint", "relocate", m, "--from", "a\"b", "--to", "x/"], "quote", Some(&d), Some(&moved));
+    let readme = d.join("README.md");
+    std::fs::copy(repo().join("README.md"), &readme).unwrap();
+    let r = readme.to_str().unwrap();
+    mistake(
+        &["checkpoint", "relocate", r, "--from", "/", "--to", "x/"],
+        "cannot read the checkpoint",
+        Some(&d),
+        Some(&readme),
+    );
+}
