@@ -45,8 +45,9 @@ pub(crate) unsafe fn microkernel<S: Simd, const MR: usize, const NV: usize>(
     microkernel_pf::<S, MR, NV>(k, pa, pb, c, ldc, alpha, beta, mr, nr, c_next, std::ptr::null())
 }
 
-/// [`microkernel`], and on the AVX-512 kernel also a prefetch into L2 of `pf` onward, two cache lines per 4
-/// depth steps (null: none; any other address, since prefetches never fault).
+/// [`microkernel`], and also a prefetch into L2 of `pf` onward, two cache lines per 4 depth steps, in the
+/// AVX-512 asm loop and in the generic body alike (null: none; any other address, since prefetches never
+/// fault).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 pub(crate) unsafe fn microkernel_pf<S: Simd, const MR: usize, const NV: usize>(
