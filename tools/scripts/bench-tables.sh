@@ -1,7 +1,7 @@
 #!/bin/sh
 # Reruns the benchmarks docs/BENCHMARKS.md reports and writes each printed table to OUT/<what>.txt
 # (gemm: SGEMM against matrixmultiply and the FMA peak; infer: frame latency and throughput against the
-# roofline; train: seconds per training step against the FMA peak).
+# roofline; train: seconds per training step against the FMA peak, then each stage's GEMM profile).
 #
 # Usage: tools/scripts/bench-tables.sh OUT [gemm] [infer] [train]   (default: all three)
 #
@@ -37,6 +37,11 @@ for what in $whats; do
     esac
     # Written whole or not at all: a failed run leaves the previous table.
     # shellcheck disable=SC2086 # $phasewise and $mode are word lists on purpose
-    $phasewise bench "$what" $mode >"$out/$what.txt.tmp"
+    extra=""
+    if [ "$what" = train ]; then
+        extra="--gemm-profile" # where each stage's one-thread step spends its time, after the timings
+    fi
+    # shellcheck disable=SC2086
+    $phasewise bench "$what" $mode $extra >"$out/$what.txt.tmp"
     mv "$out/$what.txt.tmp" "$out/$what.txt"
 done

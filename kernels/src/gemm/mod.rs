@@ -34,7 +34,7 @@ use std::cell::RefCell;
 use ukernel::microkernel;
 
 /// Whether an operand is used as stored (`N`) or transposed (`T`).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Trans {
     N,
     T,
@@ -72,21 +72,33 @@ pub fn sgemm_with(
     isa: Isa, blk: Blocking, par: Par, ta: Trans, tb: Trans, m: usize, n: usize, k: usize, alpha: f32, a: &[f32],
     lda: usize, b: &[f32], ldb: usize, beta: f32, c: &mut [f32], ldc: usize,
 ) {
+    let t0 = crate::profile::start();
+    let kind = sgemm_body(isa, blk, par, ta, tb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
+    crate::profile::record(t0, || crate::profile::GemmShape { kind, ta, tb, m, n, k });
+}
+
+/// [`sgemm_with`] without the tally; says which algorithm ran.
+#[allow(clippy::too_many_arguments)]
+fn sgemm_body(
+    isa: Isa, blk: Blocking, par: Par, ta: Trans, tb: Trans, m: usize, n: usize, k: usize, alpha: f32, a: &[f32],
+    lda: usize, b: &[f32], ldb: usize, beta: f32, c: &mut [f32], ldc: usize,
+) -> crate::profile::GemmKind {
+    use crate::profile::GemmKind;
     assert!(isa.available(), "sgemm: the CPU does not support the {} path", isa.name());
     check_operand("A", a.len(), ta, m, k, lda);
     check_operand("B", b.len(), tb, k, n, ldb);
     check_operand("C", c.len(), Trans::N, m, n, ldc);
     if m == 0 || n == 0 {
-        return;
+        return GemmKind::Blocked;
     }
     if k == 0 || alpha == 0.0 {
         scale_c(m, n, beta, c, ldc);
-        return;
+        return GemmKind::Blocked;
     }
     let (mr, nr) = params::tile(isa);
     let blk = Blocking { mc: blk.mc.max(1).div_ceil(mr) * mr, kc: blk.kc.max(1), nc: blk.nc.max(1).div_ceil(nr) * nr };
     if gemv::try_gemv(isa, par, ta, tb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc) {
-        return;
+        return GemmKind::Gemv;
     }
 
     let flops = 2.0 * m as f64 * n as f64 * k as f64;
@@ -118,6 +130,7 @@ pub fn sgemm_with(
             }
         }
     });
+    GemmKind::Blocked
 }
 
 /// A raw pointer that may cross to another thread: the parts it is used for are disjoint.

@@ -6,6 +6,9 @@
 //! the model's own working-set size, 1 and 2 threads), then validate each configuration before timing it
 //! (`phasewise::bench`), and give every figure as a fraction of its roofline: time = max(bytes read /
 //! bandwidth, FLOPs / FMA peak) for the same thread count, from the model's own weight bytes and FLOPs.
+//! `bench train --gemm-profile` then runs one-thread steps of each stage under the kernels' GEMM tally
+//! (`phasewise_kernels::profile`) and prints each product shape's share of the step and its GFLOP/s, and the
+//! time outside the products (JSON rows `train_gemm_profile`).
 //!
 //! `bench gemm` first measures the machine itself (FMA peak per ISA and read bandwidth, 1 and 2 threads), then
 //! for each ISA path, shape and thread count validates our SGEMM against the f64 definition and times it, side
@@ -50,6 +53,10 @@ struct TrainArgs {
     /// Batch sizes to measure, comma-separated (default 32 and 64; 32 with --quick).
     #[arg(long, value_delimiter = ',')]
     batch: Vec<usize>,
+    /// Also tally the GEMM calls of one-thread steps of each stage by shape, and print where the step's time
+    /// goes: each shape's share and GFLOP/s, and the time outside the products.
+    #[arg(long)]
+    gemm_profile: bool,
 }
 
 #[derive(clap::Args)]
@@ -658,6 +665,7 @@ fn train(t: TrainArgs) -> Result<()> {
     }
     let mut peak = probe_peak(&out, if a.quick { 0.3 } else { 1.5 });
     let mut rows = Vec::new();
+    let mut profiles = Vec::new();
     for config in &configs {
         let m = Model::new(config, 1).expect("config checked");
         for &b in &batches {
@@ -698,6 +706,10 @@ fn train(t: TrainArgs) -> Result<()> {
                         eprintln!("  measured {what}: {best:.3} s");
                     }
                 }
+                if t.gemm_profile {
+                    let mut pt = p1.clone();
+                    profiles.push((config.clone(), stage, b, gemm_profile(&m, stage, b, frames, &mut pt)));
+                }
             }
         }
     }
@@ -719,5 +731,84 @@ fn train(t: TrainArgs) -> Result<()> {
             ),
         );
     }
+    for (config, stage, b, prof) in profiles {
+        print_gemm_profile(&out, &config, stage, b, &prof, peak[0]);
+    }
     Ok(())
+}
+
+/// The GEMM tally of one-thread training steps ([`phasewise_kernels::profile`]): seconds per step, and each
+/// shape's calls and seconds per step.
+struct GemmProfile {
+    step_s: f64,
+    shapes: Vec<(phasewise_kernels::profile::GemmShape, f64, f64)>,
+}
+
+/// Runs one-thread steps (batch split, with updates) under the GEMM tally, after one untallied step.
+fn gemm_profile(m: &Model, stage: &str, batch: usize, frames: usize, params: &mut Params) -> GemmProfile {
+    use phasewise_kernels::profile;
+    let mut step = Step::new(stage, m, batch, frames, 1, "batch");
+    step.run(m, params, true);
+    let steps = 3;
+    let _ = profile::take();
+    profile::set_enabled(true);
+    let t0 = std::time::Instant::now();
+    for _ in 0..steps {
+        step.run(m, params, true);
+    }
+    let step_s = t0.elapsed().as_secs_f64() / steps as f64;
+    profile::set_enabled(false);
+    let n = steps as f64;
+    let shapes = profile::take().into_iter().map(|(s, t)| (s, t.calls as f64 / n, t.seconds / n)).collect();
+    GemmProfile { step_s, shapes }
+}
+
+/// The profile's table: the shapes holding the most time (the rest summed), then the products' total and
+/// the time outside them; GFLOP/s against the one-thread FMA peak.
+fn print_gemm_profile(out: &Out, config: &str, stage: &str, batch: usize, p: &GemmProfile, peak1: f64) {
+    let tr = |t: phasewise_kernels::Trans| if t == phasewise_kernels::Trans::N { "N" } else { "T" };
+    let (gemm_s, gemm_flops) =
+        p.shapes.iter().fold((0.0, 0.0), |(s, f), (sh, calls, secs)| (s + secs, f + sh.flops() * calls));
+    if !out.json {
+        println!(
+            "gemm profile: train {stage} {config} B={batch} thr 1: {:.3} s/step, of which the products {:.3} s ({:.0}%, {:.1} GFLOP/s = {:.0}% of peak) and the rest {:.3} s",
+            p.step_s,
+            gemm_s,
+            100.0 * gemm_s / p.step_s,
+            gemm_flops / gemm_s / 1e9,
+            100.0 * gemm_flops / gemm_s / 1e9 / peak1,
+            p.step_s - gemm_s
+        );
+    }
+    let shown = 14;
+    for (i, (sh, calls, secs)) in p.shapes.iter().enumerate() {
+        if !out.json && i >= shown {
+            break;
+        }
+        let gf = sh.flops() * calls / secs / 1e9;
+        out.emit(
+            json!({"what": "train_gemm_profile", "stage": stage, "config": config, "batch": batch, "threads": 1,
+                "kind": sh.kind.name(), "ta": tr(sh.ta), "tb": tr(sh.tb), "m": sh.m, "n": sh.n, "k": sh.k,
+                "calls_per_step": calls, "s_per_step": secs, "share_of_step": secs / p.step_s, "gflops": gf,
+                "peak_fraction": gf / peak1, "step_s": p.step_s}),
+            format!(
+                    "  {:<9} {}{} {:>5} x {:>5} x {:>5}  {:>7.1} calls  {:7.2} ms/step {:5.1}%  {:6.1} GFLOP/s {:4.0}% of peak",
+                    sh.kind.name(),
+                    tr(sh.ta),
+                    tr(sh.tb),
+                    sh.m,
+                    sh.n,
+                    sh.k,
+                    calls,
+                    secs * 1e3,
+                    100.0 * secs / p.step_s,
+                    gf,
+                100.0 * gf / peak1
+            ),
+        );
+    }
+    if !out.json && p.shapes.len() > shown {
+        let rest: f64 = p.shapes[shown..].iter().map(|e| e.2).sum();
+        println!("  {} more shapes: {:.2} ms/step {:.1}%", p.shapes.len() - shown, rest * 1e3, 100.0 * rest / p.step_s);
+    }
 }
