@@ -144,23 +144,10 @@ impl ExpertLinear {
             }
         }
         if let Some(g) = g {
-            // dW (K*Out, In) += Sᵀ (K*Out, B) · x (B, In)
-            sgemm(
-                self.par,
-                Trans::T,
-                Trans::N,
-                ko,
-                self.input,
-                bsz,
-                1.0,
-                &cache.scaled,
-                ko,
-                &cache.x,
-                self.input,
-                1.0,
-                g.get_mut(self.w),
-                self.input,
-            );
+            // dW (K*Out, In) += Sᵀ (K*Out, B) · x (B, In): now, or stacked with the other frames' when the
+            // caller defers the weight-gradient products (one deep GEMM per rollout instead of one of depth B
+            // per frame, which reads and writes all of dW each time).
+            g.add_outer(self.par, self.w, ko, self.input, bsz, &cache.scaled, &cache.x);
             kv::sum_rows_into(&cache.scaled, g.get_mut(self.b));
         }
         if dx.is_empty() {

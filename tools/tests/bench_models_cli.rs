@@ -3,8 +3,9 @@
 //! fraction is a ratio of two timings taken moments apart (the frame and the bandwidth/FMA probes), so it has
 //! no upper bound here: on a loaded machine the probe can read a fifth of the idle bandwidth and the fraction
 //! exceed 4 (measured in a CI run beside a training), and no test asserts a timing.
-//! And a wrong `--config` is one `error:` line. (`bench train` runs for tens of seconds even with `--quick`; it
-//! shares this output code and is exercised by hand, see docs/BENCHMARKS.md.)
+//! And a wrong `--config` is one `error:` line. (`bench train` runs for tens of seconds even with `--quick`; its
+//! timings share this output code and are exercised by hand, see docs/BENCHMARKS.md. Its `--gemm-profile` is
+//! tested on a small BPMoE batch, which takes seconds.)
 
 use std::process::Command;
 
@@ -48,5 +49,39 @@ fn bench_wrong_config_is_one_error_line() {
         assert!(!out.status.success());
         assert_eq!(err.lines().count(), 1, "{err}");
         assert!(err.starts_with("error: ") && err.contains("small or paper"), "{err}");
+    }
+}
+
+/// `bench train --gemm-profile` on the BPMoE at batch 8: one JSON row per GEMM shape of a one-thread step, whose
+/// products add up to no more than the step that contains them; and the BPMoE's weight gradients come as one
+/// product per weight over the whole rollout (depth = batch x 24 rollout steps), not one per frame of depth 8.
+#[test]
+fn bench_train_gemm_profile_tallies_the_bpmoe_step() {
+    let out = Command::new(BIN)
+        .args(["bench", "train", "--quick", "--json", "--stage", "bpmoe", "--batch", "8", "--gemm-profile"])
+        .output()
+        .expect("the phasewise binary runs");
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "bench train failed: {}", String::from_utf8_lossy(&out.stderr));
+    let rows: Vec<serde_json::Value> = stdout
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap_or_else(|e| panic!("not JSON ({e}): {l}")))
+        .filter(|v| v["what"] == "train_gemm_profile")
+        .collect();
+    assert!(rows.len() >= 5, "too few shapes:\n{stdout}");
+    let mut share = 0.0;
+    for r in &rows {
+        let calls = r["calls_per_step"].as_f64().unwrap();
+        let s = r["s_per_step"].as_f64().unwrap();
+        assert!(calls > 0.0 && s.is_finite() && s >= 0.0, "{r}");
+        assert!(r["kind"] != "gemv", "the BPMoE at batch 8 has no matrix-vector product: {r}");
+        share += r["share_of_step"].as_f64().unwrap();
+    }
+    assert!(share > 0.0 && share <= 1.0 + 1e-9, "the products take {share} of the step that contains them");
+    let dw: Vec<_> = rows.iter().filter(|r| r["ta"] == "T" && r["tb"] == "N").collect();
+    assert!(!dw.is_empty(), "no weight-gradient product (T x N):\n{stdout}");
+    for r in dw {
+        assert_eq!(r["k"].as_u64(), Some(8 * 24), "a weight gradient not stacked over the rollout: {r}");
+        assert!(r["calls_per_step"].as_f64().unwrap() <= 2.0, "one product per weight: {r}");
     }
 }

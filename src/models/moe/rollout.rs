@@ -279,6 +279,9 @@ impl Rollout {
         self.d_pos.resize(b * jn * 3, 0.0);
         let mut d_gt_t = Vec::new();
         let mut d_gt_t1 = Vec::new();
+        // Every frame's weight-gradient products are stacked and added in one GEMM per weight after the loop
+        // (`Grads::defer_outer_products`): per frame their depth is only the batch.
+        let started_deferring = g.defer_outer_products();
         for t in (0..steps).rev() {
             // d_state holds the gradient on x_{t+1} from step t+1's input; add this step's loss gradients.
             let next = std::mem::take(&mut self.states[t + 1]);
@@ -344,6 +347,9 @@ impl Rollout {
                 }
             }
             std::mem::swap(&mut self.d_state, &mut self.d_state_prev);
+        }
+        if started_deferring {
+            g.flush_outer_products(moe.decoder.e1.par);
         }
         if let Some(d) = dinputs {
             if !d.state0.is_empty() {
