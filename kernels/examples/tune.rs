@@ -5,7 +5,8 @@
 //! broadcasts, 99 = the generic body) against the FMA probe; `... tune -- ukernel-ab K [rounds]` alternates the
 //! generic body and the asm kernel in one process; `... tune -- scale NN 1024 1024 1024 [kc mc [nc]]` times 1 against 2
 //! threads by wall time; `... tune -- prefetch-ab NT 64 4096 1024` times the prepacked product with its B-panel
-//! prefetch on against off.
+//! prefetch on against off; `... tune -- cold NN 32 2048 288` times the prepacked product with B in the caches
+//! against B evicted before each call.
 use phasewise_kernels::bench::{strided_sgemm, validate, Operands, Shape};
 use phasewise_kernels::gemm::prepacked::PanelPrefetch;
 use phasewise_kernels::gemm::{params, sgemm_with, Blocking, PackedB, Trans};
@@ -182,6 +183,50 @@ fn main() {
         };
         let (g1, g2) = compare(&s, &mut o, thread_cpu, run, |o| run_prepacked(&s, o, &bp));
         println!("{}: packed per call {g1:.1} GFLOP/s, prepacked {g2:.1}: {:.2}x", label(isa, &s, blk), g2 / g1);
+        return;
+    }
+    if a[1] == "cold" {
+        // `tune cold TT M N K`: the prepacked product with its packed B resident in the caches (the same call
+        // repeated) against B evicted before each call (a 96 MiB buffer, three times the L3, read in between
+        // and not timed), one thread, thread CPU time, alternating. A training step touches every weight once
+        // per rollout frame and all the others in between, so its products meet the second case.
+        let (isa, s, blk, mut o, bp) = prepacked_case(&a, "cold");
+        let mut evict = vec![1.0f32; 24 << 20];
+        let mut sink = 0.0f32;
+        let hot = |o: &mut Operands| run_prepacked(&s, o, &bp);
+        let (mut b_hot, mut b_cold) = (f64::INFINITY, f64::INFINITY);
+        hot(&mut o);
+        validate(&s, &o, &o.c).unwrap();
+        let t0 = std::time::Instant::now();
+        while t0.elapsed().as_secs_f64() < 4.0 {
+            let c = thread_cpu();
+            hot(&mut o);
+            let t = thread_cpu() - c;
+            if t > 0.0 {
+                b_hot = b_hot.min(t);
+            }
+            for x in evict.iter_mut().step_by(16) {
+                *x += 1.0;
+                sink += *x;
+            }
+            let c = thread_cpu();
+            hot(&mut o);
+            let t = thread_cpu() - c;
+            if t > 0.0 {
+                b_cold = b_cold.min(t);
+            }
+        }
+        std::hint::black_box(sink);
+        let g = |t: f64| 2.0 * (s.m * s.n * s.k) as f64 / t / 1e9;
+        let mb = bp.bytes() as f64 / (1 << 20) as f64;
+        println!(
+            "{} (packed B {mb:.2} MiB): B in cache {:.1} GFLOP/s, B evicted {:.1} ({:.1} GB/s of B): {:.2}x",
+            label(isa, &s, blk),
+            g(b_hot),
+            g(b_cold),
+            bp.bytes() as f64 / b_cold / 1e9,
+            b_hot / b_cold
+        );
         return;
     }
     if a[1] == "prefetch-ab" {
