@@ -5,7 +5,7 @@
 #
 # Usage: tools/scripts/bench-tables.sh OUT [gemm] [infer] [train]   (default: all three)
 #
-# About 10 minutes on an idle 2-core machine; on a shared one, run it in a quiet window (the tables carry
+# About 15 minutes on an idle 2-core machine; on a shared one, run it in a quiet window (the tables carry
 # the probes of their own run, so fractions stay comparable, absolute figures do not).
 # Environment (each optional):
 #   PHASEWISE  the command to run (default: cargo run --release --quiet -p phasewise-tools --)
