@@ -131,9 +131,17 @@ fn a_batch_equals_its_single_runs() {
         ..Request::new(f.run.clone(), 30, f.walk.clone(), 150, 5, f.walk.clone())
     };
     reqs[2].edits = Edits::none().amplitude("arms", 2.0).frequency("rest", 0.5);
+    // The batch computes each distinct style input once: characters 0 and 1 share the wave clip, 2 has the
+    // walk, 3 the wave from another start frame, 4 the wave with the walk's arms swapped in, and 5 the plain
+    // wave again after that swap.
+    let mut later = request(5);
+    later.style_start = 20;
+    let mut swapped = request(5);
+    swapped.swaps.push(StyleSwap { part: "arms".into(), clip: f.walk.clone(), start: 0 });
+    reqs.extend([later, swapped, request(5)]);
     let singles: Vec<Vec<Frame>> = reqs.iter().cloned().map(run).collect();
     let mut batch = BatchTransition::start(&f.model, reqs).unwrap();
-    assert_eq!(batch.batch(), 3);
+    assert_eq!(batch.batch(), 6);
     let out = batch.run();
     for (b, (x, y)) in out.iter().zip(&singles).enumerate() {
         // One GEMM over 3 rows instead of three over 1 row sums in another order: float rounding only.
@@ -141,6 +149,8 @@ fn a_batch_equals_its_single_runs() {
         assert!(d < 1e-4, "character {b}: batch and single runs differ by {d}");
     }
     assert!(max_diff(&out[0], &out[1]) > 1e-6, "different seeds in one batch gave the same frames");
+    assert!(max_diff(&out[0], &out[3]) > 1e-6, "another style start frame gave the same frames");
+    assert!(max_diff(&out[0], &out[4]) > 1e-6, "a swapped part's style gave the same frames");
 }
 
 #[test]

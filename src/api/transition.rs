@@ -285,7 +285,27 @@ struct Character {
     land: bool,
 }
 
-fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiError> {
+/// The style inputs a batch's start has computed, by style clip (as bound) and start frame. Running the phase
+/// autoencoder over a clip's 120 style frames is most of a transition's start (about 60 ms of one core for
+/// the shipped bundle); a crowd of characters that share a few style clips pays it once per clip.
+#[derive(Default)]
+struct StyleMemo {
+    done: Vec<(Clip, usize, Vec<f32>)>,
+}
+
+impl StyleMemo {
+    /// [`style_of`], or its earlier result for an equal clip and start.
+    fn style_of(&mut self, model: &Model, c: &BoundClip, start: usize) -> Result<Vec<f32>, ApiError> {
+        if let Some((_, _, s)) = self.done.iter().find(|(clip, st, _)| *st == start && *clip == c.clip) {
+            return Ok(s.clone());
+        }
+        let s = style_of(model, c, start)?;
+        self.done.push((c.clip.clone(), start, s.clone()));
+        Ok(s)
+    }
+}
+
+fn prepare(model: &Model, req: Request, memo: &mut StyleMemo) -> Result<(Prepared, Character), ApiError> {
     if req.length == 0 || req.length > MAX_LENGTH {
         return Err(ApiError::Length { length: req.length, max: MAX_LENGTH });
     }
@@ -300,7 +320,7 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
     frame_in("target", "the target", req.target_frame, target.len(), 0)?;
     let style_clip = bridge::bind(model, req.style, "style")?;
     same_joints(&context, &style_clip)?;
-    let mut style = style_of(model, &style_clip, req.style_start)?;
+    let mut style = memo.style_of(model, &style_clip, req.style_start)?;
     let mut swapped = vec![false; model.part_names().len()];
     for sw in req.swaps {
         let k = part_index(model, &sw.part)?;
@@ -310,7 +330,7 @@ fn prepare(model: &Model, req: Request) -> Result<(Prepared, Character), ApiErro
         swapped[k] = true;
         let donor = bridge::bind(model, sw.clip, &format!("style swap of part {}", sw.part))?;
         same_joints(&context, &donor)?;
-        let d = style_of(model, &donor, sw.start)?;
+        let d = memo.style_of(model, &donor, sw.start)?;
         bridge::swap_part(model, &mut style, &d, k);
     }
     let pose = &model.decoder.pose;
@@ -683,8 +703,9 @@ impl<'m> BatchTransition<'m> {
         }
         let mut preps = Vec::with_capacity(requests.len());
         let mut chars = Vec::with_capacity(requests.len());
+        let mut memo = StyleMemo::default();
         for (i, r) in requests.into_iter().enumerate() {
-            let (p, c) = prepare(model, r).map_err(|e| e.of_character(i))?;
+            let (p, c) = prepare(model, r, &mut memo).map_err(|e| e.of_character(i))?;
             preps.push(p);
             chars.push(c);
         }
