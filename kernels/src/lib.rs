@@ -7,7 +7,7 @@
 //! * [`fused`]: inference epilogues (bias + activation, expert blend, LSTM cell, weight-blended gemv),
 //! * [`bf16`](mod@bf16): bf16-stored matrices and their matrix-vector product (`vdpbf16ps` where the CPU has it),
 //! * [`bench`](mod@bench): the machine probes (FMA peak, read bandwidth) and validate-then-time used by the benchmarks,
-//! * [`profile`]: an opt-in tally of GEMM calls by shape (where a workload's products spend their time).
+//! * [`gemm::profile`]: an opt-in tally of GEMM calls by shape (where a workload's products spend their time).
 //!
 //! # Dispatch
 //! Every kernel has an AVX-512F, an AVX2+FMA and a scalar path, written once as a generic body over the
@@ -44,7 +44,6 @@ pub mod fused;
 pub mod gemm;
 pub mod im2col;
 pub mod par;
-pub mod profile;
 pub mod simd;
 pub mod vec;
 

@@ -9,6 +9,7 @@
 //!   when `m >= n`, else columns, aligned to MR / NR) that each run the sequential algorithm.
 //! * Prepacked B ([`prepacked`]): a weight matrix packed once into the panel layout ([`PackedB`]) and
 //!   multiplied by [`sgemm_packed`] without packing it again (inference at batch B).
+//! * Tally ([`profile`]): off by default; on, every call is counted and timed under its shape.
 //! * Memory: the packing buffers are per-thread scratch (`scratch_region`) that only grows, so steady-state calls with
 //!   repeating shapes do not touch the heap (test `steady_state_does_not_allocate`).
 
@@ -16,6 +17,7 @@ pub mod gemv;
 mod pack;
 pub mod params;
 pub mod prepacked;
+pub mod profile;
 pub mod reference;
 mod ukernel;
 #[cfg(target_arch = "x86_64")]
@@ -72,9 +74,9 @@ pub fn sgemm_with(
     isa: Isa, blk: Blocking, par: Par, ta: Trans, tb: Trans, m: usize, n: usize, k: usize, alpha: f32, a: &[f32],
     lda: usize, b: &[f32], ldb: usize, beta: f32, c: &mut [f32], ldc: usize,
 ) {
-    let t0 = crate::profile::start();
+    let t0 = profile::start();
     let kind = sgemm_body(isa, blk, par, ta, tb, m, n, k, alpha, a, lda, b, ldb, beta, c, ldc);
-    crate::profile::record(t0, || crate::profile::GemmShape { kind, ta, tb, m, n, k });
+    profile::record(t0, || profile::GemmShape { kind, ta, tb, m, n, k });
 }
 
 /// [`sgemm_with`] without the tally; says which algorithm ran.
@@ -82,8 +84,8 @@ pub fn sgemm_with(
 fn sgemm_body(
     isa: Isa, blk: Blocking, par: Par, ta: Trans, tb: Trans, m: usize, n: usize, k: usize, alpha: f32, a: &[f32],
     lda: usize, b: &[f32], ldb: usize, beta: f32, c: &mut [f32], ldc: usize,
-) -> crate::profile::GemmKind {
-    use crate::profile::GemmKind;
+) -> profile::GemmKind {
+    use profile::GemmKind;
     assert!(isa.available(), "sgemm: the CPU does not support the {} path", isa.name());
     check_operand("A", a.len(), ta, m, k, lda);
     check_operand("B", b.len(), tb, k, n, ldb);

@@ -115,10 +115,10 @@ pub fn sgemm_packed(
     par: Par, ta: Trans, m: usize, alpha: f32, a: &[f32], lda: usize, bp: &PackedB, beta: f32, c: &mut [f32],
     ldc: usize,
 ) {
-    let t0 = crate::profile::start();
+    let t0 = super::profile::start();
     sgemm_packed_body(par, ta, m, alpha, a, lda, bp, beta, c, ldc);
-    let kind = crate::profile::GemmKind::Prepacked;
-    crate::profile::record(t0, || crate::profile::GemmShape { kind, ta, tb: Trans::N, m, n: bp.n, k: bp.k });
+    let kind = super::profile::GemmKind::Prepacked;
+    super::profile::record(t0, || super::profile::GemmShape { kind, ta, tb: Trans::N, m, n: bp.n, k: bp.k });
 }
 
 /// [`sgemm_packed`] without the tally.
@@ -202,11 +202,11 @@ pub unsafe fn sgemm_packed_cols(
     if m == 0 || cols.is_empty() {
         return;
     }
-    let t0 = crate::profile::start();
+    let t0 = super::profile::start();
     let n = cols.len();
     packed_cols(bp, m, cols, alpha, View::op(a.as_ptr(), lda, ta), beta, c, ldc);
-    let kind = crate::profile::GemmKind::Prepacked;
-    crate::profile::record(t0, || crate::profile::GemmShape { kind, ta, tb: Trans::N, m, n, k: bp.k });
+    let kind = super::profile::GemmKind::Prepacked;
+    super::profile::record(t0, || super::profile::GemmShape { kind, ta, tb: Trans::N, m, n, k: bp.k });
 }
 
 /// Dispatch of the product over `cols` (non-empty, start aligned), `m > 0`.

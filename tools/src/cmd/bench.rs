@@ -7,7 +7,7 @@
 //! (`phasewise::bench`), and give every figure as a fraction of its roofline: time = max(bytes read /
 //! bandwidth, FLOPs / FMA peak) for the same thread count, from the model's own weight bytes and FLOPs.
 //! `bench train --gemm-profile` then runs one-thread steps of each stage under the kernels' GEMM tally
-//! (`phasewise_kernels::profile`) and prints each product shape's share of the step and its GFLOP/s, and the
+//! (`phasewise_kernels::gemm::profile`) and prints each product shape's share of the step and its GFLOP/s, and the
 //! time outside the products (JSON rows `train_gemm_profile`).
 //!
 //! `bench gemm` first measures the machine itself (FMA peak per ISA and read bandwidth, 1 and 2 threads), then
@@ -737,16 +737,16 @@ fn train(t: TrainArgs) -> Result<()> {
     Ok(())
 }
 
-/// The GEMM tally of one-thread training steps ([`phasewise_kernels::profile`]): seconds per step, and each
+/// The GEMM tally of one-thread training steps ([`phasewise_kernels::gemm::profile`]): seconds per step, and each
 /// shape's calls and seconds per step.
 struct GemmProfile {
     step_s: f64,
-    shapes: Vec<(phasewise_kernels::profile::GemmShape, f64, f64)>,
+    shapes: Vec<(phasewise_kernels::gemm::profile::GemmShape, f64, f64)>,
 }
 
 /// Runs one-thread steps (batch split, with updates) under the GEMM tally, after one untallied step.
 fn gemm_profile(m: &Model, stage: &str, batch: usize, frames: usize, params: &mut Params) -> GemmProfile {
-    use phasewise_kernels::profile;
+    use phasewise_kernels::gemm::profile;
     let mut step = Step::new(stage, m, batch, frames, 1, "batch");
     step.run(m, params, true);
     let steps = 3;

@@ -10,7 +10,7 @@
 //! the clock twice and takes a mutex once. Calls made by several threads at once add their own wall times,
 //! so a tally of a multi-threaded run sums thread-seconds; measure one thread for a breakdown of a step.
 
-use crate::Trans;
+use super::Trans;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Mutex;
