@@ -270,6 +270,7 @@ fn model_layer_shapes() {
     cases.push((Trans::N, Trans::N, b, 1024, 4096)); // dx of the 1024 -> 4096 layer
     cases.push((Trans::N, Trans::N, 1, 1024, 4096)); // dx at batch 1 (axpy form)
     cases.push((Trans::N, Trans::N, 23, 61, 69 * 61)); // PAE conv via im2col
+    cases.push((Trans::T, Trans::N, 2048, 263, 24 * b)); // an expert layer's dW stacked over a BPMoE rollout
     let isas = host_isas("model_layer_shapes");
     let mut rng = Rng::new(3);
     for (ta, tb, m, n, k) in cases {
@@ -280,13 +281,16 @@ fn model_layer_shapes() {
     for (ta, tb) in [(Trans::N, Trans::N), (Trans::N, Trans::T), (Trans::T, Trans::T)] {
         check_case(&Case { ta, tb, m: 300, n: 40, k: 8000, pad: 3, alpha: 0.5, beta: -1.5 }, &isas, &PARS, &mut rng);
     }
-    // Accumulating into an existing gradient (beta = 1) on one large shape.
-    check_case(
-        &Case { ta: Trans::T, tb: Trans::N, m: 512, n: 222, k: b, pad: 0, alpha: 1.0, beta: 1.0 },
-        &isas,
-        &PARS,
-        &mut rng,
-    );
+    // Accumulating into an existing gradient (beta = 1) on one large shape, and on a tall one over several MC
+    // and depth blocks.
+    for (m, n, k) in [(512, 222, b), (1000, 70, 700)] {
+        check_case(
+            &Case { ta: Trans::T, tb: Trans::N, m, n, k, pad: 0, alpha: 1.0, beta: 1.0 },
+            &isas,
+            &PARS,
+            &mut rng,
+        );
+    }
 }
 
 /// A path that reads or writes the wrong element must fail this suite: planting a one-element error in the
