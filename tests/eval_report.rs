@@ -171,11 +171,15 @@ fn the_report_has_tables_1_to_3_with_the_model_rows() {
         for (name, _) in FAKES {
             assert_eq!(
                 rows_of(&t1, name),
-                3,
-                "{name} in Table 1 `{set}` (plus its skating-raw and position-split rows)"
+                4,
+                "{name} in Table 1 `{set}` (plus its skating-raw, position-split and along/across rows)"
             );
         }
-        assert_eq!(rows_of(&t1, "GT"), 3);
+        assert_eq!(rows_of(&t1, "GT"), 4);
+        assert!(
+            t1.iter().any(|l| l.starts_with("| Method | root-along-cm 10 | root-along-cm 20 | root-across-cm 10 |")),
+            "{t1:?}"
+        );
         // The position split: the root's error and the root-relative MPJPE of each length.
         assert!(t1.iter().any(|l| l.starts_with("| Method | root-cm 10 | root-cm 20 | local-MPJPE-cm 10 |")), "{t1:?}");
         let r2 = rows.iter().find(|r| r.label() == "phasewise 2-part" && r.set == set && r.length == 20).unwrap();

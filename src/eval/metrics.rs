@@ -16,7 +16,9 @@
 //!   predicted frame moved so its root sits on the ground truth's ([`l2p_local`]). L2P weighs a coordinate by
 //!   1 / sigma, and sigma is several times smaller vertically than on the ground plane, so L2P mostly scores
 //!   heights; the root's height counts for every joint. So the gap between L2P and local L2P is what the
-//!   root's path and height cost on the paper's metric (docs/EVALUATION.md).
+//!   root's path and height cost on the paper's metric (docs/EVALUATION.md). The root's ground-plane error
+//!   is also split along and across the line from the last context frame's root to the keyframe's
+//!   ([`root_along_across`]): ahead or behind is the pace, beside is the path's shape.
 //! * **NPSS** (Harvey's `fast_npss`): per (sample, feature), the full DFT over time of length T, keeping only
 //!   the REAL part, P_k = (Re X_k)^2 (a quirk of the reference code, kept so the numbers match); each P is
 //!   normalised by its own total, cumulated over k, and the EMD is the L1 distance of the two cumulative sums
@@ -36,6 +38,11 @@ use std::f64::consts::PI;
 
 /// The skating metric's height scale H, cm.
 pub const SKATING_H_CM: f64 = 2.5;
+
+/// The least ground-plane distance (cm) between the root at the last context frame and at the keyframe for
+/// a window to have a direction of travel ([`root_along_across`]): less than a step, so that standing and
+/// turning on the spot count no frames.
+pub const MIN_TRAVEL_CM: f64 = 30.0;
 
 /// L2P of one sample: (Σ over frames of the per-frame norm, frame count). `pred`, `gt`: (T, D) with
 /// D = `inv_std.len()` (J x 3 faced positions, cm); `inv_std`: 1 / sigma per coordinate.
@@ -96,6 +103,38 @@ pub fn root_and_local(pred: &[f64], gt: &[f64], joints: usize, root: usize) -> (
         }
     }
     ((root_sum, frames), (local_sum, frames * joints))
+}
+
+/// Splits the root's error over one sample along the way it has to travel: `start` and `end` are the root's
+/// (x, y, z) at the last context frame and at the target keyframe, and `u` is the ground-plane direction from
+/// one to the other. Returns (Σ |e·u|, Σ |e·u⊥|, frames) over the frames, e = pred - gt on the ground plane:
+/// the first is how far ahead of or behind the ground truth the root is (the pace), the second how far to
+/// its side (the path's shape). A sample whose keyframe is less than `min_travel` (cm) from the start on the
+/// ground plane has no direction of travel and counts no frames.
+pub fn root_along_across(
+    pred: &[f64], gt: &[f64], joints: usize, root: usize, start: [f64; 3], end: [f64; 3], min_travel: f64,
+) -> (f64, f64, usize) {
+    assert!(
+        joints > root && pred.len() == gt.len() && pred.len() % (3 * joints) == 0,
+        "root_along_across: pred {} / gt {} are not (T, {joints}, 3) with root {root}",
+        pred.len(),
+        gt.len()
+    );
+    let (dx, dz) = (end[0] - start[0], end[2] - start[2]);
+    let travel = (dx * dx + dz * dz).sqrt();
+    if !(travel >= min_travel) {
+        return (0.0, 0.0, 0);
+    }
+    let (ux, uz) = (dx / travel, dz / travel);
+    let (mut along, mut across) = (0.0, 0.0);
+    let mut frames = 0;
+    for (p, g) in pred.chunks_exact(3 * joints).zip(gt.chunks_exact(3 * joints)) {
+        let (ex, ez) = (p[3 * root] - g[3 * root], p[3 * root + 2] - g[3 * root + 2]);
+        along += (ex * ux + ez * uz).abs();
+        across += (ez * ux - ex * uz).abs();
+        frames += 1;
+    }
+    (along, across, frames)
 }
 
 /// L2P of the root-relative positions of one sample: [`l2p`] with every predicted frame translated by
@@ -240,6 +279,8 @@ pub struct MetricSums {
     pub skating: (f64, usize),
     pub skating_raw: (f64, usize),
     pub root: (f64, usize),
+    /// [`root_along_across`]: (Σ along, Σ across, frames) over the samples that travel.
+    pub root_along_across: (f64, f64, usize),
     pub local: (f64, usize),
     pub l2p_local: (f64, usize),
     /// The first generated frame's mean joint distance to the ground truth's, cm (sum, samples).
@@ -291,6 +332,11 @@ pub struct Metrics {
     pub skating_raw: Option<f64>,
     /// The root joint's position error, cm.
     pub root_cm: Option<f64>,
+    /// Of the root's error on the ground plane, the part along the direction from the last context frame to
+    /// the keyframe (ahead or behind: the pace), cm; windows that travel at least [`MIN_TRAVEL_CM`] only.
+    pub root_along_cm: Option<f64>,
+    /// The part across that direction (beside the ground truth's path), cm; the same windows.
+    pub root_across_cm: Option<f64>,
     /// MPJPE of the positions relative to the root, cm.
     pub local_mpjpe_cm: Option<f64>,
     /// L2P of the positions relative to the root ([`l2p_local`]).
@@ -321,6 +367,9 @@ impl MetricSums {
         self.skating_raw.1 += o.skating_raw.1;
         self.root.0 += o.root.0;
         self.root.1 += o.root.1;
+        self.root_along_across.0 += o.root_along_across.0;
+        self.root_along_across.1 += o.root_along_across.1;
+        self.root_along_across.2 += o.root_along_across.2;
         self.local.0 += o.local.0;
         self.local.1 += o.local.1;
         self.l2p_local.0 += o.l2p_local.0;
@@ -344,6 +393,8 @@ impl MetricSums {
             skating: ratio(self.skating.0, self.skating.1 as f64),
             skating_raw: ratio(self.skating_raw.0, self.skating_raw.1 as f64),
             root_cm: ratio(self.root.0, self.root.1 as f64),
+            root_along_cm: ratio(self.root_along_across.0, self.root_along_across.2 as f64),
+            root_across_cm: ratio(self.root_along_across.1, self.root_along_across.2 as f64),
             local_mpjpe_cm: ratio(self.local.0, self.local.1 as f64),
             l2p_local: ratio(self.l2p_local.0, self.l2p_local.1 as f64),
             first_frame_cm: ratio(self.first.0, self.first.1 as f64),

@@ -31,6 +31,8 @@ enum Metric {
     Skating,
     SkatingRaw,
     Root,
+    RootAlong,
+    RootAcross,
     Local,
     L2pLocal,
 }
@@ -44,6 +46,8 @@ impl Metric {
             Metric::Skating => "skating",
             Metric::SkatingRaw => "skating-raw",
             Metric::Root => "root-cm",
+            Metric::RootAlong => "root-along-cm",
+            Metric::RootAcross => "root-across-cm",
             Metric::Local => "local-MPJPE-cm",
             Metric::L2pLocal => "local-L2P",
         }
@@ -58,6 +62,8 @@ impl Metric {
             Metric::Skating => m.skating,
             Metric::SkatingRaw => m.skating_raw,
             Metric::Root => m.root_cm,
+            Metric::RootAlong => m.root_along_cm,
+            Metric::RootAcross => m.root_across_cm,
             Metric::Local => m.local_mpjpe_cm,
             Metric::L2pLocal => m.l2p_local,
         }
@@ -230,6 +236,14 @@ pub fn markdown(meta: &ReportMeta, rows: &[Row], methods: &[String], lengths: &[
              and height):\n"
         );
         table1(&mut out, rows, methods, set, lengths, &[Metric::Root, Metric::Local, Metric::L2pLocal]);
+        let _ = writeln!(
+            out,
+            "The root's error on the ground plane split by the way from the last context frame to the keyframe \
+             (windows that travel at least {} cm): `root-along-cm`, ahead of or behind the ground truth (the \
+             pace), and `root-across-cm`, beside its path:\n",
+            crate::eval::metrics::MIN_TRAVEL_CM
+        );
+        table1(&mut out, rows, methods, set, lengths, &[Metric::RootAlong, Metric::RootAcross]);
     }
     if plain.iter().any(|s| methods.iter().any(|n| n == BASELINE && find(rows, n, s, lengths[0]).is_some())) {
         let _ = writeln!(out, "## Against interpolation and the ground truth\n");

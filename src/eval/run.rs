@@ -52,12 +52,24 @@ pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> Met
     metrics::continuous_from(&last_rot, &mut gt_rot);
     metrics::continuous_from(&last_rot, &mut pr_rot);
     // Skating over [last context, generated frames]: the first velocity is the step into frame 10.
-    let mut skate_pos = last_pos;
+    let mut skate_pos = last_pos.clone();
     skate_pos.extend_from_slice(&pr_pos);
     let feet = &sample.body.rig.feet;
     let zeros = vec![0.0; feet.len()];
     let ground = vec![skating_ground(&sample.body.foot_floors); feet.len()];
-    let (root, local) = metrics::root_and_local(&pr_pos, &gt_pos, j_n, sample.body.rig.root);
+    let r = sample.body.rig.root;
+    let (root, local) = metrics::root_and_local(&pr_pos, &gt_pos, j_n, r);
+    let (target_pos, _) = faced(sample, std::slice::from_ref(sample.target()));
+    let root_of = |pos: &[f64]| [pos[3 * r], pos[3 * r + 1], pos[3 * r + 2]];
+    let root_along_across = metrics::root_along_across(
+        &pr_pos,
+        &gt_pos,
+        j_n,
+        r,
+        root_of(&last_pos),
+        root_of(&target_pos),
+        metrics::MIN_TRAVEL_CM,
+    );
     MetricSums {
         samples: 1,
         l2p: metrics::l2p(&pr_pos, &gt_pos, &norm.inv_std),
@@ -66,13 +78,11 @@ pub fn score(sample: &Sample, pred: &[Pose], norm: &L2pNorm, cos: &[f64]) -> Met
         skating: metrics::skating(&skate_pos, j_n, feet, &ground, SKATING_H_CM),
         skating_raw: metrics::skating(&skate_pos, j_n, feet, &zeros, SKATING_H_CM),
         root,
+        root_along_across,
         local,
         l2p_local: metrics::l2p_local(&pr_pos, &gt_pos, &norm.inv_std, sample.body.rig.root),
         first: (metrics::mean_joint_distance(&pr_pos[..j_n * 3], &gt_pos[..j_n * 3]), 1),
-        first_root_deg: vec![{
-            let r = sample.body.rig.root;
-            pred[0].local[r].angle_to(&sample.truth()[0].local[r]).to_degrees()
-        }],
+        first_root_deg: vec![{ pred[0].local[r].angle_to(&sample.truth()[0].local[r]).to_degrees() }],
         land: (0.0, 0),
         land_root: (0.0, 0),
     }
