@@ -201,7 +201,8 @@ fn root_and_local_split_a_shift_from_a_pose_change() {
 
 /// The root's error split along and across the way from the last context frame to the keyframe: a root
 /// behind the ground truth on that line counts only along, one beside it only across, a height error in
-/// neither, and a window that travels less than the threshold counts no frames.
+/// neither, the signed sum tells ahead from behind, and a window that travels less than the threshold counts
+/// no frames.
 #[test]
 fn root_along_across_splits_pace_from_path() {
     // 2 frames, 2 joints (root = joint 0); the way runs from (0, 90, 0) to (300, 90, 400): u = (0.6, 0.8).
@@ -216,17 +217,19 @@ fn root_along_across_splits_pace_from_path() {
         }
         metrics::root_along_across(&p, &gt, 2, 0, start, end, 30.0)
     };
-    // Frame 0 5 cm behind on the way, frame 1 10 cm ahead of it: along 15, across 0.
-    let (a, c, n) = at([[-3.0, 0.0, -4.0], [6.0, 0.0, 8.0]]);
+    // Frame 0 5 cm behind on the way, frame 1 10 cm ahead of it: along 15, across 0, ahead 5.
+    let (a, c, h, n) = at([[-3.0, 0.0, -4.0], [6.0, 0.0, 8.0]]);
     assert_eq!(n, 2);
     assert_relative_eq!(a, 15.0, epsilon = 1e-9);
     assert_relative_eq!(c, 0.0, epsilon = 1e-9);
+    assert_relative_eq!(h, 5.0, epsilon = 1e-9);
     // 5 cm to the side of the way in frame 1, and 7 cm too high in frame 0: along 0, across 5.
-    let (a, c, _) = at([[0.0, 7.0, 0.0], [-4.0, 0.0, 3.0]]);
+    let (a, c, h, _) = at([[0.0, 7.0, 0.0], [-4.0, 0.0, 3.0]]);
     assert_relative_eq!(a, 0.0, epsilon = 1e-9);
     assert_relative_eq!(c, 5.0, epsilon = 1e-9);
+    assert_relative_eq!(h, 0.0, epsilon = 1e-9);
     // A keyframe 20 cm from the start: no direction, no frames.
-    assert_eq!(metrics::root_along_across(&gt, &gt, 2, 0, start, [12.0, 0.0, 16.0], 30.0), (0.0, 0.0, 0));
+    assert_eq!(metrics::root_along_across(&gt, &gt, 2, 0, start, [12.0, 0.0, 16.0], 30.0), (0.0, 0.0, 0.0, 0));
 }
 
 /// Local L2P: a whole-body shift (ground plane and height) costs nothing; a pose change relative to the root

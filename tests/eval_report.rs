@@ -177,7 +177,7 @@ fn the_report_has_tables_1_to_3_with_the_model_rows() {
         }
         assert_eq!(rows_of(&t1, "GT"), 4);
         assert!(
-            t1.iter().any(|l| l.starts_with("| Method | root-along-cm 10 | root-along-cm 20 | root-across-cm 10 |")),
+            t1.iter().any(|l| l.starts_with("| Method | root-along-cm 10 | root-along-cm 20 | root-across-cm 10 | root-across-cm 20 | root-ahead-cm 10 |")),
             "{t1:?}"
         );
         // The position split: the root's error and the root-relative MPJPE of each length.

@@ -107,13 +107,13 @@ pub fn root_and_local(pred: &[f64], gt: &[f64], joints: usize, root: usize) -> (
 
 /// Splits the root's error over one sample along the way it has to travel: `start` and `end` are the root's
 /// (x, y, z) at the last context frame and at the target keyframe, and `u` is the ground-plane direction from
-/// one to the other. Returns (Σ |e·u|, Σ |e·u⊥|, frames) over the frames, e = pred - gt on the ground plane:
-/// the first is how far ahead of or behind the ground truth the root is (the pace), the second how far to
-/// its side (the path's shape). A sample whose keyframe is less than `min_travel` (cm) from the start on the
+/// one to the other. Returns (Σ |e·u|, Σ |e·u⊥|, Σ e·u, frames) over the frames, e = pred - gt on the ground
+/// plane: the first is how far ahead of or behind the ground truth the root is (the pace), the second how far
+/// to its side (the path's shape), the third the first with its sign (positive: ahead). A sample whose keyframe is less than `min_travel` (cm) from the start on the
 /// ground plane has no direction of travel and counts no frames.
 pub fn root_along_across(
     pred: &[f64], gt: &[f64], joints: usize, root: usize, start: [f64; 3], end: [f64; 3], min_travel: f64,
-) -> (f64, f64, usize) {
+) -> (f64, f64, f64, usize) {
     assert!(
         joints > root && pred.len() == gt.len() && pred.len() % (3 * joints) == 0,
         "root_along_across: pred {} / gt {} are not (T, {joints}, 3) with root {root}",
@@ -123,18 +123,19 @@ pub fn root_along_across(
     let (dx, dz) = (end[0] - start[0], end[2] - start[2]);
     let travel = (dx * dx + dz * dz).sqrt();
     if !(travel >= min_travel) {
-        return (0.0, 0.0, 0);
+        return (0.0, 0.0, 0.0, 0);
     }
     let (ux, uz) = (dx / travel, dz / travel);
-    let (mut along, mut across) = (0.0, 0.0);
+    let (mut along, mut across, mut ahead) = (0.0, 0.0, 0.0);
     let mut frames = 0;
     for (p, g) in pred.chunks_exact(3 * joints).zip(gt.chunks_exact(3 * joints)) {
         let (ex, ez) = (p[3 * root] - g[3 * root], p[3 * root + 2] - g[3 * root + 2]);
         along += (ex * ux + ez * uz).abs();
+        ahead += ex * ux + ez * uz;
         across += (ez * ux - ex * uz).abs();
         frames += 1;
     }
-    (along, across, frames)
+    (along, across, ahead, frames)
 }
 
 /// L2P of the root-relative positions of one sample: [`l2p`] with every predicted frame translated by
@@ -279,8 +280,8 @@ pub struct MetricSums {
     pub skating: (f64, usize),
     pub skating_raw: (f64, usize),
     pub root: (f64, usize),
-    /// [`root_along_across`]: (Σ along, Σ across, frames) over the samples that travel.
-    pub root_along_across: (f64, f64, usize),
+    /// [`root_along_across`]: (Σ along, Σ across, Σ ahead, frames) over the samples that travel.
+    pub root_along_across: (f64, f64, f64, usize),
     pub local: (f64, usize),
     pub l2p_local: (f64, usize),
     /// The first generated frame's mean joint distance to the ground truth's, cm (sum, samples).
@@ -337,6 +338,9 @@ pub struct Metrics {
     pub root_along_cm: Option<f64>,
     /// The part across that direction (beside the ground truth's path), cm; the same windows.
     pub root_across_cm: Option<f64>,
+    /// The along part with its sign, cm: positive when the root is on average ahead of the ground truth
+    /// (a pace too fast), negative when behind; the same windows.
+    pub root_ahead_cm: Option<f64>,
     /// MPJPE of the positions relative to the root, cm.
     pub local_mpjpe_cm: Option<f64>,
     /// L2P of the positions relative to the root ([`l2p_local`]).
@@ -370,6 +374,7 @@ impl MetricSums {
         self.root_along_across.0 += o.root_along_across.0;
         self.root_along_across.1 += o.root_along_across.1;
         self.root_along_across.2 += o.root_along_across.2;
+        self.root_along_across.3 += o.root_along_across.3;
         self.local.0 += o.local.0;
         self.local.1 += o.local.1;
         self.l2p_local.0 += o.l2p_local.0;
@@ -393,8 +398,9 @@ impl MetricSums {
             skating: ratio(self.skating.0, self.skating.1 as f64),
             skating_raw: ratio(self.skating_raw.0, self.skating_raw.1 as f64),
             root_cm: ratio(self.root.0, self.root.1 as f64),
-            root_along_cm: ratio(self.root_along_across.0, self.root_along_across.2 as f64),
-            root_across_cm: ratio(self.root_along_across.1, self.root_along_across.2 as f64),
+            root_along_cm: ratio(self.root_along_across.0, self.root_along_across.3 as f64),
+            root_across_cm: ratio(self.root_along_across.1, self.root_along_across.3 as f64),
+            root_ahead_cm: ratio(self.root_along_across.2, self.root_along_across.3 as f64),
             local_mpjpe_cm: ratio(self.local.0, self.local.1 as f64),
             l2p_local: ratio(self.l2p_local.0, self.l2p_local.1 as f64),
             first_frame_cm: ratio(self.first.0, self.first.1 as f64),

@@ -33,6 +33,7 @@ enum Metric {
     Root,
     RootAlong,
     RootAcross,
+    RootAhead,
     Local,
     L2pLocal,
 }
@@ -48,6 +49,7 @@ impl Metric {
             Metric::Root => "root-cm",
             Metric::RootAlong => "root-along-cm",
             Metric::RootAcross => "root-across-cm",
+            Metric::RootAhead => "root-ahead-cm",
             Metric::Local => "local-MPJPE-cm",
             Metric::L2pLocal => "local-L2P",
         }
@@ -64,6 +66,7 @@ impl Metric {
             Metric::Root => m.root_cm,
             Metric::RootAlong => m.root_along_cm,
             Metric::RootAcross => m.root_across_cm,
+            Metric::RootAhead => m.root_ahead_cm,
             Metric::Local => m.local_mpjpe_cm,
             Metric::L2pLocal => m.l2p_local,
         }
@@ -240,10 +243,11 @@ pub fn markdown(meta: &ReportMeta, rows: &[Row], methods: &[String], lengths: &[
             out,
             "The root's error on the ground plane split by the way from the last context frame to the keyframe \
              (windows that travel at least {} cm): `root-along-cm`, ahead of or behind the ground truth (the \
-             pace), and `root-across-cm`, beside its path:\n",
+             pace), `root-across-cm`, beside its path, and `root-ahead-cm`, the along part with its sign \
+             (positive: ahead, a pace too fast; the bold marks the lowest, not the nearest to 0):\n",
             crate::eval::metrics::MIN_TRAVEL_CM
         );
-        table1(&mut out, rows, methods, set, lengths, &[Metric::RootAlong, Metric::RootAcross]);
+        table1(&mut out, rows, methods, set, lengths, &[Metric::RootAlong, Metric::RootAcross, Metric::RootAhead]);
     }
     if plain.iter().any(|s| methods.iter().any(|n| n == BASELINE && find(rows, n, s, lengths[0]).is_some())) {
         let _ = writeln!(out, "## Against interpolation and the ground truth\n");
