@@ -115,6 +115,19 @@ fn f32_runtime_equals_sampler_state() {
     println!("worst over all f32 cases: {worst:.2e}");
 }
 
+/// With the offset encoder's pace input, whose weights a trained model has non-zero.
+#[test]
+fn f32_runtime_equals_sampler_state_with_the_pace_input() {
+    for &(batch, threads) in &[(1, 1), (3, 2)] {
+        let w = World::with_pace("small", PhaseDecoderKind::Rsmt, batch, 4, 11);
+        assert_eq!(w.sampler.config.offset_dim(), w.sampler.config.state_dim + 2);
+        let (d, dp) = compare(&w, opts(threads, Precision::F32, ExpertBlend::Outputs), true);
+        println!("pace B={batch} threads={threads}: worst relative difference {d:.2e} (phase {dp:.2e})");
+        assert!(d <= F32_TOL, "pace B={batch} threads={threads}: {d:.2e}");
+        assert!(dp <= PHASE_TOL, "pace B={batch} threads={threads}: phase {dp:.2e}");
+    }
+}
+
 /// The paper's shapes (LSTM 1024, decoder 1024, experts 512): batch 1 on 2 threads, batch 4 on 2 threads.
 #[test]
 fn f32_runtime_equals_sampler_state_at_paper_size() {

@@ -46,3 +46,8 @@ fn sampler_rollout_loss() {
 fn sampler_rollout_moe() {
     run_case("sampler_rollout_moe");
 }
+
+#[test]
+fn sampler_rollout_pace() {
+    run_case("sampler_rollout_pace");
+}

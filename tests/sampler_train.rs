@@ -151,8 +151,9 @@ fn long_transitions_crop_sources_faced_by_themselves() {
 }
 
 /// A fine-tune (`--init-from`) starts from an earlier run's weights: they load exactly, a tta cap of
-/// another length is accepted (it has no weights), another architecture is refused and leaves the weights
-/// untouched, and so does a checkpoint that is not a sampler's.
+/// another length and another noise scale are accepted (they have no weights), the pace input is added with
+/// zero weights, another architecture is refused and leaves the weights untouched, and so does a checkpoint
+/// that is not a sampler's.
 #[test]
 fn warm_start_loads_a_sampler_run_and_refuses_another_model() {
     let root = std::env::temp_dir().join(format!("phasewise-sampler-warm-{}", std::process::id()));
@@ -181,12 +182,39 @@ fn warm_start_loads_a_sampler_run_and_refuses_another_model() {
     assert_eq!((read, step), (file.clone(), None));
     assert_eq!(p.as_slice(), trained.as_slice(), "the weights carry over exactly");
 
+    // The noise's scale is a training setting: a fine-tune may change it.
+    let mut quiet = cfg.clone();
+    quiet.noise_std = 0.0;
+    let mut p = fresh(&quiet, 1);
+    warm_start(&mut p, &quiet, &root).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(p.as_slice(), trained.as_slice());
+
+    // The pace input widens the offset encoder's first layer: the earlier weights load into the state's
+    // columns, the pace columns start at zero, and every other slot is copied exactly.
+    let mut paced = cfg.clone();
+    paced.pace_from = vec![pose.hip_pos().start, pose.hip_pos().start + 2];
+    let mut p = fresh(&paced, 1);
+    warm_start(&mut p, &paced, &root).unwrap_or_else(|e| panic!("{e}"));
+    let (od, sd) = (paced.offset_dim(), paced.state_dim);
+    for (id, slot) in p.iter() {
+        let want = trained.value(trained.id(&slot.name).unwrap());
+        let got = p.value(id);
+        if slot.name == "sampler.offset_enc.l1.w" {
+            for (g, w) in got.chunks_exact(od).zip(want.chunks_exact(sd)) {
+                assert_eq!(&g[..sd], w);
+                assert_eq!(&g[sd..], &[0.0, 0.0]);
+            }
+        } else {
+            assert_eq!(got, want, "{}", slot.name);
+        }
+    }
+
     let mut other = cfg.clone();
-    other.noise_std = 0.25;
+    other.dec_hidden += 1;
     let mut p = fresh(&other, 1);
     let before = p.as_slice().to_vec();
     let e = warm_start(&mut p, &other, &file).unwrap_err();
-    assert!(e.contains("noise_std"), "{e}");
+    assert!(e.contains("dec_hidden"), "{e}");
     assert_eq!(p.as_slice(), &before[..], "a refused start leaves the weights");
 
     let moe_like = root.join("moe.safetensors");

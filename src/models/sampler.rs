@@ -16,7 +16,8 @@
 //! ```
 //! The offset encoder reads the difference of the whole state vectors (the state holds the hip position in the
 //! window frame, so this carries RSMT's `pos_target - pos_t` and `rot_target - rot_t` and also the velocity
-//! difference; a documented simplification).
+//! difference; a documented simplification). With `pace_from` set it also reads those entries' offsets divided
+//! by max(tta, 1) ([`offset_input`]): for the hip's ground-plane position, the velocity that arrives on time.
 //!
 //! # Rollout (METHOD §4.3 "Context")
 //! Frames 0..ctx-1 are context (ctx = 10). Warm-up steps run frames 1..ctx-2 (GT state and phase, LSTM only,
@@ -87,6 +88,12 @@ pub struct SamplerConfig {
     pub dt: f32,
     /// Context frames (10).
     pub context: usize,
+    /// State entries whose offset to the keyframe the offset encoder also reads divided by the frames left
+    /// ([`offset_input`]): for the hip's ground-plane position, the mean velocity that arrives on time. Empty
+    /// (the paper's sampler): the encoder reads the offset alone, and must divide by the time embedded in
+    /// PE(tta) itself.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub pace_from: Vec<usize>,
 }
 
 impl SamplerConfig {
@@ -111,6 +118,7 @@ impl SamplerConfig {
             noise_ramp_end: 30.0,
             dt,
             context: 10,
+            pace_from: Vec::new(),
         }
     }
 
@@ -150,6 +158,11 @@ impl SamplerConfig {
         self.part_channels.iter().sum()
     }
 
+    /// The offset encoder's input width: the state's offset, then one pace value per `pace_from` entry.
+    pub fn offset_dim(&self) -> usize {
+        self.state_dim + self.pace_from.len()
+    }
+
     /// Head width: 2P + P + P + 9 + Z.
     pub fn head_dim(&self) -> usize {
         4 * self.phase_channels() + HIP_DIM + self.z_dim
@@ -163,6 +176,44 @@ impl SamplerConfig {
     /// The part of each phase channel.
     pub fn channel_parts(&self) -> Vec<usize> {
         self.part_channels.iter().enumerate().flat_map(|(i, &m)| std::iter::repeat_n(i, m)).collect()
+    }
+}
+
+/// The offset encoder's input of a batch, `(B, S + K)` rows from `(B, S)` states and targets: `t - x`, then
+/// `(t - x)[i] / max(tta, 1)` for each of the K entries `i` of `pace_from`. tta counts the frames left
+/// including the keyframe, so at the last step the pace is the last frame's own displacement.
+pub fn offset_input(pace_from: &[usize], state_dim: usize, state: &[f32], target: &[f32], tta: f32, out: &mut [f32]) {
+    let od = state_dim + pace_from.len();
+    assert!(
+        state.len() == target.len() && state.len() % state_dim.max(1) == 0 && out.len() * state_dim == state.len() * od,
+        "offset_input: state {} / target {} / out {} are not (B, {state_dim}) / (B, {state_dim}) / (B, {od})",
+        state.len(),
+        target.len(),
+        out.len()
+    );
+    let inv = 1.0 / tta.max(1.0);
+    for ((o, x), t) in out.chunks_exact_mut(od).zip(state.chunks_exact(state_dim)).zip(target.chunks_exact(state_dim)) {
+        for ((o, x), t) in o[..state_dim].iter_mut().zip(x).zip(t) {
+            *o = t - x;
+        }
+        for (j, &i) in pace_from.iter().enumerate() {
+            o[state_dim + j] = (t[i] - x[i]) * inv;
+        }
+    }
+}
+
+/// The state's gradient from the offset input's: `dx -= d(t - x)`, and for each pace entry `dx[i] -=
+/// dpace / max(tta, 1)` ([`offset_input`]; the target is data). `d_off` is `(B, S + K)`, `d_state` `(B, S)`.
+pub fn offset_input_backward(pace_from: &[usize], state_dim: usize, tta: f32, d_off: &[f32], d_state: &mut [f32]) {
+    let od = state_dim + pace_from.len();
+    let inv = 1.0 / tta.max(1.0);
+    for (dx, dof) in d_state.chunks_exact_mut(state_dim).zip(d_off.chunks_exact(od)) {
+        for (dx, dof) in dx.iter_mut().zip(&dof[..state_dim]) {
+            *dx -= dof;
+        }
+        for (j, &i) in pace_from.iter().enumerate() {
+            dx[i] -= dof[state_dim + j] * inv;
+        }
     }
 }
 
@@ -402,7 +453,7 @@ impl Sampler {
             }
         }
         let state_enc = Encoder::new(p, "sampler.state_enc", s, e1, e, rng);
-        let offset_enc = Encoder::new(p, "sampler.offset_enc", s, e1, e, rng);
+        let offset_enc = Encoder::new(p, "sampler.offset_enc", c.offset_dim(), e1, e, rng);
         let target_enc = Encoder::new(p, "sampler.target_enc", s, e1, e, rng);
         let embed_lin = Linear::new(p, "sampler.embed.lin", e, d, rng);
         let embed_style = StyleBlock::new(p, "sampler.embed.style", d, rng);
@@ -561,10 +612,8 @@ impl Sampler {
         }
         let st = &mut steps[k];
         (st.generate, st.tta, st.lambda) = (generate, tta, lambda);
-        reuse(&mut st.offset, b * s);
-        for (o, (x, t)) in st.offset.iter_mut().zip(st.state.iter().zip(&sc.target)) {
-            *o = t - x;
-        }
+        reuse(&mut st.offset, b * cfg.offset_dim());
+        offset_input(&cfg.pace_from, s, &st.state, &sc.target, tta, &mut st.offset);
         reuse(&mut st.s_lat, b * e);
         reuse(&mut st.o_lat, b * e);
         self.state_enc.forward(p, &st.state, b, &mut st.s_lat, &mut st.senc);
@@ -927,9 +976,9 @@ impl Sampler {
             zeroed(d_slat, b * e);
             self.embed_lin.backward(p, g, &st.embed_lin, d_pre, d_slat);
             self.state_enc.backward(p, g, &mut st.senc, d_slat, d_state);
-            zeroed(d_off, b * s);
+            zeroed(d_off, b * cfg.offset_dim());
             self.offset_enc.backward(p, g, &mut st.oenc, d_olat, d_off);
-            kv::axpy(-1.0, d_off, d_state); // offset = target - state; the target is data
+            offset_input_backward(&cfg.pace_from, s, st.tta, d_off, d_state);
             std::mem::swap(&mut w.dh, &mut w.dh_prev);
             std::mem::swap(&mut w.dc, &mut w.dc_prev);
             // Inputs of step k came from step k-1's outputs only during generation after its first step.
@@ -1352,7 +1401,7 @@ pub fn macs(cfg: &SamplerConfig, style_frames: usize) -> (u64, u64) {
     let enc = |i: u64| i * e1 + e1 * e;
     let atn_frame = 2 * d * d + 2 * n * d;
     let block_once = d * d + d * 2 * d + 2 * n * d * d;
-    let mut per = 2 * enc(s) + e * d + atn_frame + 4 * hd * (d + 2 * e + hd);
+    let mut per = enc(s) + enc(cfg.offset_dim() as u64) + e * d + atn_frame + 4 * hd * (d + 2 * e + hd);
     let di = hd + 2 * p + 2 * e;
     let od = cfg.head_dim() as u64;
     let mut once = enc(s) + block_once;

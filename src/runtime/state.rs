@@ -12,7 +12,7 @@ use crate::kernels::{Par, Trans};
 use crate::models::moe::{condition_row, residual_update_row, HIP_NEXT_DIM};
 use crate::models::sampler::blocks::{EncoderCache, StyleSeqCache};
 use crate::models::sampler::phase_update::{advance_predicted_phase, phase_update_forward};
-use crate::models::sampler::{PartEdits, PhaseDecoderKind};
+use crate::models::sampler::{offset_input, PartEdits, PhaseDecoderKind};
 use crate::models::style::StyleCache;
 use crate::nn::norm::{adain_forward, row_norm_forward, AdaInCache, RowNormCache};
 use crate::nn::softmax::softmax_infer;
@@ -239,7 +239,7 @@ impl<'a> InferState<'a> {
             (&mut self.phase, 2 * pch),
             (&mut self.h, hd),
             (&mut self.c, hd),
-            (&mut b.offset, s),
+            (&mut b.offset, cfg.offset_dim()),
             (&mut b.enc_h, e1),
             (&mut b.s_lat, e),
             (&mut b.o_lat, e),
@@ -353,9 +353,7 @@ impl<'a> InferState<'a> {
         let cfg = &rt.sampler.config;
         let (bsz, e, d) = (self.batch, cfg.enc_out, cfg.style_width);
         let Self { pair, b, sc, state, target, h, c, embed_seq, noise, t_lat, n_tokens, .. } = self;
-        for (o, (x, t)) in b.offset.iter_mut().zip(state.iter().zip(target.iter())) {
-            *o = t - x;
-        }
+        offset_input(&cfg.pace_from, cfg.state_dim, state, target, tta, &mut b.offset);
         let plu = |(alpha, c): (f32, f32)| Act::Plu { alpha, c };
         let se = &rt.state_enc;
         se.l1.run(pair, state, bsz, &mut b.enc_h, plu(se.a1), sc);

@@ -603,6 +603,20 @@ pub fn with_style_input(mut config: SamplerConfig, input: StyleInput, joints: us
     config
 }
 
+/// Whether the sampler saved at `path` reads the pace input (`SamplerConfig::pace_from`).
+fn saved_has_pace(path: &std::path::Path) -> Result<bool, String> {
+    let file = crate::models::moe::checkpoint_file(path)
+        .map_err(|_| format!("{}: no model.safetensors or checkpoint.safetensors there; pass the output directory of an earlier `phasewise train sampler`", path.display()))?;
+    let ck = crate::io::checkpoint::Checkpoint::open(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_str(ck.config()).map_err(|e| format!("{}: its config is not JSON ({e})", file.display()))?;
+    let model = v.get("model").unwrap_or(&v);
+    Ok(model
+        .get("config")
+        .and_then(|c| c.get("pace_from"))
+        .is_some_and(|p| p.as_array().is_some_and(|a| !a.is_empty())))
+}
+
 /// Build the sampler and its weights.
 pub fn build_model(config: SamplerConfig, seed: u64) -> (Sampler, Params) {
     let mut p = Params::new();
@@ -619,6 +633,28 @@ pub fn build_model(config: SamplerConfig, seed: u64) -> (Sampler, Params) {
 pub fn warm_start(
     params: &mut Params, config: &SamplerConfig, path: &std::path::Path,
 ) -> Result<(std::path::PathBuf, Option<u64>), String> {
+    if !config.pace_from.is_empty() && !saved_has_pace(path)? {
+        // A sampler without the pace input: load it as it was, then widen the offset encoder's first layer
+        // with zero columns, so the fine-tune starts from exactly the earlier network's output.
+        let plain = SamplerConfig { pace_from: Vec::new(), ..config.clone() };
+        let (_, mut old) = build_model(plain.clone(), 0);
+        let got = warm_start(&mut old, &plain, path)?;
+        let wide = "sampler.offset_enc.l1.w";
+        for (id, slot) in params.iter().map(|(i, sl)| (i, sl.clone())).collect::<Vec<_>>() {
+            let from = old.id(&slot.name).ok_or_else(|| format!("{}: no slot {}", path.display(), slot.name))?;
+            if slot.name == wide {
+                let (od, sd) = (config.offset_dim(), config.state_dim);
+                let (src, dst) = (old.value(from).to_vec(), params.value_mut(id));
+                dst.fill(0.0);
+                for (d, s) in dst.chunks_exact_mut(od).zip(src.chunks_exact(sd)) {
+                    d[..sd].copy_from_slice(s);
+                }
+            } else {
+                params.value_mut(id).copy_from_slice(old.value(from));
+            }
+        }
+        return Ok(got);
+    }
     let file = crate::models::moe::checkpoint_file(path)
         .map_err(|_| format!("{}: no model.safetensors or checkpoint.safetensors there; pass the output directory of an earlier `phasewise train sampler`", path.display()))?;
     let ck = crate::io::checkpoint::Checkpoint::open(&file).map_err(|e| format!("{}: {e}", file.display()))?;
@@ -631,8 +667,11 @@ pub fn warm_start(
         }
         let strip = |c: &serde_json::Value| {
             let mut c = c.clone();
+            // Neither shapes a weight: the tta cap follows --max-len, and the noise's scale is a training
+            // setting (and a seeded inference's), which a fine-tune may change.
             if let Some(o) = c.as_object_mut() {
                 o.remove("tta_cap");
+                o.remove("noise_std");
             }
             c
         };
@@ -640,7 +679,13 @@ pub fn warm_start(
         if strip(theirs) != strip(&ours) {
             let mut diffs = Vec::new();
             for (k, a) in ours.as_object().into_iter().flatten() {
-                if k != "tta_cap" && theirs.get(k) != Some(a) {
+                if k != "tta_cap" && k != "noise_std" && theirs.get(k) != Some(a) {
+                    diffs.push(k.clone());
+                }
+            }
+            // Keys only the earlier run has (an option this run leaves off, such as the pace input).
+            for k in theirs.as_object().into_iter().flatten().map(|(k, _)| k) {
+                if ours.get(k).is_none() {
                     diffs.push(k.clone());
                 }
             }

@@ -34,6 +34,15 @@ pub struct World {
 impl World {
     /// `size` is `small` or `paper` (the real shapes); P = 10 channels in 2 parts of 5, z 32.
     pub fn new(size: &str, kind: PhaseDecoderKind, batch: usize, len: usize, seed: u64) -> World {
+        Self::build(size, kind, batch, len, seed, false)
+    }
+
+    /// [`World::new`] with the offset encoder's pace input on the hip's ground-plane position.
+    pub fn with_pace(size: &str, kind: PhaseDecoderKind, batch: usize, len: usize, seed: u64) -> World {
+        Self::build(size, kind, batch, len, seed, true)
+    }
+
+    fn build(size: &str, kind: PhaseDecoderKind, batch: usize, len: usize, seed: u64, pace: bool) -> World {
         let pose = rsmt_pose();
         let mut rng = Rng::new(seed);
         let pch = 10;
@@ -54,6 +63,10 @@ impl World {
             SamplerConfig::small(s, &[5, 5], mcfg.z_dim, 1.0 / 30.0)
         };
         cfg.decoder = kind;
+        if pace {
+            let hip = pose.hip_pos();
+            cfg.pace_from = vec![hip.start, hip.start + 2];
+        }
         let mut p = Params::new();
         let sampler = Sampler::new(&mut p, cfg.clone(), &mut rng);
         let ctx = cfg.context;

@@ -254,10 +254,16 @@ pub struct TinyWorld {
 
 impl TinyWorld {
     pub fn new(kind: PhaseDecoderKind, len: usize, seed: u64) -> Self {
+        Self::with_pace(kind, len, seed, Vec::new())
+    }
+
+    /// [`TinyWorld::new`] with the offset encoder's pace input on the given state entries.
+    pub fn with_pace(kind: PhaseDecoderKind, len: usize, seed: u64, pace_from: Vec<usize>) -> Self {
         let layout = tiny_layout();
         let parts = [1usize, 2];
         let mut cfg = SamplerConfig::tiny(layout.state_dim, &parts, 2, 1.0 / 30.0);
         cfg.decoder = kind;
+        cfg.pace_from = pace_from;
         let mut rng = Rng::new(seed);
         let mut p = Params::new();
         let sampler = Sampler::new(&mut p, cfg.clone(), &mut rng);
@@ -389,6 +395,25 @@ fn case_rollout_rsmt() -> Report {
 
 fn case_rollout_paper() -> Report {
     rollout_case("sampler_rollout_paper_decoder", PhaseDecoderKind::Paper, 3, false)
+}
+
+/// The pace input (the hip's ground-plane offset over the frames left) on the tiny layout's hip position
+/// x and z: the generated states reach the offset encoder through it too, divided by tta = 4, 3, 2, 1.
+/// The style CNN is left out: the pace input changes every activation downstream of it, and on this world a
+/// step of conv2's central difference straddles one of its ReLU kinks (slope 0.12 analytic against 0.06
+/// numeric on 2 of 48 elements); it is checked by `sampler_rollout_rsmt` and `sampler_style_encoder`, and
+/// does not touch the offset path.
+fn case_rollout_pace() -> Report {
+    let hip = tiny_layout().hip_pos;
+    let mut world = TinyWorld::with_pace(PhaseDecoderKind::Rsmt, 4, 505, vec![hip.start, hip.start + 2]);
+    let mut p = std::mem::take(&mut world.p);
+    let spec = Spec { skip: Some(skip_style_encoder), atol: 3e-3, ..Spec::default() };
+    let st = RolloutState { world, seq: SeqCache::default(), with_loss: false, dout: Vec::new() };
+    check("sampler_rollout_pace", &[], st, &mut p, Vec::new(), &spec, rollout_fwd, rollout_bwd)
+}
+
+fn skip_style_encoder(slot: &str, _i: usize, _v: f32) -> bool {
+    slot.starts_with("sampler.style_encoder.")
 }
 
 /// The loss's gradient (L1 signs, MSE, foot contact) through the whole rollout; the output is the scalar loss.
@@ -524,6 +549,11 @@ pub fn cases() -> Vec<Case> {
             name: "sampler_rollout_rsmt",
             what: "8 warm-up + 4 generated steps through LSTM, phase update, frozen decoder",
             run: case_rollout_rsmt,
+        },
+        Case {
+            name: "sampler_rollout_pace",
+            what: "rollout with the offset encoder's pace input (hip offset / frames left)",
+            run: case_rollout_pace,
         },
         Case {
             name: "sampler_rollout_paper_decoder",

@@ -124,6 +124,18 @@ pub struct Args {
     /// root moves every joint off the keyframe.
     #[arg(long, value_name = "W")]
     last_root_weight: Option<f32>,
+    /// The standard deviation of the latent noise on the offset and target encodings (default 0.5, RSMT's).
+    /// The noise is full while more than 30 frames remain and fades out over the 25 before the last 5, so it decides
+    /// how much a long transition's early frames can rely on where the keyframe is; at 0.5 the network drifts
+    /// ahead of or behind the ground truth's pace over 120-160 frames. Inference draws it only with a seed.
+    #[arg(long, value_name = "S")]
+    noise_std: Option<f32>,
+    /// Also give the offset encoder the hip's ground-plane offset to the keyframe divided by the frames left:
+    /// the mean velocity that arrives on time, which the paper's sampler has to work out from the offset and
+    /// the time embedding. With --init-from a sampler without it, its weights start at zero, so the fine-tune
+    /// starts from exactly the earlier network.
+    #[arg(long)]
+    pace_input: bool,
 }
 
 pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
@@ -184,6 +196,17 @@ pub fn run(args: Args, world: &World) -> anyhow::Result<()> {
     };
     let mut config = with_style_input(config, style_input, ds.joints());
     config.tta_cap = tta_cap_for(config.context, max_len);
+    if args.pace_input {
+        let hip = pose.hip_pos();
+        // The ground plane is x and z (the data are Y-up).
+        config.pace_from = vec![hip.start, hip.start + 2];
+    }
+    if let Some(s) = args.noise_std {
+        if !(s.is_finite() && s >= 0.0) {
+            bail!("--noise-std must be a finite number >= 0; got {s}");
+        }
+        config.noise_std = s;
+    }
     let shards = args.threads * world.comm().size();
     note!(world, "collecting windows and style clips of {} ...", args.data.display());
     let data =
