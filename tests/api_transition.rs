@@ -380,6 +380,22 @@ fn bundles_save_load_and_refuse_damage() {
     swapped.manifest.files.sampler = FileEntry::of("sampler.safetensors", &swapped.sampler);
     let e = Model::from_bundle(swapped).unwrap_err();
     assert!(matches!(e, ApiError::Component { .. }), "{e}");
+    // A sampler whose pace input names a state entry it does not have (digests consistent): refused by name,
+    // before any layer is sized by it.
+    let ck = phasewise::io::checkpoint::Checkpoint::from_bytes(b.sampler.clone()).unwrap();
+    let mut v: serde_json::Value = serde_json::from_str(ck.config()).unwrap();
+    let cfg: phasewise::models::sampler::SamplerConfig = serde_json::from_value(v["model"]["config"].clone()).unwrap();
+    let mut p = phasewise::params::Params::new();
+    let _ = phasewise::models::sampler::Sampler::new(&mut p, cfg, &mut phasewise::rng::Rng::new(0));
+    ck.load_into(&mut p, |_| Ok(())).unwrap();
+    v["model"]["config"]["pace_from"] = serde_json::json!([1_000_000_000]);
+    let file = dir.join("hostile-sampler.safetensors");
+    phasewise::io::checkpoint::save(&file, &p, &v.to_string(), None).unwrap();
+    let mut hostile = b.clone();
+    hostile.sampler = std::fs::read(&file).unwrap();
+    hostile.manifest.files.sampler = FileEntry::of("sampler.safetensors", &hostile.sampler);
+    let e = Model::from_bundle(hostile).unwrap_err();
+    assert!(matches!(e, ApiError::Component { .. }) && e.to_string().contains("pace input"), "{e}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

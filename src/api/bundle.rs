@@ -542,6 +542,17 @@ fn sampler_from(ck: &Checkpoint, file: &str) -> Result<(Sampler, Params, Sampler
             what: format!("kind {:?}, expected \"sampler\"", cfg.kind),
         });
     }
+    // The pace input indexes the state: checked before any layer is sized by it.
+    let (sd, pace) = (cfg.config.state_dim, &cfg.config.pace_from);
+    if pace.len() > sd || pace.iter().any(|&i| i >= sd) {
+        return Err(ApiError::Component {
+            file: file.into(),
+            what: format!(
+                "its pace input reads state entries {pace:?}, not all among the {sd} values of its state; the file \
+                 is damaged or was not written by `phasewise train sampler`"
+            ),
+        });
+    }
     let mut p = Params::new();
     let s = Sampler::new(&mut p, cfg.config.clone(), &mut Rng::new(0));
     ck.load_into(&mut p, |_| Ok(())).map_err(|source| ApiError::Checkpoint { file: file.into(), source })?;
