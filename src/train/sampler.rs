@@ -603,20 +603,6 @@ pub fn with_style_input(mut config: SamplerConfig, input: StyleInput, joints: us
     config
 }
 
-/// Whether the sampler saved at `path` reads the pace input (`SamplerConfig::pace_from`).
-fn saved_has_pace(path: &std::path::Path) -> Result<bool, String> {
-    let file = crate::models::moe::checkpoint_file(path)
-        .map_err(|_| format!("{}: no model.safetensors or checkpoint.safetensors there; pass the output directory of an earlier `phasewise train sampler`", path.display()))?;
-    let ck = crate::io::checkpoint::Checkpoint::open(&file).map_err(|e| format!("{}: {e}", file.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(ck.config()).map_err(|e| format!("{}: its config is not JSON ({e})", file.display()))?;
-    let model = v.get("model").unwrap_or(&v);
-    Ok(model
-        .get("config")
-        .and_then(|c| c.get("pace_from"))
-        .is_some_and(|p| p.as_array().is_some_and(|a| !a.is_empty())))
-}
-
 /// Build the sampler and its weights.
 pub fn build_model(config: SamplerConfig, seed: u64) -> (Sampler, Params) {
     let mut p = Params::new();
@@ -626,38 +612,51 @@ pub fn build_model(config: SamplerConfig, seed: u64) -> (Sampler, Params) {
 
 /// A fine-tune's start: load the weights of an earlier sampler run (`path`: its output directory, whose
 /// `model.safetensors`, else `checkpoint.safetensors`, is read, or one of those files) into `params`, built
-/// for `config`. The earlier run's sampler config must equal `config` but for `tta_cap`, which has no
-/// weights and follows the curriculum's length ([`tta_cap_for`]). Only the weights carry over: the optimizer
-/// starts afresh, as does the step count. Returns the file read and the step its weights were saved at.
-/// On any error `params` is unchanged.
+/// for `config`. The earlier run's sampler config must equal `config` but for `tta_cap` (it follows the
+/// curriculum's length, [`tta_cap_for`]) and `noise_std`, which have no weights; a `config` with the pace
+/// input may start from a run without it, whose offset encoder then gets zero weights on the pace columns.
+/// Only the weights carry over: the optimizer starts afresh, as does the step count. Returns the file read
+/// and the step its weights were saved at. On any error `params` is unchanged.
 pub fn warm_start(
     params: &mut Params, config: &SamplerConfig, path: &std::path::Path,
 ) -> Result<(std::path::PathBuf, Option<u64>), String> {
-    if !config.pace_from.is_empty() && !saved_has_pace(path)? {
-        // A sampler without the pace input: load it as it was, then widen the offset encoder's first layer
-        // with zero columns, so the fine-tune starts from exactly the earlier network's output.
-        let plain = SamplerConfig { pace_from: Vec::new(), ..config.clone() };
-        let (_, mut old) = build_model(plain.clone(), 0);
-        let got = warm_start(&mut old, &plain, path)?;
-        let wide = "sampler.offset_enc.l1.w";
-        for (id, slot) in params.iter().map(|(i, sl)| (i, sl.clone())).collect::<Vec<_>>() {
-            let from = old.id(&slot.name).ok_or_else(|| format!("{}: no slot {}", path.display(), slot.name))?;
-            if slot.name == wide {
-                let (od, sd) = (config.offset_dim(), config.state_dim);
-                let (src, dst) = (old.value(from).to_vec(), params.value_mut(id));
-                dst.fill(0.0);
-                for (d, s) in dst.chunks_exact_mut(od).zip(src.chunks_exact(sd)) {
-                    d[..sd].copy_from_slice(s);
-                }
-            } else {
-                params.value_mut(id).copy_from_slice(old.value(from));
-            }
-        }
-        return Ok(got);
-    }
     let file = crate::models::moe::checkpoint_file(path)
         .map_err(|_| format!("{}: no model.safetensors or checkpoint.safetensors there; pass the output directory of an earlier `phasewise train sampler`", path.display()))?;
     let ck = crate::io::checkpoint::Checkpoint::open(&file).map_err(|e| format!("{}: {e}", file.display()))?;
+    let saved_pace = serde_json::from_str::<serde_json::Value>(ck.config()).ok().is_some_and(|v| {
+        let model = v.get("model").unwrap_or(&v);
+        model.get("config").and_then(|c| c.get("pace_from")).and_then(|p| p.as_array()).is_some_and(|a| !a.is_empty())
+    });
+    if config.pace_from.is_empty() || saved_pace {
+        load_sampler_weights(&ck, params, config).map_err(|e| format!("{}: {e}", file.display()))?;
+        return Ok((file, ck.step()));
+    }
+    // A sampler without the pace input: load it as it was, then widen the offset encoder's first layer with
+    // zero columns, so the fine-tune starts from exactly the earlier network's output.
+    let plain = SamplerConfig { pace_from: Vec::new(), ..config.clone() };
+    let (_, mut old) = build_model(plain.clone(), 0);
+    load_sampler_weights(&ck, &mut old, &plain).map_err(|e| format!("{}: {e}", file.display()))?;
+    let wide = "sampler.offset_enc.l1.w";
+    let (od, sd) = (config.offset_dim(), config.state_dim);
+    for (id, slot) in params.iter().map(|(i, sl)| (i, sl.clone())).collect::<Vec<_>>() {
+        let from = old.id(&slot.name).ok_or_else(|| format!("{}: no slot {}", file.display(), slot.name))?;
+        if slot.name == wide {
+            let dst = params.value_mut(id);
+            dst.fill(0.0);
+            for (d, s) in dst.chunks_exact_mut(od).zip(old.value(from).chunks_exact(sd)) {
+                d[..sd].copy_from_slice(s);
+            }
+        } else {
+            params.value_mut(id).copy_from_slice(old.value(from));
+        }
+    }
+    Ok((file, ck.step()))
+}
+
+/// [`warm_start`]'s check of the saved config against `config`, then the weights into `params`.
+fn load_sampler_weights(
+    ck: &crate::io::checkpoint::Checkpoint, params: &mut Params, config: &SamplerConfig,
+) -> Result<(), String> {
     let ours = serde_json::to_value(config).map_err(|e| e.to_string())?;
     let check = |saved: &str| -> Result<(), String> {
         let v: serde_json::Value = serde_json::from_str(saved).map_err(|e| format!("its config is not JSON ({e})"))?;
@@ -697,7 +696,5 @@ pub fn warm_start(
         }
         Ok(())
     };
-    let step = ck.step();
-    ck.load_into(params, check).map_err(|e| format!("{}: {e}", file.display()))?;
-    Ok((file, step))
+    ck.load_into(params, check).map(|_| ()).map_err(|e| e.to_string())
 }
